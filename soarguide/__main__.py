@@ -1,0 +1,5 @@
+import sys
+
+from soarguide.cli import main
+
+sys.exit(main())

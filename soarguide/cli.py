@@ -1,0 +1,59 @@
+"""The ``soarguide`` command line.
+
+Every sub-command takes ``--config FILE`` and repeated ``--set KEY=VALUE``
+overrides; configuration errors print one line naming the key and exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from typing import Sequence
+
+from soarguide.settings import ConfigError, load_settings
+
+# name -> (module under soarguide.commands, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "detect": ("detect", "detect cumuliform quadrants in images, folders and videos"),
+}
+
+EXIT_CONFIG = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="soarguide", description="Cloud-guided thermal search for gliders and UAVs.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, (module_name, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--config", metavar="FILE", help="TOML configuration file (partial files are fine)")
+        p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                       help="override one setting, e.g. --set detector.canny.lower=120 (repeatable)")
+        p.add_argument("--log-level", default="warning", choices=["debug", "info", "warning", "error"])
+        importlib.import_module(f"soarguide.commands.{module_name}").add_arguments(p)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
+                        format="%(asctime)s level=%(levelname)s logger=%(name)s %(message)s")
+    try:
+        settings = load_settings(args.config, args.overrides)
+    except ConfigError as exc:
+        print(f"soarguide: configuration error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    module = importlib.import_module(f"soarguide.commands.{COMMANDS[args.command][0]}")
+    try:
+        return int(module.run(args, settings) or 0)
+    except ConfigError as exc:
+        print(f"soarguide: configuration error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

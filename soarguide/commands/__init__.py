@@ -1,0 +1,1 @@
+"""One module per ``soarguide`` sub-command; ``cli.py`` wires them up."""

@@ -1,0 +1,374 @@
+"""Typed, validated settings loaded from TOML.
+
+Every tunable of soarguide lives in one dataclass tree whose defaults are the
+paper's values.  Each field carries its unit, a one-line meaning and its valid
+range in ``field(metadata=...)`` so validation errors can name the key and the
+rule, and ``config/default.toml`` can be checked against the code.
+
+Loading order: dataclass defaults, then ``--config FILE`` (a partial file is
+fine), then every ``--set section.key=value`` override.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, get_type_hints
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, mistyped or out of range."""
+
+
+def param(default: Any, unit: str, help: str, *, min: float | None = None,
+          max: float | None = None, choices: tuple[str, ...] | None = None,
+          min_exclusive: bool = False) -> Any:
+    """A settings field with its unit, meaning and valid range."""
+    return field(default=default, metadata={
+        "unit": unit, "help": help, "min": min, "max": max,
+        "choices": choices, "min_exclusive": min_exclusive})
+
+
+# --------------------------------------------------------------------------
+# Detector (paper section 4, Tables 2 to 4)
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FrameSettings:
+    width: int = param(1024, "px", "resize width; height keeps the aspect ratio (paper Eq. 1)", min=64, max=8192)
+    pad_to_aspect: float = param(
+        16 / 9, "width/height",
+        "frames wider than this are taken as the upper part of a frame of this aspect and padded at the "
+        "bottom (e.g. 1024x432 crops of 1024x576 frames); 0 disables", min=0.0, max=10.0)
+
+
+@dataclass(frozen=True)
+class CannySettings:
+    lower: float = param(150.0, "gradient", "hysteresis lower threshold (paper Table 2)", min=0.0, max=10000.0)
+    upper: float = param(300.0, "gradient", "hysteresis upper threshold (paper Table 2)", min=0.0, max=10000.0)
+    aperture: int = param(3, "px", "Sobel aperture size (3, 5 or 7)", min=3, max=7)
+    l2_gradient: bool = param(False, "-", "use the L2 gradient norm instead of L1")
+
+
+@dataclass(frozen=True)
+class CircleSettings:
+    enabled: bool = param(True, "-", "count circles from HoughCircles")
+    dp: float = param(7.0, "ratio", "inverse accumulator resolution (paper Table 3)", min=1.0, max=32.0)
+    min_dist: float = param(12.0, "px", "minimum distance between circle centres", min=1.0, max=4096.0)
+    param1: float = param(10.0, "gradient", "HOUGH_GRADIENT upper Canny threshold", min=1.0, max=10000.0)
+    param2: float = param(20.0, "votes", "HOUGH_GRADIENT accumulator threshold", min=1.0, max=10000.0)
+    min_radius: int = param(5, "px", "minimum circle radius", min=0, max=4096)
+    max_radius: int = param(20, "px", "maximum circle radius", min=1, max=4096)
+
+
+@dataclass(frozen=True)
+class LineSettings:
+    enabled: bool = param(True, "-", "count lines from HoughLinesP")
+    rho: float = param(100.0, "px", "distance resolution of the accumulator (paper Table 4)", min=0.1, max=4096.0)
+    theta_deg: float = param(90.0, "deg", "angle resolution of the accumulator (pi/2 in the paper)", min=0.01, max=180.0)
+    threshold: int = param(10, "votes", "accumulator threshold", min=1, max=100000)
+    min_line_length: float = param(10.0, "px", "minimum line length", min=0.0, max=8192.0)
+    max_line_gap: float = param(15.0, "px", "maximum gap between points of one line", min=0.0, max=8192.0)
+
+
+@dataclass(frozen=True)
+class GridSettings:
+    rows: int = param(4, "cells", "grid rows over the (padded) frame", min=1, max=64)
+    cols: int = param(4, "cells", "grid columns", min=1, max=64)
+    excluded_bottom_rows: int = param(1, "cells", "bottom rows ignored as horizon and ground", min=0, max=63)
+
+
+@dataclass(frozen=True)
+class ColourSettings:
+    enabled: bool = param(True, "-", "reject primitives whose sample pixel is not cloud-coloured")
+    min_channel: float = param(120.0, "0-255", "R, G and B must all exceed this (paper section 4)", min=0.0, max=255.0)
+    min_red_blue_ratio: float = param(0.6, "ratio", "R/B must exceed this (Long et al.)", min=0.0, max=10.0)
+    sample: str = param("centre", "-",
+                        "which pixel of a primitive is tested: 'centre' (line midpoint, circle centre), "
+                        "'first_point' (the original code: first line end, circle centre) or "
+                        "'patch' (median of a 5x5 patch around the centre)",
+                        choices=("centre", "first_point", "patch"))
+
+
+@dataclass(frozen=True)
+class SmoothingSettings:
+    enabled: bool = param(True, "-", "Kalman-smooth counts per quadrant across video frames")
+    process_noise_var: float = param(0.1, "count^2", "white-noise variance of the constant-velocity model", min=0.0, max=1e6)
+    dt: float = param(0.1, "step", "time step of the process model (the original code's 0.1)", min=1e-6, max=1e3)
+    measurement_var: float = param(5.0, "count^2", "variance of one frame's count", min=1e-9, max=1e9)
+    initial_count: float = param(2.0, "count", "initial state estimate", min=0.0, max=1e6)
+    initial_var: float = param(1000.0, "count^2", "initial state variance", min=1e-9, max=1e12)
+
+
+@dataclass(frozen=True)
+class DecisionSettings:
+    threshold: float = param(7.0, "primitives", "a quadrant is cumuliform when lines + circles exceed this", min=0.0, max=1e6)
+    line_weight: float = param(1.0, "-", "weight of the line count in the score", min=0.0, max=100.0)
+    circle_weight: float = param(1.0, "-", "weight of the circle count in the score", min=0.0, max=100.0)
+
+
+@dataclass(frozen=True)
+class DetectorSettings:
+    method: str = param("canny_hough", "-", "detector plugin: 'canny_hough' (the paper's method)",
+                        choices=("canny_hough",))
+    frame: FrameSettings = field(default_factory=FrameSettings)
+    canny: CannySettings = field(default_factory=CannySettings)
+    circles: CircleSettings = field(default_factory=CircleSettings)
+    lines: LineSettings = field(default_factory=LineSettings)
+    grid: GridSettings = field(default_factory=GridSettings)
+    colour: ColourSettings = field(default_factory=ColourSettings)
+    smoothing: SmoothingSettings = field(default_factory=SmoothingSettings)
+    decision: DecisionSettings = field(default_factory=DecisionSettings)
+
+    def check(self) -> None:
+        if self.canny.lower > self.canny.upper:
+            raise ConfigError("detector.canny.lower: must not exceed detector.canny.upper")
+        if self.canny.aperture not in (3, 5, 7):
+            raise ConfigError("detector.canny.aperture: must be 3, 5 or 7")
+        if self.circles.min_radius > self.circles.max_radius:
+            raise ConfigError("detector.circles.min_radius: must not exceed detector.circles.max_radius")
+        if self.grid.excluded_bottom_rows >= self.grid.rows:
+            raise ConfigError("detector.grid.excluded_bottom_rows: must be less than detector.grid.rows")
+
+
+# --------------------------------------------------------------------------
+# Camera, sky map, ranking (paper section 6.1)
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CameraSettings:
+    hfov_deg: float = param(60.0, "deg", "horizontal field of view (the paper's camera sees +-30 deg)", min=1.0, max=179.0)
+    vfov_deg: float = param(0.0, "deg", "vertical field of view; 0 derives it from hfov and the aspect ratio", min=0.0, max=179.0)
+    mount_yaw_deg: float = param(0.0, "deg", "camera yaw relative to the nose, positive to the right", min=-180.0, max=180.0)
+    mount_pitch_deg: float = param(0.0, "deg", "camera pitch relative to the airframe, positive up", min=-90.0, max=90.0)
+    width_px: int = param(1024, "px", "image width the detector grid refers to", min=16, max=16384)
+    height_px: int = param(576, "px", "image height the detector grid refers to", min=16, max=16384)
+
+
+@dataclass(frozen=True)
+class SkyMapSettings:
+    azimuth_bin_deg: float = param(5.0, "deg", "width of one azimuth bin", min=0.5, max=90.0)
+    elevation_bands_deg: tuple[float, ...] = param(
+        (0.0, 6.0, 12.0, 20.0, 35.0, 90.0), "deg", "edges of the elevation bands, ascending")
+    half_life_s: float = param(180.0, "s", "evidence halves after this long without a new sighting", min=1.0, max=1e6)
+    coverage_window_s: float = param(120.0, "s", "a bin counts as covered when seen within this window", min=1.0, max=1e6)
+    max_pose_age_s: float = param(0.5, "s", "frames farther than this from any pose sample are dropped", min=0.0, max=60.0)
+
+    def check(self) -> None:
+        bands = self.elevation_bands_deg
+        if len(bands) < 2 or any(bands[i + 1] <= bands[i] for i in range(len(bands) - 1)):
+            raise ConfigError("skymap.elevation_bands_deg: needs at least two strictly ascending edges")
+        if bands[0] < -90 or bands[-1] > 90:
+            raise ConfigError("skymap.elevation_bands_deg: edges must lie within [-90, 90]")
+        if abs(360.0 / self.azimuth_bin_deg - round(360.0 / self.azimuth_bin_deg)) > 1e-9:
+            raise ConfigError("skymap.azimuth_bin_deg: must divide 360 evenly")
+
+
+@dataclass(frozen=True)
+class RankingSettings:
+    cloud_base_agl_m: float = param(1200.0, "m", "cloud base height above the ground, for distance from elevation", min=10.0, max=10000.0)
+    min_elevation_deg: float = param(2.0, "deg", "below this the distance cannot be told; the fallback distance is used", min=0.1, max=45.0)
+    fallback_distance_m: float = param(6000.0, "m", "distance assumed when the elevation is too low to tell", min=100.0, max=1e6)
+    glide_ratio: float = param(13.6 / 0.367, "-", "distance per height lost (paper: 13.6 m/s at 0.367 m/s sink)", min=1.0, max=200.0)
+    safety_margin: float = param(0.8, "-", "share of the still-air glide range that may be used", min=0.05, max=1.0)
+    alt_min_m: float = param(100.0, "m", "safe floor above the ground (SOAR_ALT_MIN)", min=0.0, max=10000.0)
+    min_evidence: float = param(7.0, "primitives", "candidates below this evidence are ignored", min=0.0, max=1e6)
+    elevation_weight: float = param(1.0, "-", "score bonus per unit of normalised elevation (higher = nearer)", min=0.0, max=100.0)
+    distance_weight: float = param(0.5, "-", "score penalty per unit of distance/range", min=0.0, max=100.0)
+    destination_weight: float = param(0.3, "-", "score bonus for candidates toward the mission destination", min=0.0, max=100.0)
+    hysteresis_margin: float = param(0.2, "-", "a new target must beat the current one by this share of its score", min=0.0, max=10.0)
+    max_candidates: int = param(8, "-", "candidates returned", min=1, max=360)
+
+
+# --------------------------------------------------------------------------
+# Dashboard
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class WebSettings:
+    host: str = param("127.0.0.1", "-", "address the dashboard listens on")
+    port: int = param(8080, "-", "TCP port of the dashboard", min=0, max=65535)
+
+
+@dataclass(frozen=True)
+class Settings:
+    detector: DetectorSettings = field(default_factory=DetectorSettings)
+    camera: CameraSettings = field(default_factory=CameraSettings)
+    skymap: SkyMapSettings = field(default_factory=SkyMapSettings)
+    ranking: RankingSettings = field(default_factory=RankingSettings)
+    web: WebSettings = field(default_factory=WebSettings)
+
+
+# --------------------------------------------------------------------------
+# Loading and validation
+# --------------------------------------------------------------------------
+
+def _is_settings(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _coerce(key: str, tp: Any, value: Any, meta: Mapping[str, Any]) -> Any:
+    """Check one leaf value against its declared type and range."""
+    origin = getattr(tp, "__origin__", None)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key}: expected a list of numbers, got {type(value).__name__}")
+        return tuple(_coerce(f"{key}[{i}]", float, v, {}) for i, v in enumerate(value))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(f"{key}: expected an integer, got {value!r}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+    lo, hi = meta.get("min"), meta.get("max")
+    if lo is not None and (value < lo or (meta.get("min_exclusive") and value == lo)):
+        raise ConfigError(f"{key}: {value!r} is below the minimum {lo}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"{key}: {value!r} is above the maximum {hi}")
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{key}: {value!r} is not one of {', '.join(choices)}")
+    return value
+
+
+def build(cls: type, raw: Mapping[str, Any], prefix: str = "") -> Any:
+    """Build settings dataclass ``cls`` from a (partial) nested mapping."""
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"{prefix.rstrip('.') or '<root>'}: expected a table, got {type(raw).__name__}")
+    hints = get_type_hints(cls)
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    for key in raw:
+        if key not in names:
+            raise ConfigError(f"{prefix}{key}: unknown key (known: {', '.join(sorted(names))})")
+    values: dict[str, Any] = {}
+    for name, f in names.items():
+        if name not in raw:
+            continue
+        tp = hints[name]
+        if _is_settings(tp):
+            values[name] = build(tp, raw[name], f"{prefix}{name}.")
+        else:
+            values[name] = _coerce(f"{prefix}{name}", tp, raw[name], f.metadata)
+    obj = cls(**values)
+    check = getattr(obj, "check", None)
+    if check is not None:
+        check()
+    return obj
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Parse ``section.key=value``; the value is TOML (bare words become strings)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. detector.canny.lower=120")
+    key, _, value_text = text.partition("=")
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"--set {text!r}: empty key")
+    try:
+        value = tomllib.loads(f"v = {value_text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = value_text.strip()
+    return key.split("."), value
+
+
+def merge_override(raw: dict[str, Any], path: list[str], value: Any) -> None:
+    node = raw
+    for part in path[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"{'.'.join(path)}: {part} is a value, not a table")
+        node = child
+    node[path[-1]] = value
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: configuration file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+
+
+def load_settings(config_file: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Settings:
+    """Defaults, then the file, then ``--set`` overrides; validated."""
+    raw: dict[str, Any] = read_toml(Path(config_file)) if config_file else {}
+    for text in overrides:
+        path, value = parse_override(text)
+        merge_override(raw, path, value)
+    return build(Settings, raw)
+
+
+def describe(cls: type = Settings, prefix: str = "") -> list[tuple[str, Any, str, str]]:
+    """Flatten settings into (key, default, unit, meaning) rows, for docs and tests."""
+    rows: list[tuple[str, Any, str, str]] = []
+    hints = get_type_hints(cls)
+    instance = cls()
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        if _is_settings(tp):
+            rows.extend(describe(tp, f"{prefix}{f.name}."))
+        else:
+            rows.append((f"{prefix}{f.name}", getattr(instance, f.name), f.metadata.get("unit", ""),
+                         f.metadata.get("help", "")))
+    return rows
+
+
+def to_dict(settings: Any) -> dict[str, Any]:
+    return dataclasses.asdict(settings)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return str(value)
+
+
+def default_toml(cls: type = Settings, prefix: str = "") -> str:
+    """The defaults as a commented TOML document (what config/default.toml holds)."""
+    hints = get_type_hints(cls)
+    instance = cls()
+    leaves, tables = [], []
+    for f in dataclasses.fields(cls):
+        if _is_settings(hints[f.name]):
+            tables.append(default_toml(hints[f.name], f"{prefix}{f.name}."))
+        else:
+            unit = f.metadata.get("unit", "")
+            note = f"  # [{unit}] {f.metadata.get('help', '')}" if unit and unit != "-" else f"  # {f.metadata.get('help', '')}"
+            leaves.append(f"{f.name} = {_toml_value(getattr(instance, f.name))}{note}")
+    text = ""
+    if leaves:
+        text += f"[{prefix.rstrip('.')}]\n" + "\n".join(leaves) + "\n\n"
+    return text + "".join(tables)
+
+
+if __name__ == "__main__":
+    print("# soarguide default configuration: the paper's values.  Generated by\n"
+          "# `python -m soarguide.settings`; tests check it matches the code.\n"
+          "# Units in brackets.  Any key can be overridden with --set section.key=value.\n")
+    print(default_toml().rstrip())

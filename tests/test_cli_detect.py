@@ -1,0 +1,70 @@
+"""``soarguide detect`` end to end, through the real entry point."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+
+from soarguide.cli import main
+
+
+def test_json_lines_for_images_and_folders(samples_dir, capsys):
+    assert main(["detect", str(samples_dir), "--json"]) == 0
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [l["source"].rsplit("/", 1)[-1] for l in lines] == ["clear.jpg", "cumulus.jpg", "veil.jpg"]
+    cumulus = lines[1]
+    assert len(cumulus["quadrants"]) == 16
+    assert sum(q["cumuliform"] for q in cumulus["quadrants"]) == 2
+    assert not any(q["cumuliform"] for q in lines[0]["quadrants"])
+
+
+def test_unreadable_file_is_named_and_skipped(samples_dir, tmp_path, capsys):
+    broken = tmp_path / "broken.jpg"
+    broken.write_bytes(b"not a jpeg")
+    assert main(["detect", str(broken), str(samples_dir / "cumulus.jpg"), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "broken.jpg: cannot be read" in captured.err
+    assert len(captured.out.splitlines()) == 1
+
+
+def test_overrides_change_the_outcome(samples_dir, capsys):
+    main(["detect", str(samples_dir / "cumulus.jpg"), "--json", "--set", "detector.decision.threshold=1000"])
+    out = json.loads(capsys.readouterr().out)
+    assert not any(q["cumuliform"] for q in out["quadrants"])
+
+
+def test_config_error_exits_2_without_traceback(samples_dir):
+    proc = subprocess.run([sys.executable, "-m", "soarguide", "detect", str(samples_dir),
+                           "--set", "detector.canny.upper=abc"], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "detector.canny.upper: expected a number" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_video_is_smoothed_across_frames_and_overlays_written(samples_dir, tmp_path, capsys):
+    frame = cv2.imread(str(samples_dir / "cumulus.jpg"))
+    video = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (1024, 576))
+    for _ in range(12):
+        writer.write(frame)
+    writer.release()
+    out_dir = tmp_path / "overlays"
+    assert main(["detect", str(video), "--json", "--out", str(out_dir)]) == 0
+    frames = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(frames) == 12 and frames[3]["source"].endswith("#3")
+    s = [f["quadrants"][0]["score"] for f in frames]
+    assert s[0] < s[-1]  # the Kalman filter starts low and builds up
+    written = sorted(out_dir.glob("*.jpg"))
+    assert len(written) == 12
+    assert cv2.imread(str(written[0])).shape == (576, 1024, 3)
+
+
+def test_shared_frame_gives_twelve_analysed_quadrants(shared_sky, capsys):
+    frame = sorted((shared_sky / "frames").glob("*.jpg"))[0]
+    assert main(["detect", str(frame), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["width"], out["height"]) == (1024, 576)
+    assert sum(not q["excluded"] for q in out["quadrants"]) == 12
+    assert sum(q["excluded"] for q in out["quadrants"]) == 4

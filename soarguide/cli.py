@@ -17,6 +17,8 @@ from soarguide.settings import ConfigError, load_settings
 # name -> (module under soarguide.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "detect": ("detect", "detect cumuliform quadrants in images, folders and videos"),
+    "calibrate": ("calibrate", "tune the detector's parameters, cross-validated by video"),
+    "eval": ("eval", "score the detector against a labelled data set (the paper's Tables 6 to 8)"),
 }
 
 EXIT_CONFIG = 2

@@ -349,22 +349,28 @@ def _toml_value(value: Any) -> str:
     return str(value)
 
 
-def default_toml(cls: type = Settings, prefix: str = "") -> str:
-    """The defaults as a commented TOML document (what config/default.toml holds)."""
+def render_toml(instance: Any, prefix: str = "") -> str:
+    """A settings dataclass instance as commented TOML (units and meanings from the field metadata)."""
+    cls = type(instance)
     hints = get_type_hints(cls)
-    instance = cls()
     leaves, tables = [], []
     for f in dataclasses.fields(cls):
+        value = getattr(instance, f.name)
         if _is_settings(hints[f.name]):
-            tables.append(default_toml(hints[f.name], f"{prefix}{f.name}."))
+            tables.append(render_toml(value, f"{prefix}{f.name}."))
         else:
             unit = f.metadata.get("unit", "")
             note = f"  # [{unit}] {f.metadata.get('help', '')}" if unit and unit != "-" else f"  # {f.metadata.get('help', '')}"
-            leaves.append(f"{f.name} = {_toml_value(getattr(instance, f.name))}{note}")
+            leaves.append(f"{f.name} = {_toml_value(value)}{note}")
     text = ""
     if leaves:
         text += f"[{prefix.rstrip('.')}]\n" + "\n".join(leaves) + "\n\n"
     return text + "".join(tables)
+
+
+def default_toml() -> str:
+    """The defaults as a commented TOML document (what config/default.toml holds)."""
+    return render_toml(Settings())
 
 
 if __name__ == "__main__":

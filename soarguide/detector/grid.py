@@ -6,7 +6,7 @@ circumference (a circle) that lies inside, so quadrant counts are fractional.
 Both attributions here are exact (no sampling) and vectorised over all
 primitives at once: every primitive is cut at the grid lines it crosses,
 each piece is assigned to the cell holding its midpoint, and the pieces'
-shares are summed per cell with ``np.add.at``.  There is no Python loop over
+shares are summed per primitive and cell with ``np.add.at``.  There is no Python loop over
 primitives or cells.
 
 Coordinates are continuous pixel coordinates: pixel column ``i`` belongs to
@@ -67,14 +67,18 @@ class Grid:
     def _y_breaks(self) -> np.ndarray:
         return np.arange(self.rows + 1, dtype=np.float64) * self.cell_height
 
-    def _accumulate(self, px: np.ndarray, py: np.ndarray, share: np.ndarray) -> np.ndarray:
-        """Sum ``share`` into the cells holding points (px, py); outside points are dropped."""
+    def _shares(self, px: np.ndarray, py: np.ndarray, share: np.ndarray, n: int) -> np.ndarray:
+        """(n, rows * cols): each primitive's pieces summed per cell; pieces outside are dropped.
+
+        px, py, share: (n, k) piece midpoints and shares of primitive i in row i.
+        """
         col = np.floor(px / self.cell_width).astype(np.int64)
         row = np.floor(py / self.cell_height).astype(np.int64)
+        owner = np.broadcast_to(np.arange(n)[:, None], px.shape)
         inside = (col >= 0) & (col < self.cols) & (row >= 0) & (row < self.rows) & (share > 0)
-        counts = np.zeros(self.rows * self.cols, dtype=np.float64)
-        np.add.at(counts, row[inside] * self.cols + col[inside], share[inside])
-        return counts.reshape(self.rows, self.cols)
+        out = np.zeros((n, self.rows * self.cols), dtype=np.float64)
+        np.add.at(out, (owner[inside], row[inside] * self.cols + col[inside]), share[inside])
+        return out
 
     def attribute_lines(self, segments: np.ndarray) -> np.ndarray:
         """Share of each segment's length per cell, summed over segments.
@@ -82,9 +86,21 @@ class Grid:
         segments: (N, 4) float array of x1, y1, x2, y2 in px.
         Returns (rows, cols) float64; a segment wholly inside the frame adds 1.
         """
+        return self.line_shares(segments).sum(axis=0).reshape(self.rows, self.cols)
+
+    def attribute_circles(self, circles: np.ndarray) -> np.ndarray:
+        """Share of each circle's circumference per cell, summed over circles.
+
+        circles: (N, 3) float array of centre x, centre y and radius in px.
+        Returns (rows, cols) float64; a circle wholly inside the frame adds 1.
+        """
+        return self.circle_shares(circles).sum(axis=0).reshape(self.rows, self.cols)
+
+    def line_shares(self, segments: np.ndarray) -> np.ndarray:
+        """(N, rows * cols): the share of each segment's length in each cell."""
         seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
         if seg.shape[0] == 0:
-            return np.zeros((self.rows, self.cols))
+            return np.zeros((0, self.rows * self.cols))
         x1, y1, x2, y2 = (seg[:, i:i + 1] for i in range(4))
         dx, dy = x2 - x1, y2 - y1
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -98,17 +114,13 @@ class Grid:
         cuts.sort(axis=1)
         share = np.diff(cuts, axis=1)
         mid = 0.5 * (cuts[:, :-1] + cuts[:, 1:])
-        return self._accumulate((x1 + mid * dx).ravel(), (y1 + mid * dy).ravel(), share.ravel())
+        return self._shares(x1 + mid * dx, y1 + mid * dy, share, seg.shape[0])
 
-    def attribute_circles(self, circles: np.ndarray) -> np.ndarray:
-        """Share of each circle's circumference per cell, summed over circles.
-
-        circles: (N, 3) float array of centre x, centre y and radius in px.
-        Returns (rows, cols) float64; a circle wholly inside the frame adds 1.
-        """
+    def circle_shares(self, circles: np.ndarray) -> np.ndarray:
+        """(N, rows * cols): the share of each circle's circumference in each cell."""
         circ = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
         if circ.shape[0] == 0:
-            return np.zeros((self.rows, self.cols))
+            return np.zeros((0, self.rows * self.cols))
         cx, cy, r = (circ[:, i:i + 1] for i in range(3))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             # Circle point at angle a: (cx + r cos a, cy + r sin a).
@@ -123,4 +135,4 @@ class Grid:
         angles.sort(axis=1)
         share = np.diff(angles, axis=1) / TWO_PI
         mid = 0.5 * (angles[:, :-1] + angles[:, 1:])
-        return self._accumulate((cx + r * np.cos(mid)).ravel(), (cy + r * np.sin(mid)).ravel(), share.ravel())
+        return self._shares(cx + r * np.cos(mid), cy + r * np.sin(mid), share, circ.shape[0])

@@ -1,0 +1,104 @@
+"""``soarguide eval DATASET``: the paper's metrics for a labelled data set."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from soarguide.detector import FrameError, create_detector
+from soarguide.evaluation.datasets import (DatasetError, LabelGrid, is_tile_dataset, load_class_dataset,
+                                           load_tile_dataset)
+from soarguide.evaluation.evaluate import build_table, condition_masks, confusion_at, subset_masks
+from soarguide.evaluation.features import extract_many
+from soarguide.evaluation.report import markdown_report, metrics_table, write_plots, write_tiles_csv
+from soarguide.settings import Settings
+from soarguide.sources import read_image
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", metavar="DATASET", help="tile-labelled folder (frames/ + labels.csv) or class folders")
+    parser.add_argument("--subsets", default="video",
+                        help="'video' (default), 'none', or 1-based frame ranges like 1-1420,1000-2500")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--out", metavar="DIR", help="write report.md, tiles.csv and plots here")
+    parser.add_argument("--smooth", action="store_true", help="Kalman-smooth across the frames of each video")
+    parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
+
+
+def _progress(total: int, label: str) -> tqdm:
+    return tqdm(total=total, unit="frame", desc=label, file=sys.stderr, dynamic_ncols=True, leave=False)
+
+
+def run_class_folders(args: argparse.Namespace, settings: Settings) -> int:
+    ds = load_class_dataset(args.dataset)
+    det = create_detector(settings.detector, smoothing=False)
+    result: dict[str, dict[str, int]] = {}
+    total = sum(len(v) for v in ds.classes.values())
+    with _progress(total, "classes") as bar:
+        for name, paths in ds.classes.items():
+            yes = no = skipped = 0
+            for p in paths:
+                img = read_image(p)
+                bar.update(1)
+                try:
+                    r = det.detect(img) if img is not None else None
+                except FrameError:
+                    r = None
+                if r is None:
+                    skipped += 1
+                    continue
+                if r.cumuliform.any():
+                    yes += 1
+                else:
+                    no += 1
+            result[name] = {"cumuliform": yes, "non_cumuliform": no, "skipped": skipped}
+    if args.json:
+        print(json.dumps({"classes": result}))
+    else:
+        print("| class | cumuliform | non-cumuliform | skipped |\n|---|---:|---:|---:|")
+        for name, r in result.items():
+            print(f"| {name} | {r['cumuliform']} | {r['non_cumuliform']} | {r['skipped']} |")
+    return 0
+
+
+def run(args: argparse.Namespace, settings: Settings) -> int:
+    try:
+        if not Path(args.dataset).is_dir():
+            raise DatasetError(f"{args.dataset}: not a folder")
+        if not is_tile_dataset(args.dataset):
+            return run_class_folders(args, settings)
+        g = settings.detector.grid
+        ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
+        with _progress(len(ds.frames), "eval") as bar:
+            features = extract_many([f.path for f in ds.frames], settings.detector, args.workers or None, bar.update)
+        table = build_table(ds, features, settings.detector, smooth=args.smooth)
+        masks = subset_masks(table, args.subsets)
+    except DatasetError as exc:
+        print(f"soarguide: dataset error: {exc}", file=sys.stderr)
+        return 2
+    d = settings.detector.decision
+    conf = lambda mask=None: confusion_at(table, d.threshold, d.line_weight, d.circle_weight, mask)  # noqa: E731
+    overall = conf()
+    subsets = {name: conf(m) for name, m in masks.items()}
+    conditions = {name: conf(m) for name, m in condition_masks(table).items() if m.any()}
+    if args.json:
+        print(json.dumps({"overall": overall.to_dict(), "subsets": {k: v.to_dict() for k, v in subsets.items()},
+                          "conditions": {k: v.to_dict() for k, v in conditions.items()},
+                          "frames": len(ds.frames), "tiles": overall.total}))
+    else:
+        print(metrics_table({"all": overall, **subsets}))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_tiles_csv(out / "tiles.csv", table, d.threshold)
+        plots = write_plots(out, table, d.threshold)
+        summary = {"dataset": args.dataset, "method": settings.detector.method, "threshold": d.threshold,
+                   "smooth": args.smooth, "frames": len(ds.frames)}
+        (out / "report.md").write_text(markdown_report(summary, overall, subsets, conditions, plots))
+        print(f"soarguide: report written to {out / 'report.md'}", file=sys.stderr)
+    return 0

@@ -1,0 +1,1 @@
+"""Accuracy you can measure: data sets, the paper's metrics, reports, calibration."""

@@ -1,0 +1,123 @@
+"""Per-frame primitive features, cached so that cheap parameters sweep fast.
+
+The expensive part of the detector is Canny + Hough.  For evaluation and
+calibration each frame is reduced once (per edge/Hough setting) to:
+
+- ``line_shares`` (N, cells) and ``circle_shares`` (M, cells): each
+  primitive's fractional attribution to the grid cells;
+- ``line_bgr`` (N, 3) and ``circle_bgr`` (M, 3): its colour-test sample.
+
+Tile counts for any colour-test thresholds are then one matrix product:
+``counts = shares.T @ accepted`` (exactly what the detector computes), and
+any decision threshold is a comparison.  Workers run in a process pool.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import cv2
+import numpy as np
+
+from soarguide.detector.canny_hough import find_primitives
+from soarguide.detector.colour import is_cloud_bgr, sample_bgr, sample_points
+from soarguide.detector.frames import FrameError, normalise_frame
+from soarguide.detector.grid import Grid
+from soarguide.settings import ColourSettings, DetectorSettings
+from soarguide.sources import read_image
+
+
+@dataclass
+class FrameFeatures:
+    name: str
+    grid: Grid
+    line_shares: np.ndarray
+    line_bgr: np.ndarray
+    circle_shares: np.ndarray
+    circle_bgr: np.ndarray
+    mean_brightness: float        # mean gray level of the analysed rows, 0..255
+    image_size: tuple[int, int]   # (width, height) of the stored image
+    error: str | None = None
+
+    def counts(self, colour: ColourSettings) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) line and circle counts after the colour test."""
+        shape = (self.grid.rows, self.grid.cols)
+        if colour.enabled:
+            ok_l = is_cloud_bgr(self.line_bgr, colour.min_channel, colour.min_red_blue_ratio)
+            ok_c = is_cloud_bgr(self.circle_bgr, colour.min_channel, colour.min_red_blue_ratio)
+        else:
+            ok_l = np.ones(len(self.line_bgr), bool)
+            ok_c = np.ones(len(self.circle_bgr), bool)
+        lines = (self.line_shares.T @ ok_l.astype(np.float64)).reshape(shape)
+        circles = (self.circle_shares.T @ ok_c.astype(np.float64)).reshape(shape)
+        excluded = self.grid.excluded_mask()
+        lines[excluded] = 0.0
+        circles[excluded] = 0.0
+        return lines, circles
+
+
+def extract_features(path: Path, settings: DetectorSettings) -> FrameFeatures:
+    """One frame's cached features (or an ``error`` when it cannot be analysed)."""
+    g = settings.grid
+    empty = np.zeros((0, g.rows * g.cols))
+    image = read_image(path)
+    if image is None:
+        return FrameFeatures(path.name, Grid(1, 1, g.rows, g.cols), empty, np.zeros((0, 3), np.uint8), empty,
+                             np.zeros((0, 3), np.uint8), 0.0, (0, 0), error=f"{path}: cannot be read")
+    try:
+        bgr, padded_h = normalise_frame(image, settings.frame, g.rows, g.cols, g.excluded_bottom_rows)
+    except FrameError as exc:
+        return FrameFeatures(path.name, Grid(1, 1, g.rows, g.cols), empty, np.zeros((0, 3), np.uint8), empty,
+                             np.zeros((0, 3), np.uint8), 0.0, (0, 0), error=f"{path}: {exc}")
+    grid = Grid(bgr.shape[1], padded_h, g.rows, g.cols, g.excluded_bottom_rows)
+    analysed_h = min(grid.analysed_height, bgr.shape[0])
+    prims = find_primitives(bgr, analysed_h, settings)
+    roi = bgr[:analysed_h]
+    mode = settings.colour.sample
+    line_pts, circle_pts = sample_points(prims.lines, prims.circles, mode)
+    gray_mean = float(cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY).mean())
+    return FrameFeatures(
+        name=path.name, grid=grid,
+        line_shares=grid.line_shares(prims.lines).astype(np.float32),
+        line_bgr=sample_bgr(roi, line_pts, mode),
+        circle_shares=grid.circle_shares(prims.circles).astype(np.float32),
+        circle_bgr=sample_bgr(roi, circle_pts, mode),
+        mean_brightness=gray_mean,
+        image_size=(image.shape[1], image.shape[0]))
+
+
+def _worker_init() -> None:
+    cv2.setNumThreads(1)
+
+
+def _extract(args: tuple[Path, DetectorSettings]) -> FrameFeatures:
+    return extract_features(*args)
+
+
+def extract_many(paths: Iterable[Path], settings: DetectorSettings, workers: int | None = None,
+                 progress: Callable[[int], None] | None = None) -> list[FrameFeatures]:
+    """Features for every path, in order, using a process pool across the machine's cores."""
+    paths = list(paths)
+    workers = workers or os.cpu_count() or 1
+    if workers == 1 or len(paths) < 8:
+        out = []
+        for p in paths:
+            out.append(extract_features(p, settings))
+            if progress:
+                progress(1)
+        return out
+    # forkserver, not fork: forking a process whose OpenCV/BLAS threads hold
+    # locks can deadlock the children (seen here under pytest).
+    ctx = multiprocessing.get_context("forkserver")
+    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=ctx) as pool:
+        out = []
+        for feat in pool.map(_extract, [(p, settings) for p in paths], chunksize=4):
+            out.append(feat)
+            if progress:
+                progress(1)
+        return out

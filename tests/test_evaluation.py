@@ -1,0 +1,122 @@
+"""Data set parsing, evaluation, grouped folds and calibration."""
+
+import json
+
+import numpy as np
+import pytest
+
+from soarguide.cli import main
+from soarguide.detector import create_detector
+from soarguide.evaluation.calibrate import calibrate, grouped_folds
+from soarguide.evaluation.datasets import DatasetError, load_tile_dataset
+from soarguide.evaluation.features import extract_features
+from soarguide.settings import load_settings
+from soarguide.sources import read_image
+from synthetic_dataset import make_tile_dataset
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return make_tile_dataset(tmp_path_factory.mktemp("tiny"))
+
+
+def _write(tmp_path, csv_text, frames=("a_1.jpg",)):
+    (tmp_path / "frames").mkdir()
+    for f in frames:
+        (tmp_path / "frames" / f).write_bytes(b"")
+    (tmp_path / "labels.csv").write_text(csv_text)
+    return tmp_path
+
+
+@pytest.mark.parametrize("text, message", [
+    ("frame,row,label\na_1.jpg,0,1\n", "labels.csv:1: missing column(s) col"),
+    ("frame,row,col,label\na_1.jpg,0,0,2\n", "labels.csv:2: label must be 0 or 1"),
+    ("frame,row,col,label\na_1.jpg,0,0,1\na_1.jpg,0,1,0\na_1.jpg,0,0,0\n", "labels.csv:4: duplicate label"),
+    ("frame,row,col,label\na_1.jpg,x,0,1\n", "labels.csv:2: row and col must be integers"),
+    ("frame,row,col,label\nb_1.jpg,0,0,1\n", "missing frame(s): b_1.jpg"),
+])
+def test_malformed_labels_name_the_line(tmp_path, text, message):
+    _write(tmp_path, text)
+    with pytest.raises(DatasetError) as info:
+        load_tile_dataset(tmp_path)
+    assert message in str(info.value)
+
+
+def test_frames_without_labels_are_ignored(tmp_path):
+    ds = load_tile_dataset(_write(tmp_path, "frame,row,col,label\na_1.jpg,0,0,1\n", ("a_1.jpg", "a_2.jpg")))
+    assert [f.name for f in ds.frames] == ["a_1.jpg"] and ds.unlabelled_frames == 1
+    assert ds.frames[0].video == "a"
+
+
+def test_cached_features_reproduce_the_detector_exactly(tiny):
+    s = load_settings().detector
+    path = sorted((tiny / "frames").iterdir())[0]
+    feat = extract_features(path, s)
+    lines, circles = feat.counts(s.colour)
+    r = create_detector(s, smoothing=False).detect(read_image(path))
+    np.testing.assert_allclose(lines, r.raw_lines, atol=1e-4)
+    np.testing.assert_allclose(circles, r.raw_circles, atol=1e-4)
+
+
+def test_eval_json_on_a_synthetic_dataset(tiny, capsys):
+    assert main(["eval", str(tiny), "--json", "--workers", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    o = out["overall"]
+    assert o["tp"] + o["tn"] + o["fp"] + o["fn"] == 3 * 4 * 12
+    assert set(out["subsets"]) == {"VID_0000", "VID_0001", "VID_0002"}
+    assert o["ba"] > 0.75  # the drawn cumulus are found, the veils are not
+    for key in ("tpr", "tnr", "ppv", "npv", "acc", "ba", "f1"):
+        assert key in o
+
+
+def test_eval_writes_report_csv_and_plots(tiny, tmp_path, capsys):
+    out = tmp_path / "report"
+    assert main(["eval", str(tiny), "--out", str(out), "--subsets", "1-6,7-12"]) == 0
+    report = (out / "report.md").read_text()
+    assert "| 1-6 |" in report and "| 7-12 |" in report and "Table 7" in report
+    assert (out / "tiles.csv").read_text().count("\n") == 1 + 144
+    assert (out / "threshold.png").stat().st_size > 1000 and (out / "roc.png").stat().st_size > 1000
+
+
+def test_misaligned_label_grid_is_refused(tiny, tmp_path, capsys):
+    assert main(["eval", str(tiny), "--set", "detector.grid.cols=5"]) == 2
+    assert "does not line up" in capsys.readouterr().err
+
+
+def test_grouped_folds_never_split_a_video():
+    groups = np.array(["a"] * 5 + ["b"] * 3 + ["c"] * 7 + ["d"] * 2)
+    for n in (0, 2, 3):
+        folds = grouped_folds(groups, n)
+        covered = np.zeros(len(groups), int)
+        for _, test in folds:
+            covered += test
+            for g in np.unique(groups):
+                assert test[groups == g].all() or not test[groups == g].any()
+        assert (covered == 1).all()
+    assert len(grouped_folds(groups, 0)) == 4
+
+
+def test_calibration_beats_a_bad_start(tiny):
+    bad = load_settings(None, ["detector.canny.lower=2000", "detector.canny.upper=3000"]).detector
+    ds = load_tile_dataset(tiny)
+    result = calibrate(ds, bad, budget=3, seed=1, workers=1)
+    assert result.cv_default.ba == pytest.approx(0.5)
+    assert result.cv_best.ba > 0.7
+    assert result.best.canny.upper < 2000
+
+
+def test_calibrate_command_writes_a_usable_config(tiny, tmp_path, capsys):
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", str(tiny), "--out", str(out), "--budget", "2", "--workers", "1", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["cv_ba_calibrated"] is not None
+    text = out.read_text()
+    assert text.startswith("# soarguide detector calibration") and "cross-validated BA" in text
+    assert load_settings(out).detector.decision.threshold >= 0
+
+
+def test_eval_on_the_shared_labels(shared_sky, capsys):
+    assert main(["eval", str(shared_sky), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["tiles"] == 1152
+    assert 0.6 < out["overall"]["ba"] < 0.9

@@ -1,0 +1,112 @@
+"""Camera geometry: from image quadrants to bearings and elevations.
+
+A pinhole camera (no lens distortion) looks along the airframe's nose,
+turned by a mount yaw (positive right) and pitch (positive up).  Pixel rays
+are rotated from the camera into the body frame and then, with the
+aircraft's pitch and roll from attitude telemetry, into a level frame whose
+x axis points along the aircraft's heading.  From there:
+
+- relative bearing = atan2(right, forward), positive clockwise from the nose;
+- elevation = angle above the horizontal plane.
+
+Absolute bearing = heading at capture time + relative bearing, in [0, 360).
+
+How far the correction goes: rays are rotated exactly (full rigid-body
+rotation, any bank and pitch), but each quadrant is represented by three
+rays only (its centre and the midpoints of its left and right edges), so a
+quadrant that a steep bank turns into a slanted patch of sky is mapped to
+the azimuth span between those points.  The horizon exclusion stays in
+image space (the bottom rows), so in banks beyond roughly the vertical
+half-FOV the excluded row no longer matches the true horizon.
+
+Frames: body x forward, y right, z down; rotations are the aerospace
+Z-Y-X (yaw, pitch, roll) convention.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from soarguide.angles import wrap360
+from soarguide.settings import CameraSettings
+
+
+def _rot_x(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _rot_y(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _rot_z(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+@dataclass(frozen=True)
+class QuadrantAngles:
+    """Angles of every grid cell, each (rows, cols) in degrees.
+
+    ``left``/``right``/``centre`` are relative bearings (clockwise from the
+    nose); ``elevation`` is above the horizon at the cell centre.
+    """
+
+    left: np.ndarray
+    centre: np.ndarray
+    right: np.ndarray
+    elevation: np.ndarray
+
+    def absolute(self, heading_deg: float) -> "QuadrantAngles":
+        return QuadrantAngles(wrap360(self.left + heading_deg), wrap360(self.centre + heading_deg),
+                              wrap360(self.right + heading_deg), self.elevation)
+
+
+class CameraModel:
+    def __init__(self, settings: CameraSettings) -> None:
+        self.settings = settings
+        self.width = settings.width_px
+        self.height = settings.height_px
+        self.focal_px = (self.width / 2.0) / math.tan(math.radians(settings.hfov_deg) / 2.0)
+        if settings.vfov_deg > 0:
+            self.focal_y_px = (self.height / 2.0) / math.tan(math.radians(settings.vfov_deg) / 2.0)
+        else:
+            self.focal_y_px = self.focal_px  # square pixels: vertical FOV from the aspect ratio
+        self._mount = _rot_z(settings.mount_yaw_deg) @ _rot_y(settings.mount_pitch_deg)
+
+    @property
+    def vfov_deg(self) -> float:
+        return math.degrees(2 * math.atan((self.height / 2.0) / self.focal_y_px))
+
+    def pixel_rays(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(..., 3) body-frame unit rays for pixel coordinates u (right) and v (down)."""
+        u = np.asarray(u, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        rays = np.stack([np.ones_like(u), (u - self.width / 2.0) / self.focal_px,
+                         (v - self.height / 2.0) / self.focal_y_px], axis=-1)
+        rays = rays @ self._mount.T
+        return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+    def ray_angles(self, u: np.ndarray, v: np.ndarray, pitch_deg: float = 0.0,
+                   roll_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(relative bearing, elevation) in degrees of pixels, with the aircraft's attitude."""
+        level = self.pixel_rays(u, v) @ (_rot_y(pitch_deg) @ _rot_x(roll_deg)).T
+        bearing = np.degrees(np.arctan2(level[..., 1], level[..., 0]))
+        elevation = np.degrees(np.arctan2(-level[..., 2], np.hypot(level[..., 0], level[..., 1])))
+        return bearing, elevation
+
+    def quadrant_angles(self, rows: int, cols: int, pitch_deg: float = 0.0,
+                        roll_deg: float = 0.0) -> QuadrantAngles:
+        """Relative bearings and elevations of a rows x cols grid over the image."""
+        cw, ch = self.width / cols, self.height / rows
+        cc, rr = np.meshgrid(np.arange(cols), np.arange(rows))
+        vc = (rr + 0.5) * ch
+        left, _ = self.ray_angles(cc * cw, vc, pitch_deg, roll_deg)
+        centre, elevation = self.ray_angles((cc + 0.5) * cw, vc, pitch_deg, roll_deg)
+        right, _ = self.ray_angles((cc + 1.0) * cw, vc, pitch_deg, roll_deg)
+        return QuadrantAngles(left, centre, right, elevation)

@@ -1,0 +1,163 @@
+"""The 360 degree sky map assembled while the aircraft turns.
+
+The map is a grid of azimuth bins (5 deg by default, 0 = north) by elevation
+bands.  Each cell holds:
+
+- ``evidence``: cumuliform evidence in primitives (the detector's smoothed
+  lines + circles of the quadrants that saw it, spread over the bins each
+  quadrant spans in proportion to the overlap, so summing the bins of one
+  quadrant's span gives back its count);
+- ``elevation``: the elevation the evidence was seen at (for distance);
+- ``last_seen``: when a frame last covered it.
+
+Update rule: a frame *replaces* what the bins it fully covers held (the
+detector's counts are already Kalman-smoothed, and what the camera sees now
+is the best estimate now) and blends into bins it covers partly, in
+proportion to the covered share.  Bins out of view keep their evidence, which
+halves every ``half_life_s`` (clouds live minutes).  Coverage is the share of
+azimuth bins seen within the last ``coverage_window_s``.
+
+Frames are placed with the pose at their capture time (``PoseHistory``);
+frames without a trusted pose are dropped and counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from soarguide.camera import CameraModel
+from soarguide.pose import Pose, PoseHistory
+from soarguide.settings import SkyMapSettings
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One frame's detector output placed on the sky: (rows, cols) arrays."""
+
+    t: float
+    score: np.ndarray       # smoothed lines + circles per quadrant
+    analysed: np.ndarray    # bool, False for excluded rows
+
+
+class SkyMap:
+    def __init__(self, settings: SkyMapSettings, camera: CameraModel) -> None:
+        self.settings = settings
+        self.camera = camera
+        self.bin_deg = settings.azimuth_bin_deg
+        self.n_az = int(round(360.0 / self.bin_deg))
+        self.band_edges = np.asarray(settings.elevation_bands_deg, dtype=np.float64)
+        self.n_el = len(self.band_edges) - 1
+        self.evidence = np.zeros((self.n_el, self.n_az))
+        self.elevation = np.zeros((self.n_el, self.n_az))
+        self.last_seen = np.full((self.n_el, self.n_az), -np.inf)
+        self.az_last_seen = np.full(self.n_az, -np.inf)
+        self.time = -np.inf           # time the evidence refers to (decay reference)
+        self.frames_used = 0
+        self.frames_dropped_no_pose = 0
+        self._angle_cache: dict[tuple[int, int, float, float], Any] = {}
+
+    # ------------------------------------------------------------------ time
+    def advance(self, t: float) -> None:
+        """Decay all evidence to time t (no-op for t in the past)."""
+        if not np.isfinite(self.time):
+            self.time = t
+            return
+        dt = t - self.time
+        if dt > 0:
+            self.evidence *= 0.5 ** (dt / self.settings.half_life_s)
+            self.time = t
+
+    def coverage(self, t: float | None = None) -> float:
+        """Share of the 360 deg seen within the coverage window before t."""
+        now = self.time if t is None else t
+        return float(np.mean(self.az_last_seen >= now - self.settings.coverage_window_s))
+
+    # --------------------------------------------------------------- updates
+    def _angles(self, rows: int, cols: int, pitch: float, roll: float):
+        # Quantise attitude to 0.5 deg for the cache: far below the bin size.
+        key = (rows, cols, round(pitch * 2) / 2, round(roll * 2) / 2)
+        a = self._angle_cache.get(key)
+        if a is None:
+            if len(self._angle_cache) > 4096:
+                self._angle_cache.clear()
+            a = self.camera.quadrant_angles(rows, cols, key[2], key[3])
+            self._angle_cache[key] = a
+        return a
+
+    def add(self, obs: Observation, history: PoseHistory) -> bool:
+        """Place one frame using the pose at its capture time; False if dropped."""
+        pose = history.at(obs.t)
+        if pose is None:
+            self.frames_dropped_no_pose += 1
+            return False
+        self.add_with_pose(obs, pose)
+        return True
+
+    def add_with_pose(self, obs: Observation, pose: Pose) -> None:
+        rows, cols = obs.score.shape
+        ang = self._angles(rows, cols, pose.pitch_deg, pose.roll_deg)
+        self.advance(obs.t)
+        sel = obs.analysed.ravel()
+        left = ang.left.ravel()[sel] + pose.heading_deg
+        right = ang.right.ravel()[sel] + pose.heading_deg
+        elev = ang.elevation.ravel()[sel]
+        score = np.maximum(obs.score.ravel()[sel], 0.0)
+        lo = np.minimum(left, right)
+        hi = np.maximum(left, right)
+        width = np.maximum(hi - lo, 1e-9)
+        band = np.searchsorted(self.band_edges, elev, side="right") - 1
+        ok = (band >= 0) & (band < self.n_el)
+        lo, hi, width, elev, score, band = lo[ok], hi[ok], width[ok], elev[ok], score[ok], band[ok]
+        # Overlap of each quadrant's azimuth span with every bin, over an
+        # unwrapped axis (two turns) so spans crossing north are exact.
+        edges = np.arange(-self.n_az, 2 * self.n_az + 1) * self.bin_deg
+        base = np.floor(lo.min() / 360.0) * 360.0 if len(lo) else 0.0
+        lo, hi = lo - base, hi - base
+        overlap = np.clip(np.minimum(hi[:, None], edges[None, 1:]) - np.maximum(lo[:, None], edges[None, :-1]), 0, None)
+        n_unwrapped = overlap.shape[1]
+        bins = np.arange(n_unwrapped) % self.n_az
+        cover = np.zeros((self.n_el, self.n_az))
+        obs_ev = np.zeros((self.n_el, self.n_az))
+        obs_el = np.zeros((self.n_el, self.n_az))
+        for b in np.unique(band):  # at most n_el iterations
+            m = band == b
+            ov = overlap[m]
+            cov = np.bincount(bins, weights=ov.sum(0), minlength=self.n_az) / self.bin_deg
+            ev = np.bincount(bins, weights=(ov * (score[m] / width[m])[:, None]).sum(0), minlength=self.n_az)
+            el = np.bincount(bins, weights=(ov * elev[m][:, None]).sum(0), minlength=self.n_az)
+            cover[b] = cov
+            obs_ev[b] = ev
+            with np.errstate(invalid="ignore", divide="ignore"):
+                obs_el[b] = np.where(cov > 0, el / (cov * self.bin_deg), 0.0)
+        w = np.clip(cover, 0.0, 1.0)
+        seen = w > 0
+        # Full cover replaces, partial cover blends; ev is already the
+        # evidence of the covered part, so it is added, not weighted again.
+        self.evidence = self.evidence * (1.0 - w) + obs_ev
+        self.elevation = np.where(seen, self.elevation * (1.0 - w) + obs_el * w, self.elevation)
+        self.last_seen[seen] = obs.t
+        self.az_last_seen[seen.any(axis=0)] = obs.t
+        self.frames_used += 1
+
+    # -------------------------------------------------------------- snapshot
+    def bin_centres(self) -> np.ndarray:
+        return (np.arange(self.n_az) + 0.5) * self.bin_deg
+
+    def snapshot(self, t: float | None = None) -> dict[str, Any]:
+        """A JSON-serialisable picture of the map for the dashboard and the recorder."""
+        now = self.time if t is None else t
+        age = np.where(np.isfinite(self.last_seen), now - self.last_seen, -1.0)
+        return {
+            "t": None if not np.isfinite(self.time) else round(float(self.time), 3),
+            "azimuth_bin_deg": self.bin_deg,
+            "elevation_bands_deg": [float(e) for e in self.band_edges],
+            "evidence": np.round(self.evidence, 3).tolist(),
+            "elevation_deg": np.round(self.elevation, 2).tolist(),
+            "age_s": np.round(age, 1).tolist(),
+            "coverage": round(self.coverage(now), 3),
+            "frames_used": self.frames_used,
+            "frames_dropped_no_pose": self.frames_dropped_no_pose,
+        }

@@ -1,0 +1,164 @@
+"""The 360 deg sky map, pose matching and reachable-target ranking."""
+
+import numpy as np
+import pytest
+
+from soarguide.camera import CameraModel
+from soarguide.pose import Pose, PoseHistory
+from soarguide.ranking import AircraftState, Ranker, estimate_distance, glide_range_m, rank
+from soarguide.settings import CameraSettings, RankingSettings, SkyMapSettings
+from soarguide.skymap import Observation, SkyMap
+
+ANALYSED = np.array([[True] * 4] * 3 + [[False] * 4])
+
+
+def make_map(**kw):
+    return SkyMap(SkyMapSettings(**kw), CameraModel(CameraSettings()))
+
+
+def obs(t, scores=None):
+    s = np.zeros((4, 4)) if scores is None else np.asarray(scores, float)
+    return Observation(t, s, ANALYSED)
+
+
+def test_map_fills_as_the_aircraft_turns_a_full_circle():
+    sky = make_map()
+    hist = PoseHistory()
+    for i in range(37):
+        hist.add(Pose(t=i * 1.0, heading_deg=(i * 10.0) % 360))
+    for i in range(36):
+        assert sky.add(obs(i + 0.5), hist)
+        if i == 5:
+            assert 0.1 < sky.coverage() < 0.5
+    assert sky.coverage() == pytest.approx(1.0)
+
+
+def test_frames_without_a_pose_are_dropped_and_counted():
+    sky = make_map()
+    hist = PoseHistory()
+    hist.add(Pose(0.0, 0.0))
+    hist.add(Pose(10.0, 90.0))  # a 10 s gap: no trusted pose inside
+    assert not sky.add(obs(5.0), hist)
+    assert not sky.add(obs(100.0), hist)
+    assert sky.frames_dropped_no_pose == 2 and sky.frames_used == 0
+
+
+def test_pose_history_rejects_bad_samples_and_interpolates_across_north():
+    hist = PoseHistory()
+    assert hist.add(Pose(0.0, 350.0))
+    assert not hist.add(Pose(float("nan"), 10.0))
+    assert not hist.add(Pose(1.0, float("nan")))
+    assert hist.add(Pose(1.0, 10.0))
+    assert not hist.add(Pose(0.5, 0.0))  # time going backwards
+    assert hist.rejected == 3
+    assert hist.at(0.5).heading_deg == pytest.approx(0.0, abs=1e-9)
+
+
+def test_evidence_lands_at_the_right_bearing_and_sums_back():
+    sky = make_map()
+    s = np.zeros((4, 4))
+    s[0, 3] = 12.0  # top-right quadrant: 15..30 deg right of the nose
+    sky.add_with_pose(obs(0.0, s), Pose(0.0, heading_deg=90.0))
+    row = sky.evidence.sum(axis=0)
+    centres = sky.bin_centres()
+    assert row.sum() == pytest.approx(12.0)
+    on = centres[row > 1e-9]
+    # 15..30 deg at the horizon; a little wider up in the pitched-up top row.
+    assert on.min() > 104 and on.max() < 125
+
+
+def test_spans_across_north_are_split_exactly():
+    sky = make_map()
+    s = np.zeros((4, 4))
+    s[0, 1] = 8.0  # -15..0 deg relative
+    sky.add_with_pose(obs(0.0, s), Pose(0.0, heading_deg=5.0))  # -> 350..5 deg
+    row = sky.evidence.sum(axis=0)
+    assert row.sum() == pytest.approx(8.0)
+    assert row[0] > 0 and row[-1] > 0
+
+
+def test_decay_halves_evidence_after_one_half_life():
+    sky = make_map(half_life_s=60.0)
+    s = np.zeros((4, 4))
+    s[0, 0] = 10.0
+    sky.add_with_pose(obs(0.0, s), Pose(0.0, 0.0))
+    before = sky.evidence.sum()
+    sky.advance(60.0)
+    assert sky.evidence.sum() == pytest.approx(before / 2)
+
+
+def test_new_sightings_replace_old_evidence_in_view():
+    sky = make_map()
+    s = np.zeros((4, 4))
+    s[1, 1] = 10.0
+    sky.add_with_pose(obs(0.0, s), Pose(0.0, 0.0))
+    sky.add_with_pose(obs(0.1), Pose(0.1, 0.0))  # same view, cloud gone
+    assert sky.evidence.sum() == pytest.approx(0.0, abs=1e-9)
+
+
+def test_snapshot_is_json_serialisable():
+    import json
+    sky = make_map()
+    sky.add_with_pose(obs(0.0, np.full((4, 4), 3.0)), Pose(0.0, 0.0))
+    snap = json.loads(json.dumps(sky.snapshot()))
+    assert len(snap["evidence"]) == sky.n_el and len(snap["evidence"][0]) == 72
+
+
+def test_distance_from_elevation_and_fallback():
+    s = RankingSettings(cloud_base_agl_m=1100.0)
+    d, known = estimate_distance(45.0, 100.0, s)
+    assert known and d == pytest.approx(1000.0)
+    d, known = estimate_distance(1.0, 100.0, s)
+    assert not known and d == s.fallback_distance_m
+    assert not estimate_distance(30.0, 1200.0, s)[1]
+
+
+def test_glide_range_uses_the_papers_glide_ratio():
+    s = RankingSettings(safety_margin=1.0)
+    assert glide_range_m(185.0, s) == pytest.approx(85 * 13.6 / 0.367)
+    assert glide_range_m(90.0, s) == 0.0
+
+
+def _sky_with(clouds):
+    """clouds: list of (heading of the aircraft, row, col, score)."""
+    sky = make_map()
+    for i, (heading, row, col, score) in enumerate(clouds):
+        s = np.zeros((4, 4))
+        s[row, col] = score
+        sky.add_with_pose(obs(float(i), s), Pose(float(i), heading))
+    return sky
+
+
+def test_an_unreachable_strong_cloud_loses_to_a_reachable_weaker_one():
+    # Strong cloud low on the horizon (row 2, far), weaker one high (row 0, near).
+    sky = _sky_with([(0.0, 2, 1, 40.0), (180.0, 0, 1, 12.0)])
+    s = RankingSettings(cloud_base_agl_m=1000.0)
+    cands = rank(sky, AircraftState(alt_m=300.0), s)
+    strong = max(cands, key=lambda c: c.evidence)
+    assert not strong.reachable and "beyond" in strong.reason
+    best = cands[0]
+    assert best.reachable and 170 <= best.bearing_deg <= 180
+    assert best.evidence < strong.evidence
+
+
+def test_hysteresis_holds_against_noise_and_switches_on_a_clear_winner():
+    rng = np.random.default_rng(0)
+    s = RankingSettings(cloud_base_agl_m=1000.0, hysteresis_margin=0.3)
+    ranker = Ranker(s)
+    target_bearings = []
+    for i in range(40):
+        a, b = 20 + rng.normal(0, 1.5), 20 + rng.normal(0, 1.5)
+        sky = _sky_with([(0.0, 0, 1, a), (120.0, 0, 1, b)])
+        best, _ = ranker.update(sky, AircraftState(alt_m=400.0))
+        target_bearings.append(best.bearing_deg)
+    assert ranker.switches == 1
+    sky = _sky_with([(0.0, 0, 1, 20.0), (120.0, 0, 1, 60.0)])
+    best, _ = ranker.update(sky, AircraftState(alt_m=400.0))
+    assert 100 < best.bearing_deg < 120 and ranker.switches == 2
+
+
+def test_destination_bias_prefers_clouds_on_the_way():
+    sky = _sky_with([(0.0, 0, 1, 20.0), (180.0, 0, 1, 20.0)])
+    s = RankingSettings(cloud_base_agl_m=1000.0)
+    best = rank(sky, AircraftState(alt_m=400.0, destination_bearing_deg=180.0), s)[0]
+    assert 160 < best.bearing_deg < 180

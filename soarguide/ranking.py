@@ -5,7 +5,8 @@ over a window of one quadrant's width (so a candidate's evidence reads as a
 primitive count), taken at local maxima in azimuth.  For each candidate:
 
 - **distance** from its elevation and the cloud base height above the
-  aircraft: ``d = (cloud_base - alt) / tan(elevation)``.  Below
+  aircraft: ``d = (cloud_base - alt) / tan(elevation)``, computed from where
+  the aircraft was when it saw the cloud and re-projected to where it is now.  Below
   ``min_elevation_deg`` (or at/above the cloud base) the distance cannot be
   told and ``fallback_distance_m`` is used, flagged ``distance_known=False``;
 - **reachability**: still-air glide range ``(alt - alt_min) * glide_ratio *
@@ -25,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -60,6 +61,8 @@ class AircraftState:
     alt_m: float                     # above the ground
     heading_deg: float = 0.0
     destination_bearing_deg: float | None = None
+    north_m: float = 0.0             # local position (same frame as the sky map's viewpoints)
+    east_m: float = 0.0
 
 
 def estimate_distance(elevation_deg: float, alt_m: float, s: RankingSettings) -> tuple[float, bool]:
@@ -74,32 +77,66 @@ def glide_range_m(alt_m: float, s: RankingSettings) -> float:
     return max(0.0, alt_m - s.alt_min_m) * s.glide_ratio * s.safety_margin
 
 
-def find_candidates(sky: SkyMap, quadrant_width_deg: float) -> list[tuple[float, float, float]]:
-    """(bearing, elevation, evidence) at local azimuth maxima of windowed evidence, per band."""
+def find_candidates(sky: SkyMap, quadrant_width_deg: float) -> list[tuple[float, float, float, tuple[float, float, float]]]:
+    """(bearing, elevation, evidence, viewpoint) at local azimuth maxima of windowed evidence, per band.
+
+    The window is one quadrant wide, so a candidate's evidence reads as a
+    primitive count.  Peaks are found on a triangular-weighted window (so a
+    plateau of the flat window peaks in its middle); a candidate's bearing is
+    the evidence-weighted circular mean over its window (sub-bin accurate).
+    """
     half = max(0, int(round(quadrant_width_deg / sky.bin_deg / 2)))
     ev = sky.evidence
-    # Circular windowed sum over +-half bins, for every band at once.
-    window = np.zeros_like(ev)
-    for k in range(-half, half + 1):
-        window += np.roll(ev, k, axis=1)
-    left, right = np.roll(window, 1, axis=1), np.roll(window, -1, axis=1)
-    peak = (window > 0) & (window >= left) & (window > right)
-    out = []
+    offsets = np.arange(-half, half + 1)
+    n = sky.n_az
+    idx = (np.arange(n)[:, None] + offsets[None, :]) % n          # (n_az, window)
+    gathered = ev[:, idx]                                          # (n_el, n_az, window)
+    window = gathered.sum(axis=2)
+    tri = (gathered * (half + 1 - np.abs(offsets))[None, None, :]).sum(axis=2)
+    peak = (window > 1e-9) & (tri > np.roll(tri, 1, axis=1)) & (tri >= np.roll(tri, -1, axis=1))
     bands, bins = np.nonzero(peak)
-    centres = sky.bin_centres()
-    for b, a in zip(bands, bins):
-        out.append((float(centres[a]), float(sky.elevation[b, a]), float(window[b, a])))
-    return out
+    if len(bands) == 0:
+        return []
+    w = gathered[bands, bins]                                      # (P, window)
+    ang = np.radians(sky.bin_centres()[idx[bins]])
+    bearing = np.degrees(np.arctan2((w * np.sin(ang)).sum(1), (w * np.cos(ang)).sum(1))) % 360.0
+    elev = (w * sky.elevation[bands[:, None], idx[bins]]).sum(1) / np.maximum(w.sum(1), 1e-12)
+    origins = [tuple(v) for v in sky.origin[:, bands, bins].T.tolist()]
+    return list(zip(bearing.tolist(), elev.tolist(), window[bands, bins].tolist(), origins))
 
 
-def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_width_deg: float = 15.0) -> list[Candidate]:
-    """All candidates above the evidence floor, best first (reachable before unreachable)."""
+def reproject(bearing_deg: float, elevation_deg: float, viewpoint: tuple[float, float, float],
+              aircraft: AircraftState, s: RankingSettings) -> tuple[float, float, bool]:
+    """(bearing, distance, known) of a sighting made from ``viewpoint``, seen from the aircraft now.
+
+    The cloud's ground position is the viewpoint plus the distance its
+    elevation implies; from the aircraft's present position that gives a new
+    bearing and distance.  When the distance could not be told, the bearing
+    is kept and the fallback distance used.
+    """
+    vn, ve, valt = viewpoint
+    d0, known = estimate_distance(elevation_deg, valt, s)
+    if not known:
+        return bearing_deg, d0, False
+    b = math.radians(bearing_deg)
+    cn, ce = vn + d0 * math.cos(b), ve + d0 * math.sin(b)
+    dn, de = cn - aircraft.north_m, ce - aircraft.east_m
+    return math.degrees(math.atan2(de, dn)) % 360.0, math.hypot(dn, de), True
+
+
+def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_width_deg: float = 15.0,
+         exclude: Callable[[Candidate], bool] | None = None) -> list[Candidate]:
+    """All candidates above the evidence floor, best first (reachable before unreachable).
+
+    ``exclude`` drops candidates the caller knows are useless (a thermal just
+    used, a cloud already visited without lift, outside a geofence).
+    """
     reach = glide_range_m(aircraft.alt_m, s)
     out: list[Candidate] = []
-    for bearing, elev, evidence in find_candidates(sky, quadrant_width_deg):
+    for bearing0, elev, evidence, viewpoint in find_candidates(sky, quadrant_width_deg):
         if evidence < s.min_evidence:
             continue
-        dist, known = estimate_distance(elev, aircraft.alt_m, s)
+        bearing, dist, known = reproject(bearing0, elev, viewpoint, aircraft, s)
         reachable = known and dist <= reach
         elev_term = 1.0 + s.elevation_weight * min(max(elev, 0.0) / 45.0, 1.0)
         dist_term = max(0.0, 1.0 - s.distance_weight * min(dist / reach, 1.0)) if reach > 0 else 0.0
@@ -114,7 +151,10 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
             reason = f"{dist:.0f} m away, beyond the {reach:.0f} m glide range"
         else:
             reason = f"{evidence:.1f} primitives at {elev:.1f} deg, {dist:.0f} m of {reach:.0f} m range"
-        out.append(Candidate(bearing, elev, dist, known, reachable, evidence, score, reason))
+        cand = Candidate(bearing, elev, dist, known, reachable, evidence, score, reason)
+        if exclude is not None and exclude(cand):
+            continue
+        out.append(cand)
     out.sort(key=lambda c: (not c.reachable, -c.score))
     return out[: s.max_candidates]
 
@@ -128,8 +168,9 @@ class Ranker:
         self.target: Candidate | None = None
         self.switches = 0
 
-    def update(self, sky: SkyMap, aircraft: AircraftState) -> tuple[Candidate | None, list[Candidate]]:
-        cands = rank(sky, aircraft, self.settings, self.quadrant_width_deg)
+    def update(self, sky: SkyMap, aircraft: AircraftState,
+               exclude: Callable[[Candidate], bool] | None = None) -> tuple[Candidate | None, list[Candidate]]:
+        cands = rank(sky, aircraft, self.settings, self.quadrant_width_deg, exclude)
         reachable = [c for c in cands if c.reachable]
         best = reachable[0] if reachable else None
         current = None

@@ -25,11 +25,11 @@ class ConfigError(ValueError):
 
 def param(default: Any, unit: str, help: str, *, min: float | None = None,
           max: float | None = None, choices: tuple[str, ...] | None = None,
-          min_exclusive: bool = False) -> Any:
-    """A settings field with its unit, meaning and valid range."""
+          min_exclusive: bool = False, required: bool = False) -> Any:
+    """A settings field with its unit, meaning and valid range (``required``: no default in files)."""
     return field(default=default, metadata={
         "unit": unit, "help": help, "min": min, "max": max,
-        "choices": choices, "min_exclusive": min_exclusive})
+        "choices": choices, "min_exclusive": min_exclusive, "required": required})
 
 
 # --------------------------------------------------------------------------
@@ -216,9 +216,12 @@ def _coerce(key: str, tp: Any, value: Any, meta: Mapping[str, Any]) -> Any:
     """Check one leaf value against its declared type and range."""
     origin = getattr(tp, "__origin__", None)
     if origin is tuple:
+        item = tp.__args__[0]
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key}: expected a list of numbers, got {type(value).__name__}")
-        return tuple(_coerce(f"{key}[{i}]", float, v, {}) for i, v in enumerate(value))
+            raise ConfigError(f"{key}: expected a list, got {type(value).__name__}")
+        if _is_settings(item):
+            return tuple(build(item, v, f"{key}[{i}].") for i, v in enumerate(value))
+        return tuple(_coerce(f"{key}[{i}]", item, v, {}) for i, v in enumerate(value))
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{key}: expected true or false, got {value!r}")
@@ -261,6 +264,8 @@ def build(cls: type, raw: Mapping[str, Any], prefix: str = "") -> Any:
     values: dict[str, Any] = {}
     for name, f in names.items():
         if name not in raw:
+            if f.metadata.get("required"):
+                raise ConfigError(f"{prefix}{name}: missing required field ({f.metadata.get('help', '')})")
             continue
         tp = hints[name]
         if _is_settings(tp):

@@ -8,7 +8,10 @@ bands.  Each cell holds:
   quadrant spans in proportion to the overlap, so summing the bins of one
   quadrant's span gives back its count);
 - ``elevation``: the elevation the evidence was seen at (for distance);
-- ``last_seen``: when a frame last covered it.
+- ``last_seen``: when a frame last covered it;
+- ``origin``: where the aircraft was (north, east, altitude) when it last
+  saw the bin, so that ranking can re-project an old sighting from where
+  the aircraft is now (the aircraft moves about 800 m a minute).
 
 Update rule: a frame *replaces* what the bins it fully covers held (the
 detector's counts are already Kalman-smoothed, and what the camera sees now
@@ -54,6 +57,7 @@ class SkyMap:
         self.elevation = np.zeros((self.n_el, self.n_az))
         self.last_seen = np.full((self.n_el, self.n_az), -np.inf)
         self.az_last_seen = np.full(self.n_az, -np.inf)
+        self.origin = np.zeros((3, self.n_el, self.n_az))   # north_m, east_m, alt_m of the viewpoint
         self.time = -np.inf           # time the evidence refers to (decay reference)
         self.frames_used = 0
         self.frames_dropped_no_pose = 0
@@ -140,6 +144,39 @@ class SkyMap:
         self.elevation = np.where(seen, self.elevation * (1.0 - w) + obs_el * w, self.elevation)
         self.last_seen[seen] = obs.t
         self.az_last_seen[seen.any(axis=0)] = obs.t
+        self.origin[:, seen] = np.array([pose.north_m, pose.east_m, pose.alt_m])[:, None]
+        self.frames_used += 1
+
+    def add_sightings(self, t: float, view_left_deg: float, view_right_deg: float, bearings: np.ndarray,
+                      elevations: np.ndarray, scores: np.ndarray, viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                      spread_deg: float | None = None) -> None:
+        """Idealised perception (the paper's simulation): point sightings at exact angles.
+
+        Every bin of the absolute azimuth span [view_left, view_right] (all
+        bands) is marked seen and cleared, then each sighting's score is
+        spread over ``spread_deg`` (one bin by default) around its bearing in
+        the band holding its elevation, with its exact elevation.
+        ``viewpoint`` is the aircraft's (north_m, east_m, alt_m).
+        """
+        self.advance(t)
+        centres = self.bin_centres()
+        span = (view_right_deg - view_left_deg) % 360.0 if view_right_deg - view_left_deg < 360.0 else 360.0
+        in_view = ((centres - view_left_deg) % 360.0) <= span
+        self.evidence[:, in_view] = 0.0
+        self.last_seen[:, in_view] = t
+        self.az_last_seen[in_view] = t
+        self.origin[:, :, in_view] = np.asarray(viewpoint, dtype=np.float64)[:, None, None]
+        spread = self.bin_deg if spread_deg is None else spread_deg
+        for bearing, elev, score in zip(np.atleast_1d(bearings), np.atleast_1d(elevations), np.atleast_1d(scores)):
+            band = int(np.searchsorted(self.band_edges, elev, side="right") - 1)
+            if not 0 <= band < self.n_el or score <= 0:
+                continue
+            lo = bearing - spread / 2.0
+            edges = (np.arange(self.n_az + 1) * self.bin_deg)[None, :] + np.array([[-360.0], [0.0], [360.0]])
+            ov = np.clip(np.minimum(lo + spread, edges[:, 1:]) - np.maximum(lo, edges[:, :-1]), 0, None).sum(0)
+            w = ov / spread
+            self.evidence[band] += score * w
+            self.elevation[band] = np.where(w > 0, elev, self.elevation[band])
         self.frames_used += 1
 
     # -------------------------------------------------------------- snapshot

@@ -18,6 +18,7 @@ from soarguide.settings import ConfigError, load_settings
 COMMANDS: dict[str, tuple[str, str]] = {
     "detect": ("detect", "detect cumuliform quadrants in images, folders and videos"),
     "calibrate": ("calibrate", "tune the detector's parameters, cross-validated by video"),
+    "simulate": ("simulate", "the paper's flight simulation (Table 10) and a Monte Carlo over random skies"),
     "eval": ("eval", "score the detector against a labelled data set (the paper's Tables 6 to 8)"),
 }
 

@@ -1,0 +1,120 @@
+"""The paper's flight simulation (Table 10), strategies, Monte Carlo and scenario files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from soarguide.cli import main
+from soarguide.settings import ConfigError, build
+from soarguide.simulation.flight import fly
+from soarguide.simulation.montecarlo import run_monte_carlo, summarise
+from soarguide.simulation.scenario import Scenario, ThermalSpec, load_scenario
+
+# (total flight time s, distance to F m) from Table 10.
+TABLE_10 = {"paper-direct": (232, 6850), "paper-a": (1156, 250), "paper-b": (232, 7070), "paper-c": (1998, 0)}
+
+
+def within_1pct(got, want, abs_floor=0.0):
+    return abs(got - want) <= max(0.01 * abs(want), abs_floor)
+
+
+@pytest.mark.parametrize("name", sorted(TABLE_10))
+def test_table_10_is_reproduced_within_1_percent(name):
+    r = fly(load_scenario(name))
+    t, d = TABLE_10[name]
+    assert within_1pct(r.total_flight_time_s, t)
+    assert within_1pct(r.distance_to_finish_m, d, abs_floor=1.0)
+
+
+def test_table_10_segments_of_situation_a():
+    segs = fly(load_scenario("paper-a")).segments
+    want = [(185, -0.367, 97.06, 1320, 149), (149, 0.293, 514.06, 0, 300), (300, -0.367, 544.93, 7411, 100)]
+    assert len(segs) == 3
+    for s, (a0, rate, dur, dist, a1) in zip(segs, want):
+        assert within_1pct(s.start_alt_m, a0) and s.climb_rate_mps == pytest.approx(rate)
+        assert within_1pct(s.duration_s, dur) and within_1pct(s.distance_m, dist, 1.0)
+        assert within_1pct(s.end_alt_m, a1)
+
+
+def test_table_10_situation_c_and_its_glide_on_figure():
+    r = fly(load_scenario("paper-c"))
+    assert r.reached_finish
+    assert [s.name for s in r.segments][0] == "Rotation in S"
+    assert within_1pct(r.segments[1].distance_m, 2500) and within_1pct(r.segments[2].end_alt_m, 800)
+    assert within_1pct(r.segments[3].distance_m, 12100) and within_1pct(r.segments[3].end_alt_m, 473)
+    assert within_1pct(r.glide_on_flight_time_s, 3015)
+    assert within_1pct(r.glide_on_extra_distance_m, 13830)
+
+
+def test_simulate_json_shape(capsys):
+    assert main(["simulate", "--scenario", "paper-b", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"total_flight_time_s", "distance_to_finish_m", "segments"} <= set(out)
+    assert set(out["segments"][0]) == {"name", "start_alt_m", "climb_rate_mps", "duration_s", "distance_m", "end_alt_m"}
+
+
+def _constructed(strategy, thermals):
+    return build(Scenario, {"name": "t", "strategy": strategy, "finish_east_m": 0.0, "finish_north_m": 10000.0,
+                            "perception": "exact", "thermals": thermals})
+
+
+def test_ranked_never_picks_an_unreachable_target():
+    # A strong cloud dead ahead but 3200 m away (glide range with margin ~2500 m),
+    # a weaker reachable one 1490 m away, 20 deg to the right.
+    sc = _constructed("ranked", [{"east_m": 0.0, "north_m": 3200.0, "type": 2, "cloud_strength": 60.0},
+                                 {"east_m": 500.0, "north_m": 1400.0, "type": 1, "cloud_strength": 15.0}])
+    r = fly(sc)
+    assert r.decisions[0]["heading_deg"] == pytest.approx(19.7, abs=0.5)  # the reachable one first
+    assert r.thermals_entered >= 1  # ... and from its top the strong one becomes reachable
+    assert all("beyond" not in d["reason"] for d in r.decisions)
+    heading_only = fly(sc, "heading-only")
+    assert heading_only.thermals_entered == 0  # the paper's idea chases the strong one and lands short
+    assert r.total_flight_time_s > heading_only.total_flight_time_s
+
+
+def test_scan_first_finds_a_thermal_behind():
+    sc = _constructed("scan-first", [{"east_m": 0.0, "north_m": -1500.0, "type": 2}])
+    assert fly(sc).thermals_entered == 1
+    assert fly(sc, "ranked").thermals_entered == 0  # behind the camera: never seen
+
+
+def test_monte_carlo_is_reproducible_for_a_seed():
+    sc = load_scenario("monte-carlo")
+    a = summarise(run_monte_carlo(sc, 12, seed=7, workers=1))
+    b = summarise(run_monte_carlo(sc, 12, seed=7, workers=1))
+    c = summarise(run_monte_carlo(sc, 12, seed=8, workers=1))
+    assert a == b
+    assert a != c
+
+
+def test_monte_carlo_json(capsys):
+    assert main(["simulate", "--monte-carlo", "6", "--seed", "3", "--json", "--workers", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["flights"] == 6 and out["seed"] == 3
+    for name in ("direct", "heading-only", "ranked", "scan-first"):
+        keys = {"mean_flight_time_s", "median_flight_time_s", "p10_flight_time_s", "p90_flight_time_s",
+                "reached_finish_share", "mean_distance_m"}
+        assert keys <= set(out["strategies"][name])
+
+
+@pytest.mark.parametrize("text, field", [
+    ('strategy = "direct"\nfinish_east_m = 0\nfinish_north_m = 1\n', "name: missing required field"),
+    ('name = "x"\nstrategy = "direct"\nfinish_north_m = 1\n', "finish_east_m: missing required field"),
+    ('name = "x"\nstrategy = "direct"\nfinish_east_m = 0\nfinish_north_m = 1\n[glider]\nspeed_mps = -3\n',
+     "glider.speed_mps: -3.0 is below the minimum"),
+    ('name = "x"\nstrategy = "fly"\nfinish_east_m = 0\nfinish_north_m = 1\n', "strategy: 'fly' is not one of"),
+    ('name = "x"\nstrategy = "direct"\nfinish_east_m = 0\nfinish_north_m = 1\n[[thermals]]\neast_m = 1\n',
+     "thermals[0].north_m: missing required field"),
+])
+def test_bad_scenario_files_name_the_field(tmp_path, text, field):
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_scenario(str(p))
+    assert field in str(info.value)
+
+
+def test_unknown_scenario_lists_the_known_ones(capsys):
+    assert main(["simulate", "--scenario", "nope"]) == 2
+    assert "paper-a" in capsys.readouterr().err

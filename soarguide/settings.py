@@ -144,8 +144,9 @@ class CameraSettings:
     vfov_deg: float = param(0.0, "deg", "vertical field of view; 0 derives it from hfov and the aspect ratio", min=0.0, max=179.0)
     mount_yaw_deg: float = param(0.0, "deg", "camera yaw relative to the nose, positive to the right", min=-180.0, max=180.0)
     mount_pitch_deg: float = param(
-        9.2, "deg", "camera pitch relative to the airframe, positive up; 9.2 puts the level horizon on the top "
-        "edge of the bottom quarter (60 deg HFOV, 16:9), where the paper's method expects it", min=-90.0, max=90.0)
+        12.0, "deg", "camera pitch relative to the airframe, positive up; 12 puts the level horizon inside the "
+        "bottom quarter (60 deg HFOV, 16:9), where the paper's method expects it, with margin for the glide's "
+        "nose-down pitch (9.2 would put it exactly on the quarter line)", min=-90.0, max=90.0)
     width_px: int = param(1024, "px", "image width the detector grid refers to", min=16, max=16384)
     height_px: int = param(576, "px", "image height the detector grid refers to", min=16, max=16384)
 

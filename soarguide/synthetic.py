@@ -47,27 +47,33 @@ def sky_background(width: int, height: int, horizon_frac: float = 0.75) -> np.nd
 
 def _draw_cumulus(img: np.ndarray, c: CloudSprite, rng: np.random.Generator) -> None:
     h, w = img.shape[:2]
-    mask = np.zeros((h, w), dtype=np.uint8)
-    shade = np.zeros((h, w), dtype=np.float32)
+    # Work inside the cloud's bounding box only: a frame may hold many clouds.
+    x0, x1 = int(max(0, c.x - 1.6 * c.size)), int(min(w, c.x + 1.6 * c.size))
+    y0, y1 = int(max(0, c.y - 1.0 * c.size)), int(min(h, c.y + 0.5 * c.size))
+    if x1 <= x0 or y1 <= y0:
+        return
+    roi = img[y0:y1, x0:x1]
+    rh, rw = roi.shape[:2]
+    mask = np.zeros((rh, rw), dtype=np.uint8)
     n_bumps = int(np.clip(c.size / 6, 6, 40))
-    base_y = c.y + 0.35 * c.size
+    base_y = c.y + 0.35 * c.size - y0
     for _ in range(n_bumps):
-        bx = c.x + rng.normal(0, 0.45 * c.size)
-        by = c.y + rng.uniform(-0.5, 0.25) * c.size
+        bx = c.x + rng.normal(0, 0.45 * c.size) - x0
+        by = c.y + rng.uniform(-0.5, 0.25) * c.size - y0
         r = max(3.0, rng.uniform(0.18, 0.38) * c.size)
         cv2.circle(mask, (int(bx), int(by)), int(r), 255, -1, cv2.LINE_AA)
     # A flat base: cut everything below the condensation level.
     mask[int(max(0, base_y)):, :] = 0
-    ys = np.arange(h, dtype=np.float32)[:, None]
+    ys = np.arange(y0, y1, dtype=np.float32)[:, None]
     shade = np.clip((ys - (c.y - 0.6 * c.size)) / (1.0 * c.size + 1e-6), 0, 1)  # 0 at top, 1 at base
-    texture = rng.normal(0, 1, (h // 4 + 1, w // 4 + 1)).astype(np.float32)
-    texture = cv2.resize(texture, (w, h), interpolation=cv2.INTER_LINEAR)[:h, :w]
+    texture = rng.normal(0, 1, (rh // 4 + 1, rw // 4 + 1)).astype(np.float32)
+    texture = cv2.resize(texture, (rw, rh), interpolation=cv2.INTER_LINEAR)[:rh, :rw]
     sunlit = np.array([250, 250, 252], dtype=np.float32) * c.brightness
     base = np.array([150, 150, 160], dtype=np.float32) * c.brightness
     colour = sunlit[None, None, :] * (1 - shade[..., None]) + base[None, None, :] * shade[..., None]
     colour = colour + 14.0 * texture[..., None]
     alpha = (mask.astype(np.float32) / 255.0)[..., None]
-    img[:] = np.clip(img * (1 - alpha) + colour * alpha, 0, 255).astype(np.uint8)
+    roi[:] = np.clip(roi * (1 - alpha) + colour * alpha, 0, 255).astype(np.uint8)
 
 
 def _draw_veil(img: np.ndarray, c: CloudSprite) -> None:

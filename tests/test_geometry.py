@@ -19,11 +19,15 @@ def test_image_centre_is_straight_ahead_and_edges_are_half_fov():
     assert e == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
 
 
-def test_default_mount_puts_the_horizon_on_the_excluded_row():
+def test_default_mount_puts_the_horizon_inside_the_excluded_row():
     cam = CameraModel(CameraSettings())
-    _, e = cam.ray_angles(np.array([512.0, 512.0]), np.array([432.0, 431.0]))
-    assert abs(e[0]) < 0.05 and e[1] > 0
-    assert (cam.quadrant_angles(4, 4).elevation[:3] > 0).all()
+    # Level flight and 2 deg nose down (a glide): the rows above the bottom quarter all look above the horizon.
+    _, e = cam.ray_angles(np.array([512.0]), np.array([432.0]))
+    assert e[0] > 0
+    _, e = cam.ray_angles(np.array([512.0]), np.array([432.0]), pitch_deg=-2.0)
+    assert e[0] > 0
+    _, e = cam.ray_angles(np.array([512.0]), np.array([575.0]))
+    assert e[0] < 0
 
 
 def test_vertical_fov_follows_the_aspect_ratio():

@@ -1,0 +1,75 @@
+"""The simulated forward camera: renders what the glider would see.
+
+Each cloud of the world is projected through the same pinhole camera model
+the app uses (``CameraModel``), inverted: the ray toward the cloud base
+centre is rotated from the level frame into the body and camera frames and
+mapped to a pixel.  Its apparent size follows its distance.  The frame is
+painted by ``soarguide.synthetic`` (sky gradient, sunlit cumulus with crisp
+edges and darker bases, ground below the horizon).  The detector then has to
+find the clouds in the pixels: nothing of the world model reaches it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from soarguide.camera import CameraModel, _rot_x, _rot_y
+from soarguide.settings import CameraSettings
+from soarguide.simulation.world import World
+from soarguide.synthetic import CloudSprite, render_sky
+
+CLOUD_DIAMETER_M = 900.0
+MAX_SPRITE_PX = 230.0
+MIN_SPRITE_PX = 12.0
+
+
+class SimCamera:
+    def __init__(self, world: World, settings: CameraSettings | None = None, seed: int = 0) -> None:
+        self.world = world
+        self.model = CameraModel(settings or CameraSettings())
+        self.seed = seed
+
+    def project(self, north_m: float, east_m: float, alt_m: float, heading_deg: float,
+                pitch_deg: float, roll_deg: float) -> list[CloudSprite]:
+        """Clouds in view as sprites in pixel coordinates (nearest drawn last)."""
+        cx, cy, strength = self.world.cloud_arrays()
+        if len(cx) == 0:
+            return []
+        dn, de = cy - north_m, cx - east_m
+        dist = np.hypot(dn, de)
+        up = self.world.cloud_base_agl_m - alt_m
+        h = math.radians(heading_deg)
+        # Level frame: x along the heading, y to the right, z down.
+        fwd = dn * math.cos(h) + de * math.sin(h)
+        right = -dn * math.sin(h) + de * math.cos(h)
+        rays = np.stack([fwd, right, np.full_like(fwd, -up)], axis=1)
+        body = rays @ (_rot_y(pitch_deg) @ _rot_x(roll_deg))   # level -> body (transpose of body->level)
+        cam = body @ self.model._mount                           # body -> camera
+        out = []
+        m = self.model
+        for i in np.argsort(-dist):
+            x, y, z = cam[i]
+            if x <= 1.0 or dist[i] > 25000.0:
+                continue
+            u = m.width / 2.0 + m.focal_px * y / x
+            v = m.height / 2.0 + m.focal_y_px * z / x
+            size = float(np.clip(m.focal_px * CLOUD_DIAMETER_M / max(dist[i], 1.0) / 2.0, MIN_SPRITE_PX, MAX_SPRITE_PX))
+            if -size < u < m.width + size and -size < v < m.height + size:
+                # (u, v) is the base centre; the sprite is centred above it.
+                out.append(CloudSprite(float(u), float(v - 0.35 * size), size,
+                                       brightness=float(np.clip(0.75 + strength[i] / 80.0, 0.75, 1.0))))
+        return out
+
+    def horizon_frac(self, pitch_deg: float) -> float:
+        """Image height fraction of the level horizon for this body pitch."""
+        v = self.model.height / 2.0 + self.model.focal_y_px * math.tan(
+            math.radians(self.model.settings.mount_pitch_deg + pitch_deg))
+        return float(np.clip(v / self.model.height, 0.3, 1.0))
+
+    def render(self, north_m: float, east_m: float, alt_m: float, heading_deg: float,
+               pitch_deg: float = 0.0, roll_deg: float = 0.0, frame_seed: int = 0) -> np.ndarray:
+        sprites = self.project(north_m, east_m, alt_m, heading_deg, pitch_deg, roll_deg)
+        return render_sky(self.model.width, self.model.height, sprites, seed=self.seed * 100003 + frame_seed,
+                          horizon_frac=self.horizon_frac(pitch_deg))

@@ -1,0 +1,224 @@
+"""The vehicle side over mavsdk 4.x: telemetry into one state, commands out.
+
+One ``MavsdkVehicle`` per autopilot:
+
+- ``connect()`` adds the connection URL (``udpin://0.0.0.0:14540`` for PX4
+  SITL, ``udpin://0.0.0.0:14550`` for ArduPilot SITL, ``serial:///dev/ttyAMA0:921600``
+  for a real link) and waits for the autopilot with a timeout;
+- ``run_telemetry()`` runs one task per telemetry stream (``async for``) that
+  updates ``VehicleState`` and, on every position/heading/attitude sample,
+  appends a pose stamped with its arrival time on CLOCK_MONOTONIC, the same
+  clock the frames' capture times use;
+- ``reposition()`` is the divert for PX4 and generic autopilots
+  (DO_REPOSITION through ``action.goto_location``), ``resume_mission()``
+  hands the vehicle back (MISSION_START through ``mission_raw``); both retry
+  a bounded number of times on timeout or denial and count what was sent and
+  acknowledged.
+- ``read_soaring_params()`` reads SOAR_ALT_MIN/MAX/CUTOFF when present.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from soarguide.geo import GeoOrigin
+from soarguide.pose import Pose, PoseHistory
+
+log = logging.getLogger("soarguide.vehicle")
+
+
+class VehicleError(RuntimeError):
+    """The autopilot could not be reached or refused a command."""
+
+
+@dataclass
+class VehicleState:
+    connected: bool = False
+    autopilot: str = "unknown"
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_rel_m: float = math.nan
+    alt_amsl_m: float = math.nan
+    heading_deg: float = math.nan
+    roll_deg: float = math.nan
+    pitch_deg: float = math.nan
+    velocity_ned: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    climb_mps: float = math.nan
+    airspeed_mps: float = math.nan
+    flight_mode: str = "UNKNOWN"
+    armed: bool = False
+    in_air: bool = False
+    battery_pct: float = math.nan
+    home: GeoOrigin | None = None
+    last_update: float = 0.0
+    samples_rejected: int = 0
+    soar_params: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["home"] = None if self.home is None else asdict(self.home)
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+class MavsdkVehicle:
+    def __init__(self, url: str, connect_timeout_s: float = 10.0, command_retries: int = 3) -> None:
+        self.url = url
+        self.connect_timeout_s = connect_timeout_s
+        self.command_retries = command_retries
+        self.state = VehicleState()
+        self.poses = PoseHistory(maxlen=4000, max_gap_s=1.0, max_extrapolate_s=0.5)
+        self.commands_sent = 0
+        self.commands_acked = 0
+        self.commands_failed = 0
+        self._mavsdk: Any = None
+        self._system: Any = None
+        self._tasks: list[asyncio.Task] = []
+
+    async def connect(self) -> None:
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+        cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        self._mavsdk = Mavsdk(cfg)
+        try:
+            await self._mavsdk.add_any_connection(self.url)
+        except Exception as exc:
+            raise VehicleError(f"cannot open MAVLink connection {self.url!r}: {exc}") from None
+        system = await self._mavsdk.first_autopilot(timeout_s=self.connect_timeout_s)
+        if system is None:
+            await self.close()
+            raise VehicleError(f"no autopilot heard on {self.url} within {self.connect_timeout_s:.0f} s "
+                               "(is the autopilot or sim-vehicle running and sending to this port?)")
+        self._system = system
+        try:
+            self.state.autopilot = (await system.autopilot_type()).name
+        except Exception:
+            self.state.autopilot = "unknown"
+        self.state.connected = True
+        log.info("event=vehicle_connected url=%s autopilot=%s", self.url, self.state.autopilot)
+
+    async def close(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks.clear()
+        if self._mavsdk is not None:
+            try:
+                await self._mavsdk.destroy()
+            except Exception:  # pragma: no cover - best effort at shutdown
+                pass
+            self._mavsdk = None
+
+    # ---------------------------------------------------------- telemetry
+    def _add_pose(self) -> None:
+        s = self.state
+        if s.home is None and math.isfinite(s.lat_deg):
+            s.home = GeoOrigin(s.lat_deg, s.lon_deg, s.alt_amsl_m - (s.alt_rel_m if math.isfinite(s.alt_rel_m) else 0))
+        if s.home is None or not math.isfinite(s.heading_deg):
+            return
+        north, east = s.home.to_local(s.lat_deg, s.lon_deg)
+        pose = Pose(time.monotonic(), s.heading_deg % 360.0, s.pitch_deg if math.isfinite(s.pitch_deg) else 0.0,
+                    s.roll_deg if math.isfinite(s.roll_deg) else 0.0, s.alt_rel_m, north, east)
+        if not self.poses.add(pose):
+            s.samples_rejected += 1
+
+    def start_telemetry(self) -> None:
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        tel = TelemetryAsync(self._system)
+        s = self.state
+
+        async def position() -> None:
+            async for p in tel.subscribe_position():
+                if not (math.isfinite(p.latitude_deg) and math.isfinite(p.longitude_deg)):
+                    s.samples_rejected += 1
+                    continue
+                s.lat_deg, s.lon_deg = p.latitude_deg, p.longitude_deg
+                s.alt_rel_m, s.alt_amsl_m = p.relative_altitude_m, p.absolute_altitude_m
+                s.last_update = time.monotonic()
+                self._add_pose()
+
+        async def heading() -> None:
+            async for h in tel.subscribe_heading():
+                if math.isfinite(h.heading_deg):
+                    s.heading_deg = h.heading_deg
+                else:
+                    s.samples_rejected += 1
+
+        async def attitude() -> None:
+            async for a in tel.subscribe_attitude_euler():
+                s.roll_deg, s.pitch_deg = a.roll_deg, a.pitch_deg
+
+        async def velocity() -> None:
+            async for v in tel.subscribe_velocity_ned():
+                s.velocity_ned = (v.north_m_s, v.east_m_s, v.down_m_s)
+
+        async def hud() -> None:
+            async for m in tel.subscribe_fixedwing_metrics():
+                s.climb_mps, s.airspeed_mps = m.climb_rate_m_s, m.airspeed_m_s
+
+        async def mode() -> None:
+            async for m in tel.subscribe_flight_mode():
+                s.flight_mode = getattr(m, "name", str(m))
+
+        async def armed() -> None:
+            async for a in tel.subscribe_armed():
+                s.armed = bool(a)
+
+        async def in_air() -> None:
+            async for a in tel.subscribe_in_air():
+                s.in_air = bool(a)
+
+        async def battery() -> None:
+            async for b in tel.subscribe_battery():
+                s.battery_pct = b.remaining_percent
+
+        for coro in (position, heading, attitude, velocity, hud, mode, armed, in_air, battery):
+            self._tasks.append(asyncio.create_task(coro(), name=f"telemetry-{coro.__name__}"))
+
+    async def read_soaring_params(self) -> dict[str, float]:
+        from mavsdk.asyncio.plugins.param import ParamAsync
+
+        params = ParamAsync(self._system)
+        out = {}
+        for name in ("SOAR_ALT_MIN", "SOAR_ALT_MAX", "SOAR_ALT_CUTOFF"):
+            try:
+                out[name] = float(await asyncio.wait_for(params.get_param_float(name), 3.0))
+            except Exception:
+                continue  # not an ArduSoar autopilot, or the parameter is absent
+        self.state.soar_params = out
+        return out
+
+    # ----------------------------------------------------------- commands
+    async def _command(self, name: str, call) -> bool:
+        """Send with bounded retries; True when acknowledged."""
+        for attempt in range(1, self.command_retries + 1):
+            self.commands_sent += 1
+            try:
+                await asyncio.wait_for(call(), timeout=5.0)
+                self.commands_acked += 1
+                log.info("event=command_acked command=%s attempt=%d", name, attempt)
+                return True
+            except Exception as exc:  # ActionError (denied, timeout, ...) or our own timeout
+                log.warning("event=command_failed command=%s attempt=%d error=%r", name, attempt, exc)
+                await asyncio.sleep(0.2 * attempt)
+        self.commands_failed += 1
+        log.error("event=command_given_up command=%s retries=%d", name, self.command_retries)
+        return False
+
+    async def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> bool:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+
+        action = ActionAsync(self._system)
+        return await self._command("DO_REPOSITION",
+                                   lambda: action.goto_location(lat_deg, lon_deg, alt_amsl_m, float("nan")))
+
+    async def resume_mission(self) -> bool:
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+        mission = MissionRawAsync(self._system)
+        return await self._command("MISSION_START", mission.start_mission)

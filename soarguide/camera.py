@@ -61,10 +61,11 @@ class QuadrantAngles:
     centre: np.ndarray
     right: np.ndarray
     elevation: np.ndarray
+    elevation_low: np.ndarray   # at the middle of the cell's bottom edge: the farthest it can hold
 
     def absolute(self, heading_deg: float) -> "QuadrantAngles":
         return QuadrantAngles(wrap360(self.left + heading_deg), wrap360(self.centre + heading_deg),
-                              wrap360(self.right + heading_deg), self.elevation)
+                              wrap360(self.right + heading_deg), self.elevation, self.elevation_low)
 
 
 class CameraModel:
@@ -109,4 +110,5 @@ class CameraModel:
         left, _ = self.ray_angles(cc * cw, vc, pitch_deg, roll_deg)
         centre, elevation = self.ray_angles((cc + 0.5) * cw, vc, pitch_deg, roll_deg)
         right, _ = self.ray_angles((cc + 1.0) * cw, vc, pitch_deg, roll_deg)
-        return QuadrantAngles(left, centre, right, elevation)
+        _, low = self.ray_angles((cc + 0.5) * cw, (rr + 1.0) * ch, pitch_deg, roll_deg)
+        return QuadrantAngles(left, centre, right, elevation, np.minimum(low, elevation))

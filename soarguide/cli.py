@@ -16,6 +16,10 @@ from soarguide.settings import ConfigError, load_settings
 
 # name -> (module under soarguide.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("demo", "the closed-loop demo: simulated glider, camera, app and dashboard in one command"),
+    "run": ("run", "the service on the companion computer, against a real or SITL autopilot"),
+    "fly-sim": ("fly_sim", "closed loop against the simulated glider, with the unguided baseline"),
+    "sim-vehicle": ("sim_vehicle", "the simulated glider autopilot (MAVLink over UDP, camera frames over TCP)"),
     "detect": ("detect", "detect cumuliform quadrants in images, folders and videos"),
     "calibrate": ("calibrate", "tune the detector's parameters, cross-validated by video"),
     "simulate": ("simulate", "the paper's flight simulation (Table 10) and a Monte Carlo over random skies"),

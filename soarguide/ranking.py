@@ -9,7 +9,8 @@ primitive count), taken at local maxima in azimuth.  For each candidate:
   the aircraft was when it saw the cloud and re-projected to where it is now.  Below
   ``min_elevation_deg`` (or at/above the cloud base) the distance cannot be
   told and ``fallback_distance_m`` is used, flagged ``distance_known=False``;
-- **reachability**: still-air glide range ``(alt - alt_min) * glide_ratio *
+- **reachability** judged by the *far* end of the distance the seeing
+  quadrant allows (its lowest elevation), against the still-air glide range ``(alt - alt_min) * glide_ratio *
   safety_margin`` (paper: 13.6 m/s at 0.367 m/s sink, about 37:1).  A target
   beyond it is never chosen: the paper's situation (b) chases a cloud it
   cannot reach and lands short;
@@ -77,8 +78,9 @@ def glide_range_m(alt_m: float, s: RankingSettings) -> float:
     return max(0.0, alt_m - s.alt_min_m) * s.glide_ratio * s.safety_margin
 
 
-def find_candidates(sky: SkyMap, quadrant_width_deg: float) -> list[tuple[float, float, float, tuple[float, float, float]]]:
-    """(bearing, elevation, evidence, viewpoint) at local azimuth maxima of windowed evidence, per band.
+def find_candidates(sky: SkyMap, quadrant_width_deg: float) -> list[tuple[float, float, float, tuple[float, float, float], float]]:
+    """(bearing, elevation, evidence, viewpoint, lowest elevation) at local azimuth maxima of windowed
+    evidence, per band.
 
     The window is one quadrant wide, so a candidate's evidence reads as a
     primitive count.  Peaks are found on a triangular-weighted window (so a
@@ -100,9 +102,11 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float) -> list[tuple[float,
     w = gathered[bands, bins]                                      # (P, window)
     ang = np.radians(sky.bin_centres()[idx[bins]])
     bearing = np.degrees(np.arctan2((w * np.sin(ang)).sum(1), (w * np.cos(ang)).sum(1))) % 360.0
-    elev = (w * sky.elevation[bands[:, None], idx[bins]]).sum(1) / np.maximum(w.sum(1), 1e-12)
+    wsum = np.maximum(w.sum(1), 1e-12)
+    elev = (w * sky.elevation[bands[:, None], idx[bins]]).sum(1) / wsum
+    elev_low = (w * sky.elevation_low[bands[:, None], idx[bins]]).sum(1) / wsum
     origins = [tuple(v) for v in sky.origin[:, bands, bins].T.tolist()]
-    return list(zip(bearing.tolist(), elev.tolist(), window[bands, bins].tolist(), origins))
+    return list(zip(bearing.tolist(), elev.tolist(), window[bands, bins].tolist(), origins, elev_low.tolist()))
 
 
 def reproject(bearing_deg: float, elevation_deg: float, viewpoint: tuple[float, float, float],
@@ -133,11 +137,13 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
     """
     reach = glide_range_m(aircraft.alt_m, s)
     out: list[Candidate] = []
-    for bearing0, elev, evidence, viewpoint in find_candidates(sky, quadrant_width_deg):
+    for bearing0, elev, evidence, viewpoint, elev_low in find_candidates(sky, quadrant_width_deg):
         if evidence < s.min_evidence:
             continue
         bearing, dist, known = reproject(bearing0, elev, viewpoint, aircraft, s)
-        reachable = known and dist <= reach
+        # Reachability by the far end of what the quadrant could hold: never bet on the near end.
+        _, far, far_known = reproject(bearing0, elev_low, viewpoint, aircraft, s)
+        reachable = known and far_known and max(dist, far) <= reach
         elev_term = 1.0 + s.elevation_weight * min(max(elev, 0.0) / 45.0, 1.0)
         dist_term = max(0.0, 1.0 - s.distance_weight * min(dist / reach, 1.0)) if reach > 0 else 0.0
         dest_term = 1.0
@@ -148,7 +154,7 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
         if not known:
             reason = f"elevation {elev:.1f} deg too low to tell the distance (assumed {dist:.0f} m)"
         elif not reachable:
-            reason = f"{dist:.0f} m away, beyond the {reach:.0f} m glide range"
+            reason = f"{dist:.0f} m away (up to {max(dist, far):.0f} m), beyond the {reach:.0f} m glide range"
         else:
             reason = f"{evidence:.1f} primitives at {elev:.1f} deg, {dist:.0f} m of {reach:.0f} m range"
         cand = Candidate(bearing, elev, dist, known, reachable, evidence, score, reason)

@@ -187,13 +187,56 @@ class RankingSettings:
 
 
 # --------------------------------------------------------------------------
-# Dashboard
+# Vehicle, guidance, app, dashboard
 # --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class VehicleSettings:
+    url: str = param("udpin://0.0.0.0:14540", "-",
+                     "MAVSDK connection URL: udpin://0.0.0.0:14540 (PX4 SITL), udpin://0.0.0.0:14550 "
+                     "(ArduPilot SITL), serial:///dev/ttyAMA0:921600 (a real link)")
+    connect_timeout_s: float = param(15.0, "s", "wait this long for the autopilot's heartbeat", min=0.5, max=3600.0)
+    command_retries: int = param(3, "-", "attempts per command before giving up", min=1, max=20)
+    max_telemetry_age_s: float = param(3.0, "s", "telemetry older than this counts as a lost link", min=0.1, max=600.0)
+
+
+@dataclass(frozen=True)
+class GuidanceSettings:
+    enabled: bool = param(True, "-", "divert toward clouds (false: watch and rank only)")
+    min_climb_mps: float = param(0.15, "m/s", "climb that counts as being in a thermal", min=0.0, max=20.0)
+    thermal_confirm_s: float = param(4.0, "s", "climb must last this long (flight time) to count", min=0.0, max=600.0)
+    thermal_exit_s: float = param(12.0, "s", "sink for this long after thermalling ends the climb", min=0.0, max=600.0)
+    divert_timeout_s: float = param(400.0, "s", "give up a diversion after this much flight time", min=10.0, max=36000.0)
+    arrival_radius_m: float = param(200.0, "m", "at the target without lift: mark it visited and resume", min=10.0, max=5000.0)
+    max_diversion_m: float = param(6000.0, "m", "never divert to a target farther than this", min=100.0, max=1e6)
+    retarget_deg: float = param(12.0, "deg", "a new target this far off the old one re-sends the divert", min=1.0, max=180.0)
+    max_data_age_s: float = param(5.0, "s", "stop diverting on detections older than this (wall time)", min=0.1, max=600.0)
+    scan_timeout_s: float = param(120.0, "s", "give up a 360 deg overview after this much flight time", min=1.0, max=3600.0)
+    scan_coverage: float = param(0.9, "-", "share of the 360 deg that completes an overview", min=0.1, max=1.0)
+
+
+@dataclass(frozen=True)
+class AppSettings:
+    frame_source: str = param("tcp://127.0.0.1:14640", "-",
+                              "tcp://HOST:PORT (soarguide frame link, e.g. the simulated camera), a camera index "
+                              "like 0, an RTSP/GStreamer URL or video file (cv2.VideoCapture), or folder:PATH")
+    folder_fps: float = param(5.0, "1/s", "replay rate for folder:PATH sources", min=0.1, max=1000.0)
+    time_scale: float = param(1.0, "-", "flight seconds per wall second (the simulator's speed-up; 1 in flight)", min=0.01, max=1000.0)
+    executor: str = param("thread", "-", "where the detector runs: 'thread' or 'process' pool", choices=("thread", "process"))
+    plugins: tuple[str, ...] = param(("cloud_divert", "geofence_guard", "flight_recorder"), "-",
+                                     "mission plugins to load, by name (plugins/ folder or entry points)")
+    recorder_path: str = param("soarguide-flight.jsonl", "-", "flight recorder output (JSON lines)")
+    geofence_radius_m: float = param(20000.0, "m", "geofence: no target farther than this from the origin", min=100.0, max=1e7)
+    destination_north_m: float = param(10000.0, "m", "mission destination north of the origin, for the ranking bias", min=-1e7, max=1e7)
+    destination_east_m: float = param(0.0, "m", "mission destination east of the origin", min=-1e7, max=1e7)
+
 
 @dataclass(frozen=True)
 class WebSettings:
     host: str = param("127.0.0.1", "-", "address the dashboard listens on")
     port: int = param(8080, "-", "TCP port of the dashboard", min=0, max=65535)
+    token: str = param("", "-", "bearer token for the control endpoints (or env SOARGUIDE_TOKEN); empty: read-only")
+    push_hz: float = param(4.0, "1/s", "WebSocket state pushes per second", min=0.2, max=20.0)
 
 
 @dataclass(frozen=True)
@@ -202,6 +245,9 @@ class Settings:
     camera: CameraSettings = field(default_factory=CameraSettings)
     skymap: SkyMapSettings = field(default_factory=SkyMapSettings)
     ranking: RankingSettings = field(default_factory=RankingSettings)
+    vehicle: VehicleSettings = field(default_factory=VehicleSettings)
+    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
+    app: AppSettings = field(default_factory=AppSettings)
     web: WebSettings = field(default_factory=WebSettings)
 
 

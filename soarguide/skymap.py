@@ -7,7 +7,10 @@ bands.  Each cell holds:
   lines + circles of the quadrants that saw it, spread over the bins each
   quadrant spans in proportion to the overlap, so summing the bins of one
   quadrant's span gives back its count);
-- ``elevation``: the elevation the evidence was seen at (for distance);
+- ``elevation``: the elevation the evidence was seen at (for distance), and
+  ``elevation_low``, the lowest elevation the seeing quadrant covered: a
+  quadrant row spans about 9 deg, so the cloud may be as far as that implies
+  (ranking judges reachability by it);
 - ``last_seen``: when a frame last covered it;
 - ``origin``: where the aircraft was (north, east, altitude) when it last
   saw the bin, so that ranking can re-project an old sighting from where
@@ -55,6 +58,7 @@ class SkyMap:
         self.n_el = len(self.band_edges) - 1
         self.evidence = np.zeros((self.n_el, self.n_az))
         self.elevation = np.zeros((self.n_el, self.n_az))
+        self.elevation_low = np.zeros((self.n_el, self.n_az))
         self.last_seen = np.full((self.n_el, self.n_az), -np.inf)
         self.az_last_seen = np.full(self.n_az, -np.inf)
         self.origin = np.zeros((3, self.n_el, self.n_az))   # north_m, east_m, alt_m of the viewpoint
@@ -108,6 +112,7 @@ class SkyMap:
         left = ang.left.ravel()[sel] + pose.heading_deg
         right = ang.right.ravel()[sel] + pose.heading_deg
         elev = ang.elevation.ravel()[sel]
+        elev_low = ang.elevation_low.ravel()[sel]
         score = np.maximum(obs.score.ravel()[sel], 0.0)
         lo = np.minimum(left, right)
         hi = np.maximum(left, right)
@@ -115,6 +120,7 @@ class SkyMap:
         band = np.searchsorted(self.band_edges, elev, side="right") - 1
         ok = (band >= 0) & (band < self.n_el)
         lo, hi, width, elev, score, band = lo[ok], hi[ok], width[ok], elev[ok], score[ok], band[ok]
+        elev_low = elev_low[ok]
         # Overlap of each quadrant's azimuth span with every bin, over an
         # unwrapped axis (two turns) so spans crossing north are exact.
         edges = np.arange(-self.n_az, 2 * self.n_az + 1) * self.bin_deg
@@ -126,22 +132,26 @@ class SkyMap:
         cover = np.zeros((self.n_el, self.n_az))
         obs_ev = np.zeros((self.n_el, self.n_az))
         obs_el = np.zeros((self.n_el, self.n_az))
+        obs_low = np.zeros((self.n_el, self.n_az))
         for b in np.unique(band):  # at most n_el iterations
             m = band == b
             ov = overlap[m]
             cov = np.bincount(bins, weights=ov.sum(0), minlength=self.n_az) / self.bin_deg
             ev = np.bincount(bins, weights=(ov * (score[m] / width[m])[:, None]).sum(0), minlength=self.n_az)
             el = np.bincount(bins, weights=(ov * elev[m][:, None]).sum(0), minlength=self.n_az)
+            el_low = np.bincount(bins, weights=(ov * elev_low[m][:, None]).sum(0), minlength=self.n_az)
             cover[b] = cov
             obs_ev[b] = ev
             with np.errstate(invalid="ignore", divide="ignore"):
                 obs_el[b] = np.where(cov > 0, el / (cov * self.bin_deg), 0.0)
+                obs_low[b] = np.where(cov > 0, el_low / (cov * self.bin_deg), 0.0)
         w = np.clip(cover, 0.0, 1.0)
         seen = w > 0
         # Full cover replaces, partial cover blends; ev is already the
         # evidence of the covered part, so it is added, not weighted again.
         self.evidence = self.evidence * (1.0 - w) + obs_ev
         self.elevation = np.where(seen, self.elevation * (1.0 - w) + obs_el * w, self.elevation)
+        self.elevation_low = np.where(seen, self.elevation_low * (1.0 - w) + obs_low * w, self.elevation_low)
         self.last_seen[seen] = obs.t
         self.az_last_seen[seen.any(axis=0)] = obs.t
         self.origin[:, seen] = np.array([pose.north_m, pose.east_m, pose.alt_m])[:, None]
@@ -177,6 +187,7 @@ class SkyMap:
             w = ov / spread
             self.evidence[band] += score * w
             self.elevation[band] = np.where(w > 0, elev, self.elevation[band])
+            self.elevation_low[band] = np.where(w > 0, elev, self.elevation_low[band])
         self.frames_used += 1
 
     # -------------------------------------------------------------- snapshot

@@ -1,0 +1,42 @@
+"""cloud_divert: the main behaviour.  Scan, rank, divert, hand back.
+
+Runs soarguide's guidance state machine (``soarguide.guidance``) on the
+app's sky map and returns its intents.  Settings: ``[guidance]`` and
+``[ranking]`` of the configuration.
+"""
+
+from __future__ import annotations
+
+import math
+
+from soarguide.guidance import GuidanceMachine, Inputs
+
+
+class CloudDivert:
+    name = "cloud_divert"
+
+    def __init__(self) -> None:
+        self.machine: GuidanceMachine | None = None
+
+    def on_start(self, ctx) -> None:
+        ranking = ctx.ranking_settings()
+        self.machine = GuidanceMachine(ctx.settings.guidance, ranking, ctx.sky)
+        ctx.shared["guidance"] = self.machine
+
+    def on_tick(self, ctx):
+        if self.machine is None:
+            self.on_start(ctx)
+        v = ctx.vehicle_state
+        pose = ctx.latest_pose()
+        if pose is None or not math.isfinite(v.alt_rel_m):
+            return []
+        climb = v.climb_mps if math.isfinite(v.climb_mps) else 0.0
+        a = ctx.settings.app
+        inputs = Inputs(t=ctx.flight_time(), north_m=pose.north_m, east_m=pose.east_m, alt_m=v.alt_rel_m,
+                        heading_deg=pose.heading_deg, climb_mps=climb, detection_age_s=ctx.detection_age(),
+                        enabled=ctx.guidance_enabled, scan_requested=ctx.take_scan_request(),
+                        link_ok=ctx.link_ok(), destination=(a.destination_north_m, a.destination_east_m))
+        return self.machine.tick(inputs)
+
+
+PLUGIN = CloudDivert

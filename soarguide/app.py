@@ -1,0 +1,355 @@
+"""The soarguide service: one asyncio process on the companion computer.
+
+    frames ──► newest-frame slot ──► detector (executor) ──► sky map (pose at capture time)
+                                                                   │
+    vehicle telemetry ──► VehicleState + PoseHistory ──────────────┤
+                                                                   ▼
+                                     plugins.on_tick ──► intents ──► one place ──► MAVSDK commands
+                                                                   │
+                                                   dashboard (aiohttp: /api/state, /ws, /api/frame.jpg)
+
+- Backpressure: the frame reader keeps only the newest frame; when the
+  detector is busy the older one is dropped and counted.
+- The detector runs in an executor, so the event loop never blocks.
+- Frames are matched to the pose at their capture time (CLOCK_MONOTONIC on
+  both sides), not at processing time; frames without a trusted pose do not
+  enter the sky map.
+- Shutdown (SIGINT/SIGTERM): sources stop, a diversion is handed back to
+  the mission, plugins flush, exit 0.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import dataclasses
+import json
+import logging
+import math
+import os
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from typing import Any
+
+import cv2
+import numpy as np
+
+from soarguide.camera import CameraModel
+from soarguide.detector import FrameError, create_detector
+from soarguide.detector.overlay import draw_overlay
+from soarguide.framelink import FrameLinkError, LinkFrame, read_frame
+from soarguide.plugins import Intent, PluginHost, load_plugins
+from soarguide.pose import Pose
+from soarguide.settings import RankingSettings, Settings, to_dict
+from soarguide.skymap import Observation, SkyMap
+
+log = logging.getLogger("soarguide.app")
+
+
+class FrameSlot:
+    """Holds only the newest frame; overwriting an unprocessed one counts a drop."""
+
+    def __init__(self) -> None:
+        self._frame: LinkFrame | None = None
+        self._event = asyncio.Event()
+        self.dropped = 0
+        self.received = 0
+
+    def put(self, frame: LinkFrame) -> None:
+        if self._frame is not None:
+            self.dropped += 1
+        self._frame = frame
+        self.received += 1
+        self._event.set()
+
+    async def get(self) -> LinkFrame:
+        await self._event.wait()
+        self._event.clear()
+        frame, self._frame = self._frame, None
+        assert frame is not None
+        return frame
+
+
+_process_detector = None
+
+
+def _detect_in_process(settings_dict: dict, image: np.ndarray):
+    """Process-pool entry: one detector per worker process (smoothing state lives there)."""
+    global _process_detector
+    if _process_detector is None:
+        from soarguide.settings import DetectorSettings, build
+        _process_detector = create_detector(build(DetectorSettings, settings_dict))
+    r = _process_detector.detect(image)
+    r.image = np.zeros((0, 0, 3), np.uint8)  # do not ship the frame back
+    return r
+
+
+class App:
+    """The service; also the context object plugins see."""
+
+    def __init__(self, settings: Settings, vehicle: Any) -> None:
+        self.settings = settings
+        self.vehicle = vehicle
+        self.detector = create_detector(settings.detector)
+        self.camera = CameraModel(settings.camera)
+        self.sky = SkyMap(settings.skymap, self.camera)
+        self.slot = FrameSlot()
+        self.plugins = PluginHost(load_plugins(settings.app.plugins), on_event=self.event)
+        self.shared: dict[str, Any] = {}
+        self.events: collections.deque = collections.deque(maxlen=200)
+        self.guidance_enabled = settings.guidance.enabled
+        self._scan_requested = False
+        self._stop = asyncio.Event()
+        self._t0 = time.monotonic()
+        self._last_detection_wall = -math.inf
+        self.frames_processed = 0
+        self.detector_errors = 0
+        self.latencies_ms: collections.deque = collections.deque(maxlen=500)
+        self.detect_ms: collections.deque = collections.deque(maxlen=500)
+        self.last_quadrants: list[dict] = []
+        self.last_frame_jpeg: bytes | None = None
+        self.frame_source_ok = False
+        self.commands_log: collections.deque = collections.deque(maxlen=100)
+        self._command_lock = asyncio.Lock()
+        self._fps_window: collections.deque = collections.deque(maxlen=60)
+        self.executor: Executor = (ProcessPoolExecutor(1) if settings.app.executor == "process"
+                                   else ThreadPoolExecutor(1, thread_name_prefix="detector"))
+
+    # ------------------------------------------------------ plugin context
+    @property
+    def vehicle_state(self):
+        return self.vehicle.state
+
+    def latest_pose(self) -> Pose | None:
+        return self.vehicle.poses.latest
+
+    def flight_time(self) -> float:
+        return (time.monotonic() - self._t0) * self.settings.app.time_scale
+
+    def detection_age(self) -> float:
+        return time.monotonic() - self._last_detection_wall
+
+    def link_ok(self) -> bool:
+        s = self.vehicle.state
+        return s.connected and time.monotonic() - s.last_update <= self.settings.vehicle.max_telemetry_age_s
+
+    def take_scan_request(self) -> bool:
+        r, self._scan_requested = self._scan_requested, False
+        return r
+
+    def request_scan(self) -> None:
+        self._scan_requested = True
+        self.event("scan_requested", "360 deg overview requested from the dashboard")
+
+    def ranking_settings(self) -> RankingSettings:
+        r = self.settings.ranking
+        soar = self.vehicle.state.soar_params
+        if "SOAR_ALT_MIN" in soar:  # the autopilot's own floor wins
+            r = dataclasses.replace(r, alt_min_m=soar["SOAR_ALT_MIN"])
+        return r
+
+    def settings_dict(self) -> dict:
+        d = to_dict(self.settings)
+        d["web"].pop("token", None)
+        return d
+
+    def event(self, kind: str, message: str) -> None:
+        self.events.append({"t": round(self.flight_time(), 1), "wall": round(time.time(), 3), "kind": kind,
+                            "message": message})
+        log.info("event=%s message=%r", kind, message)
+
+    # --------------------------------------------------------------- tasks
+    async def read_frames(self) -> None:
+        """Connect to the frame source, reconnect with back-off, keep the newest frame."""
+        src = self.settings.app.frame_source
+        backoff = 0.5
+        while not self._stop.is_set():
+            try:
+                if src.startswith("tcp://"):
+                    host, _, port = src[len("tcp://"):].rpartition(":")
+                    reader, writer = await asyncio.open_connection(host, int(port))
+                    self.frame_source_ok = True
+                    self.event("camera_connected", src)
+                    backoff = 0.5
+                    try:
+                        while not self._stop.is_set():
+                            self.slot.put(await read_frame(reader))
+                    finally:
+                        writer.close()
+                else:
+                    await self._read_cv2(src)
+            except (OSError, asyncio.IncompleteReadError, FrameLinkError, ValueError) as exc:
+                if self.frame_source_ok:
+                    self.event("camera_lost", f"{src}: {exc!r}")
+                self.frame_source_ok = False
+            if self._stop.is_set():
+                break
+            await asyncio.sleep(backoff)
+            backoff = min(backoff * 2, 10.0)
+
+    async def _read_cv2(self, src: str) -> None:
+        """Camera index, RTSP/GStreamer URL, video file or folder:PATH through OpenCV."""
+        loop = asyncio.get_running_loop()
+        if src.startswith("folder:"):
+            from soarguide.sources import IMAGE_SUFFIXES, read_image
+            from pathlib import Path
+            files = sorted(p for p in Path(src[7:]).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            if not files:
+                raise ValueError(f"{src}: no images")
+            self.frame_source_ok = True
+            for i, p in enumerate(files):
+                img = read_image(p)
+                if img is not None:
+                    self.slot.put(LinkFrame(time.monotonic(), i, img, {}))
+                await asyncio.sleep(1.0 / self.settings.app.folder_fps)
+            raise ValueError(f"{src}: replay finished")
+        cap = await loop.run_in_executor(None, cv2.VideoCapture, int(src) if src.isdigit() else src)
+        if not cap.isOpened():
+            raise ValueError(f"{src}: cannot be opened by cv2.VideoCapture")
+        self.frame_source_ok = True
+        seq = 0
+        try:
+            while not self._stop.is_set():
+                ok, img = await loop.run_in_executor(None, cap.read)
+                if not ok:
+                    raise ValueError(f"{src}: no more frames")
+                seq += 1
+                self.slot.put(LinkFrame(time.monotonic(), seq, img, {}))
+        finally:
+            cap.release()
+
+    async def detect_frames(self) -> None:
+        loop = asyncio.get_running_loop()
+        process = isinstance(self.executor, ProcessPoolExecutor)
+        det_settings = to_dict(self.settings.detector)
+        while not self._stop.is_set():
+            frame = await self.slot.get()
+            try:
+                if process:
+                    result = await loop.run_in_executor(self.executor, _detect_in_process, det_settings, frame.image)
+                    result.image = frame.image
+                else:
+                    result = await loop.run_in_executor(self.executor, self.detector.detect, frame.image)
+            except FrameError as exc:
+                self.detector_errors += 1
+                self.event("frame_rejected", f"frame {frame.seq}: {exc}")
+                continue
+            except Exception as exc:  # a detector bug must not stop the service
+                self.detector_errors += 1
+                self.event("detector_error", f"frame {frame.seq}: {exc!r}")
+                continue
+            done = time.monotonic()
+            self.detect_ms.append(result.elapsed_ms)
+            self.latencies_ms.append((done - frame.t) * 1000.0)
+            self._fps_window.append(done)
+            self.frames_processed += 1
+            self._last_detection_wall = done
+            analysed = ~result.excluded
+            placed = self.sky.add(Observation(frame.t, result.score, analysed), self.vehicle.poses)
+            self.last_quadrants = result.quadrants()
+            if self.frames_processed % 2 == 1 or self.last_frame_jpeg is None:
+                ok, jpg = cv2.imencode(".jpg", draw_overlay(result), [cv2.IMWRITE_JPEG_QUALITY, 70])
+                if ok:
+                    self.last_frame_jpeg = jpg.tobytes()
+            self.plugins.broadcast("on_detection", self, {
+                "t": round(self.flight_time(), 2), "seq": frame.seq, "placed": placed,
+                "cumuliform": [[q["row"], q["col"]] for q in self.last_quadrants if q["cumuliform"]],
+                "score": np.round(result.score, 2).tolist()})
+
+    async def guide(self) -> None:
+        period = 0.5
+        while not self._stop.is_set():
+            await asyncio.sleep(period)
+            for intent in self.plugins.tick(self):
+                await self.execute(intent)
+
+    async def execute(self, intent: Intent) -> bool:
+        """The one place where intents become vehicle commands."""
+        async with self._command_lock:
+            if not self.link_ok():
+                self.event("command_skipped", f"{intent.kind}: vehicle link down")
+                return False
+            s = self.vehicle.state
+            if intent.kind in ("divert", "orbit"):
+                if s.home is None:
+                    return False
+                lat, lon = s.home.to_global(intent.north_m, intent.east_m)
+                ok = await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
+            elif intent.kind == "resume":
+                ok = await self.vehicle.resume_mission()
+            else:
+                self.event("intent_unknown", intent.kind)
+                return False
+            self.commands_log.append({"t": round(self.flight_time(), 1), "kind": intent.kind, "ok": ok,
+                                      "reason": intent.reason, "source": intent.source})
+            self.event(f"{intent.kind}_{'acked' if ok else 'failed'}", intent.reason)
+            return ok
+
+    # ------------------------------------------------------------- state
+    def fps(self) -> float:
+        w = self._fps_window
+        if len(w) < 2 or w[-1] - w[0] <= 0:
+            return 0.0
+        return (len(w) - 1) / (w[-1] - w[0])
+
+    def snapshot(self) -> dict[str, Any]:
+        guidance = self.shared.get("guidance")
+        pose = self.latest_pose()
+        lat = sorted(self.latencies_ms)
+        return {
+            "time": {"flight_s": round(self.flight_time(), 1), "wall": round(time.time(), 3),
+                     "time_scale": self.settings.app.time_scale},
+            "vehicle": {**self.vehicle.state.to_dict(), "link_ok": self.link_ok(),
+                        "north_m": None if pose is None else round(pose.north_m, 1),
+                        "east_m": None if pose is None else round(pose.east_m, 1),
+                        "soaring_stage": (guidance.state.value if guidance else "n/a"),
+                        "commands_sent": self.vehicle.commands_sent, "commands_acked": self.vehicle.commands_acked},
+            "detector": {"fps": round(self.fps(), 2), "frames": self.frames_processed,
+                         "dropped_frames": self.slot.dropped, "errors": self.detector_errors,
+                         "latency_ms_p50": round(lat[len(lat) // 2], 1) if lat else None,
+                         "detect_ms_p50": round(sorted(self.detect_ms)[len(self.detect_ms) // 2], 2) if self.detect_ms else None,
+                         "camera_ok": self.frame_source_ok, "last_quadrants": self.last_quadrants},
+            "skymap": self.sky.snapshot(time.monotonic()),
+            "guidance": {**(guidance.snapshot() if guidance else {"state": "n/a", "candidates": []}),
+                         "enabled": self.guidance_enabled},
+            "plugins": {"active": [getattr(p, "name", "?") for p in self.plugins.plugins],
+                        "disabled": self.plugins.disabled},
+            "commands": list(self.commands_log)[-10:],
+            "events": list(self.events)[-30:],
+        }
+
+    # ------------------------------------------------------------ lifecycle
+    def stop(self) -> None:
+        self._stop.set()
+
+    async def run(self, duration_flight_s: float | None = None, web: bool = True) -> dict[str, Any]:
+        runner = None
+        if web:
+            from soarguide.web import start_web
+            runner = await start_web(self)
+        await self.vehicle.read_soaring_params()
+        self.plugins.broadcast("on_start", self)
+        self.event("started", f"vehicle {self.vehicle.url}, camera {self.settings.app.frame_source}")
+        tasks = [asyncio.create_task(c(), name=c.__name__) for c in (self.read_frames, self.detect_frames, self.guide)]
+        try:
+            if duration_flight_s is None:
+                await self._stop.wait()
+            else:
+                end = duration_flight_s / self.settings.app.time_scale
+                try:
+                    await asyncio.wait_for(self._stop.wait(), timeout=end)
+                except asyncio.TimeoutError:
+                    pass
+        finally:
+            self._stop.set()
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            guidance = self.shared.get("guidance")
+            if guidance is not None and guidance.state.value in ("DIVERTING", "SCANNING") and self.link_ok():
+                await self.execute(Intent("resume", "shutdown: handing the vehicle back to its mission"))
+            self.plugins.broadcast("on_stop", self)
+            if runner is not None:
+                await runner.cleanup()
+            self.executor.shutdown(wait=False, cancel_futures=True)
+        return self.snapshot()

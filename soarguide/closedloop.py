@@ -1,0 +1,153 @@
+"""Closed-loop runs on one machine: sim-vehicle process + the app over UDP on 127.0.0.1.
+
+Used by ``soarguide fly-sim``, ``soarguide demo`` and the end-to-end test.
+Every process started here is stopped by its PID; ports are free ones, so
+runs can go side by side.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from soarguide.settings import Settings
+from soarguide.simulation.scenario import Scenario, load_scenario
+from soarguide.simulation.world import world_from_scenario
+from soarguide.simvehicle.glider import GliderSim
+
+DEFAULT_WORLD = Path(__file__).resolve().parents[1] / "config" / "worlds" / "default.toml"
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@dataclass
+class SimProcess:
+    proc: subprocess.Popen
+    port: int
+    frame_port: int
+
+    def stop(self, timeout: float = 10.0) -> dict[str, Any]:
+        """SIGTERM by PID, wait, and return the sim's summary line."""
+        summary: dict[str, Any] = {}
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            out, _ = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        for line in (out or "").splitlines():
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue
+            if msg.get("event") == "summary":
+                summary = msg
+        return summary
+
+
+def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port: int | None = None,
+                      frame_port: int | None = None, ready_timeout: float = 30.0) -> SimProcess:
+    port = port or free_port(socket.SOCK_DGRAM)
+    frame_port = frame_port or free_port()
+    cmd = [sys.executable, "-m", "soarguide", "sim-vehicle", "--world", str(world), "--speedup", str(speedup),
+           "--port", str(port), "--frame-port", str(frame_port), "--max-sim-s", str(max_sim_s)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    deadline = time.monotonic() + ready_timeout
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"sim-vehicle exited early with code {proc.returncode}")
+        ready, _, _ = select.select([proc.stdout], [], [], 0.2)
+        if ready:
+            line = proc.stdout.readline()
+            if '"ready"' in line:
+                return SimProcess(proc, port, frame_port)
+    proc.kill()
+    raise RuntimeError("sim-vehicle did not become ready")
+
+
+def baseline_flight_time(world_file: str | Path, duration_s: float) -> float:
+    """The same world flown by the same glider physics with no guidance at all."""
+    sc = load_scenario(str(world_file))
+    sim = GliderSim(sc, world_from_scenario(sc))
+    while sim.state.t < duration_s and not sim.state.landed:
+        sim.step(0.25)
+    return min(sim.flight_time_s, duration_s)
+
+
+def closed_loop_settings(base: Settings, sim: SimProcess, speedup: float, world: Scenario,
+                         web: bool) -> Settings:
+    app = dataclasses.replace(base.app, frame_source=f"tcp://127.0.0.1:{sim.frame_port}", time_scale=speedup,
+                              destination_north_m=world.finish_north_m, destination_east_m=world.finish_east_m)
+    ranking = dataclasses.replace(base.ranking, cloud_base_agl_m=world.cloud_base_agl_m)
+    vehicle = dataclasses.replace(base.vehicle, url=f"udpin://0.0.0.0:{sim.port}")
+    return dataclasses.replace(base, app=app, ranking=ranking, vehicle=vehicle)
+
+
+async def run_app(settings: Settings, duration_s: float | None, web: bool, on_ready=None) -> dict[str, Any]:
+    from soarguide.app import App
+    from soarguide.simvehicle.server import silence_mavsdk_logs
+    from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle
+
+    silence_mavsdk_logs()
+    vehicle = MavsdkVehicle(settings.vehicle.url, settings.vehicle.connect_timeout_s, settings.vehicle.command_retries)
+    await vehicle.connect()
+    vehicle.start_telemetry()
+    app = App(settings, vehicle)
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, app.stop)
+        except (NotImplementedError, RuntimeError):
+            pass
+    if on_ready is not None:
+        on_ready(app)
+    try:
+        snap = await app.run(duration_s, web=web)
+    finally:
+        await vehicle.close()
+    return snap
+
+
+def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: float, web: bool = False,
+            guidance: bool = True, on_ready=None) -> dict[str, Any]:
+    """One guided closed-loop flight against sim-vehicle, plus the unguided baseline."""
+    world_sc = load_scenario(str(world))
+    sim = start_sim_vehicle(world, speedup, max_sim_s=duration_s + 5.0)
+    try:
+        s = closed_loop_settings(settings, sim, speedup, world_sc, web)
+        s = dataclasses.replace(s, guidance=dataclasses.replace(s.guidance, enabled=guidance))
+        snap = asyncio.run(run_app(s, duration_s, web, on_ready))
+    finally:
+        summary = sim.stop()
+    g = snap.get("guidance") or {}
+    return {
+        "flight_time_s": round(min(summary.get("flight_time_s", 0.0), duration_s), 1),
+        "baseline_flight_time_s": round(baseline_flight_time(world, duration_s), 1),
+        "diversions": g.get("diversions", 0),
+        "thermals_entered": summary.get("thermals_entered", 0),
+        "max_alt_m": summary.get("max_alt_m"),
+        "commands_sent": snap["vehicle"]["commands_sent"],
+        "commands_acked": snap["vehicle"]["commands_acked"],
+        "final_state": g.get("state", "n/a"),
+        "landed": summary.get("landed"),
+        "frames_processed": snap["detector"]["frames"],
+        "dropped_frames": snap["detector"]["dropped_frames"],
+        "sim_events": summary.get("events", [])[-12:],
+    }
+

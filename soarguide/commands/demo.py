@@ -1,0 +1,34 @@
+"""``soarguide demo``: the simulated glider, its camera, the app and the dashboard in one command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from soarguide.closedloop import DEFAULT_WORLD, fly_sim
+from soarguide.settings import ConfigError, Settings
+from soarguide.vehicle.mavsdk_vehicle import VehicleError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--world", default=str(DEFAULT_WORLD), help="world file (scenario TOML format)")
+    parser.add_argument("--duration", type=float, default=None, metavar="N",
+                        help="stop after N simulated seconds and print the closed-loop summary JSON")
+    parser.add_argument("--speedup", type=float, default=10.0, help="simulated seconds per wall second")
+
+
+def run(args: argparse.Namespace, settings: Settings) -> int:
+    url = f"http://{settings.web.host}:{settings.web.port}/"
+
+    def ready(app) -> None:
+        print(f"soarguide demo: dashboard at {url} (Ctrl-C to stop)", flush=True)
+
+    try:
+        result = fly_sim(settings, args.world, args.duration if args.duration else 1e9, args.speedup, web=True,
+                         on_ready=ready)
+    except (VehicleError, RuntimeError, ConfigError, OSError) as exc:
+        print(f"soarguide: demo failed: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(result), flush=True)
+    return 0

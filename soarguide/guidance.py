@@ -1,0 +1,238 @@
+"""The guidance state machine: when to divert, when to hand the vehicle back.
+
+States and what moves between them (every transition is logged with its
+reason):
+
+- IDLE: the vehicle flies its own mission.  -> DIVERTING when the ranking
+  offers a reachable target within ``max_diversion_m`` and guidance is on;
+  -> SCANNING when an overview is requested.
+- SCANNING: orbit where we are until ``scan_coverage`` of the 360 deg has
+  been seen (the paper's situation (c)) or ``scan_timeout_s``; then IDLE.
+- DIVERTING: flying to the chosen cloud.  -> THERMALLING on a climb of at
+  least ``min_climb_mps`` for ``thermal_confirm_s``; -> RESUMING when the
+  target is reached without lift (it is then remembered as visited), the
+  detections go stale, the altitude floor is reached,
+  guidance is paused, or ``divert_timeout_s`` passes.  A new target that is
+  clearly better (the ranker's hysteresis) re-sends the divert.
+- THERMALLING: the autopilot's soaring controller (ArduSoar) or the
+  thermal_loiter plugin centres the lift.  -> RESUMING after
+  ``thermal_exit_s`` without climb.
+- RESUMING: the mission is handed back; -> IDLE when that was sent.
+
+Times are flight seconds (wall seconds times ``app.time_scale``), so the
+same settings hold in real flight and in an accelerated simulation.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from soarguide.plugins import Intent
+from soarguide.ranking import AircraftState, Candidate, Ranker
+from soarguide.settings import GuidanceSettings, RankingSettings
+from soarguide.skymap import SkyMap
+
+log = logging.getLogger("soarguide.guidance")
+
+VISITED_RADIUS_M = 600.0
+
+
+class State(str, Enum):
+    IDLE = "IDLE"
+    SCANNING = "SCANNING"
+    DIVERTING = "DIVERTING"
+    THERMALLING = "THERMALLING"
+    RESUMING = "RESUMING"
+
+
+@dataclass
+class Inputs:
+    """What the state machine needs from the app on each tick."""
+
+    t: float                     # flight time, s
+    north_m: float
+    east_m: float
+    alt_m: float                 # above the ground (home)
+    heading_deg: float
+    climb_mps: float
+    detection_age_s: float       # wall seconds since the last detection (inf if none)
+    enabled: bool
+    scan_requested: bool = False
+    link_ok: bool = True
+    destination: tuple[float, float] | None = None   # (north, east)
+
+
+@dataclass
+class Transition:
+    t: float
+    from_state: str
+    to_state: str
+    reason: str
+
+
+@dataclass
+class GuidanceMachine:
+    settings: GuidanceSettings
+    ranking: RankingSettings
+    sky: SkyMap
+    state: State = State.IDLE
+    ranker: Ranker = field(init=False)
+    target: Candidate | None = None
+    target_pos: tuple[float, float] | None = None
+    candidates: list[Candidate] = field(default_factory=list)
+    visited: list[tuple[float, float]] = field(default_factory=list)
+    transitions: list[Transition] = field(default_factory=list)
+    diversions: int = 0
+    thermals: int = 0
+    _since: float = 0.0
+    _climb_since: float | None = None
+    _sink_since: float | None = None
+
+    def __post_init__(self) -> None:
+        self.ranker = Ranker(self.ranking)
+
+    # ----------------------------------------------------------- helpers
+    def _go(self, to: State, t: float, reason: str) -> None:
+        self.transitions.append(Transition(t, self.state.value, to.value, reason))
+        if len(self.transitions) > 500:
+            del self.transitions[:100]
+        log.info("event=guidance_transition from=%s to=%s reason=%r", self.state.value, to.value, reason)
+        self.state = to
+        self._since = t
+
+    def _position_of(self, c: Candidate, n: float, e: float) -> tuple[float, float]:
+        b = math.radians(c.bearing_deg)
+        return n + c.distance_m * math.cos(b), e + c.distance_m * math.sin(b)
+
+    def _exclude(self, n: float, e: float):
+        def exclude(c: Candidate) -> bool:
+            cn, ce = self._position_of(c, n, e)
+            return (c.distance_m > self.settings.max_diversion_m or
+                    any(math.hypot(cn - vn, ce - ve) < VISITED_RADIUS_M for vn, ve in self.visited))
+        return exclude
+
+    def _update_climb(self, x: Inputs) -> None:
+        if x.climb_mps >= self.settings.min_climb_mps:
+            self._climb_since = x.t if self._climb_since is None else self._climb_since
+            self._sink_since = None
+        else:
+            self._climb_since = None
+            self._sink_since = x.t if self._sink_since is None else self._sink_since
+
+    def climbing(self, t: float) -> bool:
+        return self._climb_since is not None and t - self._climb_since >= self.settings.thermal_confirm_s
+
+    # -------------------------------------------------------------- tick
+    def tick(self, x: Inputs) -> list[Intent]:
+        self._update_climb(x)
+        dest_bearing = None
+        if x.destination is not None:
+            dest_bearing = math.degrees(math.atan2(x.destination[1] - x.east_m, x.destination[0] - x.north_m)) % 360
+        aircraft = AircraftState(x.alt_m, x.heading_deg, dest_bearing, x.north_m, x.east_m)
+        best, self.candidates = self.ranker.update(self.sky, aircraft, self._exclude(x.north_m, x.east_m))
+        s = self.settings
+        out: list[Intent] = []
+        fresh = x.detection_age_s <= s.max_data_age_s
+
+        if not x.link_ok:
+            # Never command without a link; the autopilot's own failsafe rules.
+            return out
+
+        if self.state == State.IDLE:
+            if self.climbing(x.t):
+                self.thermals += 1
+                self._go(State.THERMALLING, x.t, f"climbing {x.climb_mps:.2f} m/s on the mission")
+            elif x.scan_requested:
+                self._go(State.SCANNING, x.t, "360 deg overview requested")
+                out.append(Intent("orbit", "360 deg overview", x.north_m, x.east_m))
+            elif x.enabled and fresh and best is not None and x.alt_m > self.ranking.alt_min_m:
+                self._divert(best, x, out, "best reachable cloud")
+        elif self.state == State.SCANNING:
+            cov = self.sky.coverage()
+            if cov >= s.scan_coverage or x.t - self._since > s.scan_timeout_s:
+                self._go(State.RESUMING, x.t, f"overview done ({cov:.0%} of 360 deg seen)")
+                out.append(Intent("resume", "overview done"))
+        elif self.state == State.DIVERTING:
+            assert self.target_pos is not None
+            dist = math.hypot(self.target_pos[0] - x.north_m, self.target_pos[1] - x.east_m)
+            reason = None
+            if self.climbing(x.t):
+                self.thermals += 1
+                self._go(State.THERMALLING, x.t, f"climbing {x.climb_mps:.2f} m/s near the target")
+            elif not x.enabled:
+                reason = "guidance paused"
+            elif not fresh:
+                reason = f"detections stale ({x.detection_age_s:.1f} s old)"
+            elif x.alt_m <= self.ranking.alt_min_m:
+                reason = "at the altitude floor"
+            elif x.t - self._since > s.divert_timeout_s:
+                reason = "diversion timed out"
+            elif dist < s.arrival_radius_m:
+                self.visited.append(self.target_pos)
+                reason = "reached the target without lift (remembered as visited)"
+            elif best is not None:
+                # Committed: a forward camera loses a cloud as it comes overhead, so
+                # its fading evidence is no reason to turn away.  Only a clearly
+                # better cloud (than the target was when chosen) wins.
+                self._maybe_retarget(best, x, out)
+            if reason is not None:
+                self._go(State.RESUMING, x.t, reason)
+                out.append(Intent("resume", reason))
+        elif self.state == State.THERMALLING:
+            if self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s:
+                if self.target_pos is not None:
+                    self.visited.append(self.target_pos)
+                self.visited.append((x.north_m, x.east_m))
+                self._go(State.RESUMING, x.t, "lift ended")
+                out.append(Intent("resume", "lift ended"))
+        elif self.state == State.RESUMING:
+            self.target, self.target_pos = None, None
+            self.ranker.target = None
+            self._go(State.IDLE, x.t, "mission handed back")
+        return out
+
+    def _maybe_retarget(self, best: Candidate, x: Inputs, out: list[Intent]) -> None:
+        """Switch clouds only for a clearly better one; refine the aim point on the same cloud."""
+        assert self.target_pos is not None
+        here = (x.north_m, x.east_m)
+        best_pos = self._position_of(best, *here)
+        if math.dist(best_pos, self.target_pos) >= VISITED_RADIUS_M:
+            committed = self.target.score if self.target is not None else 0.0
+            if best.score > committed * (1.0 + self.ranking.hysteresis_margin):
+                self._divert(best, x, out, "a clearly better cloud")
+            return
+        if math.dist(best_pos, self.target_pos) > self.settings.arrival_radius_m:
+            # Same cloud, better estimate (it is nearer and higher in the image now).
+            score = max(best.score, self.target.score if self.target else 0.0)
+            self.target, self.target_pos = best, best_pos
+            self.target.score = score
+            out.append(Intent("divert", f"refined aim: {best.reason}", *best_pos,
+                              data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m)}))
+
+    def _divert(self, best: Candidate, x: Inputs, out: list[Intent], why: str) -> None:
+        self.target = best
+        self.target_pos = self._position_of(best, x.north_m, x.east_m)
+        if self.state != State.DIVERTING:
+            self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")
+        else:
+            self.transitions.append(Transition(x.t, "DIVERTING", "DIVERTING", f"{why}: {best.reason}"))
+        self.diversions += 1
+        out.append(Intent("divert", f"{why}: {best.reason}", *self.target_pos,
+                          data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m)}))
+
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "state": self.state.value,
+            "target": None if self.target is None else {**self.target.to_dict(),
+                                                        "north_m": round(self.target_pos[0], 1) if self.target_pos else None,
+                                                        "east_m": round(self.target_pos[1], 1) if self.target_pos else None},
+            "candidates": [c.to_dict() for c in self.candidates],
+            "transitions": [t.__dict__ for t in self.transitions[-20:]],
+            "diversions": self.diversions,
+            "thermals": self.thermals,
+            "visited": [[round(a, 1), round(b, 1)] for a, b in self.visited[-20:]],
+        }

@@ -1,0 +1,132 @@
+"""Mission plugins: small classes with a name and a few hooks that return intents.
+
+A plugin never talks to MAVSDK.  It returns ``Intent`` objects from its
+hooks; the app turns the surviving intents into vehicle commands in one
+place (``soarguide.app``).  A plugin that raises is disabled with a log line;
+the others go on.
+
+Hooks (all optional):
+
+- ``on_start(ctx)``: once, after the vehicle is connected;
+- ``on_detection(ctx, record)``: after each detected frame entered the sky map;
+- ``on_tick(ctx) -> list[Intent]``: about twice a second;
+- ``filter_intent(ctx, intent) -> Intent | None``: veto or change another
+  plugin's intent (a geofence);
+- ``on_stop(ctx)``: at shutdown (flush files).
+
+Plugins are found by name in the top-level ``plugins/`` folder (a module
+``plugins/NAME.py`` defining ``PLUGIN``) or in the ``soarguide.plugins``
+entry-point group, so a third party can ship one in its own package.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, Protocol
+
+log = logging.getLogger("soarguide.plugins")
+
+PLUGIN_DIRS = [Path(__file__).resolve().parents[1] / "plugins", Path.cwd() / "plugins"]
+
+
+@dataclass
+class Intent:
+    """What a plugin wants the vehicle to do."""
+
+    kind: str                       # "divert", "orbit", "resume"
+    reason: str
+    north_m: float = 0.0            # target in the local frame (divert, orbit)
+    east_m: float = 0.0
+    source: str = ""
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+class MissionPlugin(Protocol):
+    name: str
+
+
+class PluginError(RuntimeError):
+    pass
+
+
+def _from_folder(name: str) -> Any | None:
+    for d in PLUGIN_DIRS:
+        path = d / f"{name}.py"
+        if path.is_file():
+            spec = importlib.util.spec_from_file_location(f"soarguide_plugin_{name}", path)
+            if spec is None or spec.loader is None:
+                continue
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            if not hasattr(module, "PLUGIN"):
+                raise PluginError(f"plugin {name!r} ({path}) defines no PLUGIN class")
+            return module.PLUGIN
+    return None
+
+
+def _from_entry_points(name: str) -> Any | None:
+    for ep in entry_points(group="soarguide.plugins"):
+        if ep.name == name:
+            return ep.load()
+    return None
+
+
+def load_plugins(names: tuple[str, ...] | list[str]) -> list[Any]:
+    """Instantiate the plugins named in ``app.plugins``; unknown names are an error."""
+    out = []
+    for name in names:
+        cls = _from_folder(name) or _from_entry_points(name)
+        if cls is None:
+            raise PluginError(f"app.plugins: no plugin named {name!r} in {', '.join(map(str, PLUGIN_DIRS))} "
+                              "or the soarguide.plugins entry points")
+        out.append(cls())
+    return out
+
+
+class PluginHost:
+    """Calls hooks on every live plugin; a plugin that raises is disabled, not fatal."""
+
+    def __init__(self, plugins: list[Any], on_event=None) -> None:
+        self.plugins = list(plugins)
+        self.disabled: dict[str, str] = {}
+        self._on_event = on_event or (lambda *a, **k: None)
+
+    def _call(self, plugin: Any, hook: str, *args: Any) -> Any:
+        fn = getattr(plugin, hook, None)
+        if fn is None:
+            return None
+        try:
+            return fn(*args)
+        except Exception as exc:
+            name = getattr(plugin, "name", type(plugin).__name__)
+            self.disabled[name] = f"{hook}: {exc!r}"
+            self.plugins.remove(plugin)
+            log.error("event=plugin_disabled plugin=%s hook=%s error=%r", name, hook, exc)
+            self._on_event("plugin_disabled", f"{name} disabled after {hook} raised {exc!r}")
+            return None
+
+    def broadcast(self, hook: str, *args: Any) -> None:
+        for p in list(self.plugins):
+            self._call(p, hook, *args)
+
+    def tick(self, ctx: Any) -> list[Intent]:
+        intents: list[Intent] = []
+        for p in list(self.plugins):
+            for intent in self._call(p, "on_tick", ctx) or []:
+                intent.source = intent.source or getattr(p, "name", "?")
+                intents.append(intent)
+        kept = []
+        for intent in intents:
+            for p in list(self.plugins):
+                if intent is None:
+                    break
+                if hasattr(p, "filter_intent"):
+                    result = self._call(p, "filter_intent", ctx, intent)
+                    intent = result if p in self.plugins else intent
+            if intent is not None:
+                kept.append(intent)
+        return kept

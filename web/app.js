@@ -1,0 +1,87 @@
+// soarguide dashboard: state over a WebSocket (polling /api/state as a fallback),
+// the annotated frame refreshed by URL, a polar sky map on a canvas.
+"use strict";
+const $ = (id) => document.getElementById(id);
+let lastState = null, ws = null, lastMsg = 0;
+
+function fmt(v, digits = 0, unit = "") {
+  return v === null || v === undefined || Number.isNaN(v) ? "-" : `${Number(v).toFixed(digits)}${unit}`;
+}
+
+function badge(el, ok, text) { el.textContent = text; el.className = "badge " + (ok ? "ok" : "down"); }
+
+function drawSky(s) {
+  const c = $("sky"), g = c.getContext("2d"), W = c.width, R = W / 2 - 14, cx = W / 2, cy = W / 2;
+  g.clearRect(0, 0, W, W);
+  const map = s.skymap, bands = map.elevation_bands_deg, ev = map.evidence, bin = map.azimuth_bin_deg;
+  const r = (el) => R * (1 - Math.max(0, Math.min(90, el)) / 90);
+  let max = 1; ev.forEach((row) => row.forEach((v) => { if (v > max) max = v; }));
+  for (let b = 0; b < ev.length; b++) {
+    for (let a = 0; a < ev[b].length; a++) {
+      const v = ev[b][a]; if (v <= 0.01) continue;
+      const a0 = (a * bin - 90) * Math.PI / 180, a1 = ((a + 1) * bin - 90) * Math.PI / 180;
+      g.beginPath(); g.arc(cx, cy, r(bands[b]), a0, a1); g.arc(cx, cy, r(bands[b + 1]), a1, a0, true); g.closePath();
+      const t = Math.min(1, v / max); g.fillStyle = `rgba(${Math.round(80 + 175 * t)},${Math.round(200 * t)},60,${0.25 + 0.75 * t})`; g.fill();
+    }
+  }
+  g.strokeStyle = "#33475b"; g.lineWidth = 1;
+  [0, 30, 60].forEach((el) => { g.beginPath(); g.arc(cx, cy, r(el), 0, 2 * Math.PI); g.stroke(); });
+  g.fillStyle = "#8aa0b4"; g.font = "12px sans-serif"; g.textAlign = "center";
+  [["N", 0], ["E", 90], ["S", 180], ["W", 270]].forEach(([n, d]) => {
+    const t = (d - 90) * Math.PI / 180; g.fillText(n, cx + (R + 8) * Math.cos(t), cy + (R + 8) * Math.sin(t) + 4);
+  });
+  const hd = s.vehicle.heading_deg;
+  if (hd !== null) {
+    const t = (hd - 90) * Math.PI / 180; g.strokeStyle = "#58a6ff"; g.lineWidth = 3;
+    g.beginPath(); g.moveTo(cx, cy); g.lineTo(cx + R * Math.cos(t), cy + R * Math.sin(t)); g.stroke();
+  }
+  const tg = s.guidance && s.guidance.target;
+  if (tg) {
+    const t = (tg.bearing_deg - 90) * Math.PI / 180, rr = r(tg.elevation_deg);
+    g.fillStyle = "#f0b429"; g.beginPath(); g.arc(cx + rr * Math.cos(t), cy + rr * Math.sin(t), 7, 0, 2 * Math.PI); g.fill();
+  }
+}
+
+function render(s) {
+  lastState = s;
+  const v = s.vehicle, d = s.detector, gd = s.guidance;
+  badge($("vlink"), v.link_ok, "vehicle: " + (v.link_ok ? v.flight_mode : "link down"));
+  badge($("cam"), d.camera_ok, "camera: " + (d.camera_ok ? "ok" : "down"));
+  $("fps").textContent = `${fmt(d.fps, 1)} fps, latency ${fmt(d.latency_ms_p50, 0)} ms, dropped ${d.dropped_frames}`;
+  $("coverage").textContent = `coverage ${fmt(100 * s.skymap.coverage, 0)} %`;
+  const rows = [["mode", v.flight_mode], ["stage", v.soaring_stage], ["altitude", fmt(v.alt_rel_m, 0, " m")],
+    ["climb", fmt(v.climb_mps, 2, " m/s")], ["heading", fmt(v.heading_deg, 0, "\u00b0")],
+    ["position", v.lat_deg === null ? "-" : `${fmt(v.lat_deg, 5)}, ${fmt(v.lon_deg, 5)}`],
+    ["flight time", fmt(s.time.flight_s, 0, " s")], ["commands", `${v.commands_acked}/${v.commands_sent} acked`]];
+  $("vehicle").innerHTML = rows.map(([k, x]) => `<dt>${k}</dt><dd>${x}</dd>`).join("");
+  const tr = gd.transitions && gd.transitions.length ? gd.transitions[gd.transitions.length - 1] : null;
+  $("decision").textContent = `${gd.state}${gd.enabled ? "" : " (diverting paused)"}` + (tr ? ` \u2014 ${tr.reason}` : "");
+  const body = $("ranked").querySelector("tbody");
+  body.innerHTML = (gd.candidates || []).map((c) =>
+    `<tr class="${c.chosen ? "chosen" : ""} ${c.reachable ? "" : "unreach"}"><td>${fmt(c.bearing_deg, 0, "\u00b0")}</td>` +
+    `<td>${fmt(c.elevation_deg, 1, "\u00b0")}</td><td>${fmt(c.distance_m / 1000, 2, " km")}</td>` +
+    `<td>${c.reachable ? "yes" : "no"}</td><td>${fmt(c.score, 1)}</td><td>${c.reason}</td></tr>`).join("");
+  $("events").innerHTML = s.events.slice().reverse().map((e) => `<li>t=${fmt(e.t, 0)} s ${e.kind}: ${e.message}</li>`).join("");
+  drawSky(s);
+}
+
+function connect() {
+  ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  ws.onmessage = (m) => { lastMsg = Date.now(); badge($("link"), true, "app: live"); try { render(JSON.parse(m.data)); } catch (e) { console.error(e); } };
+  ws.onclose = () => { badge($("link"), false, "app: down"); setTimeout(connect, 1500); };
+}
+
+setInterval(() => {  // frame refresh, and stale-connection indicator
+  $("frame").src = "/api/frame.jpg?t=" + Date.now();
+  if (Date.now() - lastMsg > 3000) badge($("link"), false, "app: down");
+}, 700);
+
+async function control(path, body) {
+  const token = $("token").value;
+  const r = await fetch(path, { method: "POST", headers: { "Content-Type": "application/json", ...(token ? { Authorization: "Bearer " + token } : {}) }, body: JSON.stringify(body || {}) });
+  $("control-msg").textContent = r.ok ? `${path}: done` : `${path}: refused (${r.status}${r.status === 401 ? ", read-only without a valid token" : ""})`;
+}
+$("pause").onclick = () => control("/api/guidance", { enabled: false });
+$("resume").onclick = () => control("/api/guidance", { enabled: true });
+$("scan").onclick = () => control("/api/scan");
+connect();

@@ -205,8 +205,11 @@ class GuidanceMachine:
             if best.score > committed * (1.0 + self.ranking.hysteresis_margin):
                 self._divert(best, x, out, "a clearly better cloud")
             return
-        if math.dist(best_pos, self.target_pos) > self.settings.arrival_radius_m:
-            # Same cloud, better estimate (it is nearer and higher in the image now).
+        nearer = best.distance_m < math.dist(here, self.target_pos) - self.settings.arrival_radius_m
+        if nearer and math.dist(best_pos, self.target_pos) > self.settings.arrival_radius_m:
+            # Same cloud, seen nearer than we thought.  Estimates that push it
+            # farther away are not taken: a cloud coming overhead leaves the top
+            # of the frame and its last quadrant underestimates its elevation.
             score = max(best.score, self.target.score if self.target else 0.0)
             self.target, self.target_pos = best, best_pos
             self.target.score = score

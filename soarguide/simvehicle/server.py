@@ -51,6 +51,7 @@ class SimVehicleConfig:
     frame_hz: float = 4.0
     home: GeoOrigin = GeoOrigin(47.3977, 8.5456, 488.0)
     max_sim_s: float = 1e9
+    release_after_s: float = 60.0
 
 
 def silence_mavsdk_logs(level: int = 2) -> None:
@@ -77,10 +78,18 @@ class SimVehicle:
         self.commands_received = 0
         self.commands_acked = 0
         self._stop = asyncio.Event()
+        self._released = asyncio.Event()
         self._frame_seq = 0
 
     # ------------------------------------------------------------ physics
     async def physics_loop(self) -> None:
+        # The glider is released when the companion computer's camera client
+        # connects (or after release_after_s), so an accelerated run does not
+        # fly past its first clouds while the app is still starting up.
+        try:
+            await asyncio.wait_for(self._released.wait(), timeout=self.cfg.release_after_s)
+        except asyncio.TimeoutError:
+            pass
         dt_wall = 0.02
         last = time.monotonic()
         while not self._stop.is_set():
@@ -193,6 +202,7 @@ class SimVehicle:
     async def _serve_frames(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         loop = asyncio.get_running_loop()
         period = 1.0 / self.cfg.frame_hz
+        self._released.set()
         try:
             while not self._stop.is_set():
                 s = self.sim.state

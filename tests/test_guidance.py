@@ -1,0 +1,138 @@
+"""The guidance state machine and the plugin host."""
+
+import math
+
+import numpy as np
+import pytest
+
+from soarguide.camera import CameraModel
+from soarguide.guidance import GuidanceMachine, Inputs, State
+from soarguide.plugins import Intent, PluginError, PluginHost, load_plugins
+from soarguide.pose import Pose
+from soarguide.settings import CameraSettings, GuidanceSettings, RankingSettings, SkyMapSettings
+from soarguide.skymap import Observation, SkyMap
+
+ANALYSED = np.array([[True] * 4] * 3 + [[False] * 4])
+
+
+def sky_with_cloud(score=25.0, row=0, col=2):
+    sky = SkyMap(SkyMapSettings(), CameraModel(CameraSettings()))
+    s = np.zeros((4, 4))
+    s[row, col] = score
+    sky.add_with_pose(Observation(0.0, s, ANALYSED), Pose(0.0, 0.0, alt_m=400.0))
+    return sky
+
+
+def machine(sky, **kw):
+    return GuidanceMachine(GuidanceSettings(**kw), RankingSettings(cloud_base_agl_m=1000.0), sky)
+
+
+def inputs(t, climb=-0.37, **kw):
+    base = dict(t=t, north_m=0.0, east_m=0.0, alt_m=400.0, heading_deg=0.0, climb_mps=climb,
+                detection_age_s=0.1, enabled=True)
+    base.update(kw)
+    return Inputs(**base)
+
+
+def test_idle_diverts_to_a_reachable_cloud_then_thermals_then_resumes():
+    m = machine(sky_with_cloud(), thermal_confirm_s=4.0, thermal_exit_s=10.0)
+    out = m.tick(inputs(0.0))
+    assert m.state == State.DIVERTING and out[0].kind == "divert"
+    assert out[0].north_m > 0 and out[0].east_m > 0  # ahead and to the right
+    m.tick(inputs(1.0, climb=0.8))
+    assert m.state == State.DIVERTING  # not yet confirmed
+    m.tick(inputs(6.0, climb=0.8))
+    assert m.state == State.THERMALLING
+    m.tick(inputs(20.0, climb=-0.3))
+    out = m.tick(inputs(31.0, climb=-0.3))
+    assert m.state == State.RESUMING and out[0].kind == "resume"
+    m.tick(inputs(32.0))
+    assert m.state == State.IDLE
+    assert [t.to_state for t in m.transitions] == ["DIVERTING", "THERMALLING", "RESUMING", "IDLE"]
+    assert all(t.reason for t in m.transitions)
+
+
+def test_no_commands_without_a_link_and_paused_guidance_resumes():
+    m = machine(sky_with_cloud())
+    assert m.tick(inputs(0.0, link_ok=False)) == [] and m.state == State.IDLE
+    m.tick(inputs(1.0))
+    out = m.tick(inputs(2.0, enabled=False))
+    assert m.state == State.RESUMING and out[0].kind == "resume" and "paused" in out[0].reason
+
+
+def test_stale_detections_end_a_diversion():
+    m = machine(sky_with_cloud(), max_data_age_s=5.0)
+    m.tick(inputs(0.0))
+    out = m.tick(inputs(1.0, detection_age_s=30.0))
+    assert out and out[0].kind == "resume" and "stale" in out[0].reason
+
+
+def test_reaching_the_target_without_lift_marks_it_visited():
+    m = machine(sky_with_cloud())
+    m.tick(inputs(0.0))
+    tn, te = m.target_pos
+    out = m.tick(inputs(100.0, north_m=tn, east_m=te))
+    assert out[0].kind == "resume" and "visited" in out[0].reason
+    m.tick(inputs(101.0, north_m=tn, east_m=te))
+    assert m.tick(inputs(102.0, north_m=tn, east_m=te)) == []  # the visited cloud is not chosen again
+
+
+def test_floor_and_unreachable_clouds_are_respected():
+    low = machine(sky_with_cloud(row=2))  # near the horizon: far away
+    assert low.tick(inputs(0.0, alt_m=150.0)) == []
+    assert all(not c.reachable for c in low.candidates)
+
+
+def test_scan_request_orbits_until_coverage():
+    m = machine(sky_with_cloud(score=0.0), scan_timeout_s=30.0)
+    out = m.tick(inputs(0.0, scan_requested=True))
+    assert m.state == State.SCANNING and out[0].kind == "orbit"
+    out = m.tick(inputs(40.0))
+    assert m.state == State.RESUMING and "overview" in out[0].reason
+
+
+class Boom:
+    name = "boom"
+
+    def on_tick(self, ctx):
+        raise RuntimeError("plugin bug")
+
+
+class Divert:
+    name = "divert"
+
+    def on_tick(self, ctx):
+        return [Intent("divert", "test", 50_000.0, 0.0)]
+
+
+def test_a_raising_plugin_is_disabled_and_the_others_go_on():
+    events = []
+    host = PluginHost([Boom(), Divert()], on_event=lambda k, m: events.append(k))
+    intents = host.tick(None)
+    assert [i.kind for i in intents] == ["divert"] and intents[0].source == "divert"
+    assert "boom" in host.disabled and events == ["plugin_disabled"]
+    assert len(host.tick(None)) == 1
+
+
+def test_shipped_plugins_load_by_name_and_the_geofence_vetoes():
+    plugins = load_plugins(["cloud_divert", "geofence_guard", "flight_recorder"])
+    assert [p.name for p in plugins] == ["cloud_divert", "geofence_guard", "flight_recorder"]
+    with pytest.raises(PluginError, match="no plugin named 'nope'"):
+        load_plugins(["nope"])
+
+    class Ctx:
+        class settings:
+            class app:
+                geofence_radius_m = 20000.0
+        seen = []
+
+        def event(self, kind, msg):
+            self.seen.append(kind)
+
+    ctx = Ctx()
+    guard = plugins[1]
+    assert guard.filter_intent(ctx, Intent("divert", "far", 50_000.0, 0.0)) is None
+    assert guard.filter_intent(ctx, Intent("resume", "home")) is not None
+    assert guard.filter_intent(ctx, Intent("divert", "near", 1000.0, 500.0)) is not None
+    assert ctx.seen == ["geofence_veto"]
+    assert math.isfinite(guard.vetoed)

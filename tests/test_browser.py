@@ -1,0 +1,93 @@
+"""The dashboard in a real headless Chromium against a running demo.
+
+Needs Debian's chromium (``.ci/run`` installs it) and the playwright Python
+package pointed at it with ``executable_path`` (browsers cannot be
+downloaded here).  The screenshot lands in ``artifacts/dashboard.png``.
+"""
+
+import json
+import os
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+from soarguide.closedloop import free_port
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture
+def demo(tmp_path):
+    port = free_port()
+    env = {**os.environ, "SOARGUIDE_TOKEN": ""}
+    proc = subprocess.Popen([sys.executable, "-m", "soarguide", "demo", "--speedup", "15",
+                             "--set", f"web.port={port}", "--set", f"app.recorder_path='{tmp_path / 'rec.jsonl'}'"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, cwd=tmp_path)
+    url = None
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and url is None:
+        if proc.poll() is not None:
+            pytest.fail(f"demo exited with {proc.returncode}")
+        ready, _, _ = select.select([proc.stdout], [], [], 0.5)
+        if ready:
+            line = proc.stdout.readline()
+            if "dashboard at" in line:
+                url = line.split("dashboard at ", 1)[1].split()[0]
+    assert url, "the demo never printed its dashboard URL"
+    yield url, proc
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="Debian chromium is not installed (apt-get install -y chromium)")
+def test_dashboard_in_headless_chromium(demo):
+    playwright = pytest.importorskip("playwright.sync_api")
+    url, proc = demo
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        page = browser.new_page(viewport={"width": 1100, "height": 1400})
+        page.goto(url)
+        # State arrives over the WebSocket and fills the vehicle panel.
+        page.wait_for_function("document.querySelector('#link').textContent.includes('live')", timeout=20000)
+        page.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
+        first_alt = page.inner_text("#vehicle")
+        # The annotated frame loads and changes.
+        page.wait_for_function("document.querySelector('#frame').naturalWidth > 0", timeout=20000)
+        src1 = page.get_attribute("#frame", "src")
+        page.wait_for_timeout(1500)
+        assert page.get_attribute("#frame", "src") != src1
+        assert page.evaluate("document.querySelector('#frame').naturalWidth") == 1024
+        page.wait_for_function(f"document.querySelector('#vehicle').textContent !== {json.dumps(first_alt)}",
+                               timeout=20000)
+        # The sky map drew something besides its background.
+        drawn = page.evaluate("""() => { const c = document.querySelector('#sky');
+            const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+            let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i] > 0) n++; return n; }""")
+        assert drawn > 500
+        # A control click without a token is refused.
+        page.click("#pause")
+        page.wait_for_function("document.querySelector('#control-msg').textContent.includes('refused (401')",
+                               timeout=10000)
+        out = REPO / "artifacts"
+        out.mkdir(exist_ok=True)
+        page.wait_for_timeout(2500)
+        page.screenshot(path=str(out / "dashboard.png"), full_page=True)
+        browser.close()
+    proc.send_signal(signal.SIGINT)
+    stdout, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert "flight_time_s" in summary and "commands_acked" in summary

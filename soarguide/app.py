@@ -23,10 +23,8 @@ from __future__ import annotations
 import asyncio
 import collections
 import dataclasses
-import json
 import logging
 import math
-import os
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from typing import Any
@@ -71,6 +69,12 @@ class FrameSlot:
 
 
 _process_detector = None
+OVERLAY_PERIOD_S = 0.25
+
+
+def _overlay_jpeg(result) -> bytes | None:
+    ok, jpg = cv2.imencode(".jpg", draw_overlay(result), [cv2.IMWRITE_JPEG_QUALITY, 70])
+    return jpg.tobytes() if ok else None
 
 
 def _detect_in_process(settings_dict: dict, image: np.ndarray):
@@ -114,6 +118,9 @@ class App:
         self._fps_window: collections.deque = collections.deque(maxlen=60)
         self.executor: Executor = (ProcessPoolExecutor(1) if settings.app.executor == "process"
                                    else ThreadPoolExecutor(1, thread_name_prefix="detector"))
+        self._overlay_executor = ThreadPoolExecutor(1, thread_name_prefix="overlay")
+        self._overlay_task: asyncio.Task | None = None
+        self._last_overlay = -math.inf
 
     # ------------------------------------------------------ plugin context
     @property
@@ -247,14 +254,23 @@ class App:
             analysed = ~result.excluded
             placed = self.sky.add(Observation(frame.t, result.score, analysed), self.vehicle.poses)
             self.last_quadrants = result.quadrants()
-            if self.frames_processed % 2 == 1 or self.last_frame_jpeg is None:
-                ok, jpg = cv2.imencode(".jpg", draw_overlay(result), [cv2.IMWRITE_JPEG_QUALITY, 70])
-                if ok:
-                    self.last_frame_jpeg = jpg.tobytes()
+            if done - self._last_overlay >= OVERLAY_PERIOD_S and self._overlay_task is None:
+                # The dashboard needs a few frames a second at most: draw and
+                # encode off the event loop and off the detector's thread.
+                self._last_overlay = done
+                self._overlay_task = asyncio.create_task(self._encode_overlay(result))
             self.plugins.broadcast("on_detection", self, {
                 "t": round(self.flight_time(), 2), "seq": frame.seq, "placed": placed,
                 "cumuliform": [[q["row"], q["col"]] for q in self.last_quadrants if q["cumuliform"]],
                 "score": np.round(result.score, 2).tolist()})
+
+    async def _encode_overlay(self, result) -> None:
+        try:
+            jpeg = await asyncio.get_running_loop().run_in_executor(self._overlay_executor, _overlay_jpeg, result)
+            if jpeg is not None:
+                self.last_frame_jpeg = jpeg
+        finally:
+            self._overlay_task = None
 
     async def guide(self) -> None:
         period = 0.5
@@ -352,4 +368,5 @@ class App:
             if runner is not None:
                 await runner.cleanup()
             self.executor.shutdown(wait=False, cancel_futures=True)
+            self._overlay_executor.shutdown(wait=False, cancel_futures=True)
         return self.snapshot()

@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run", "the service on the companion computer, against a real or SITL autopilot"),
     "fly-sim": ("fly_sim", "closed loop against the simulated glider, with the unguided baseline"),
     "sim-vehicle": ("sim_vehicle", "the simulated glider autopilot (MAVLink over UDP, camera frames over TCP)"),
+    "replay": ("replay", "read a flight recording back"),
     "detect": ("detect", "detect cumuliform quadrants in images, folders and videos"),
     "calibrate": ("calibrate", "tune the detector's parameters, cross-validated by video"),
     "simulate": ("simulate", "the paper's flight simulation (Table 10) and a Monte Carlo over random skies"),
@@ -60,6 +61,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_CONFIG
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

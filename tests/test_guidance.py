@@ -136,3 +136,14 @@ def test_shipped_plugins_load_by_name_and_the_geofence_vetoes():
     assert guard.filter_intent(ctx, Intent("divert", "near", 1000.0, 500.0)) is not None
     assert ctx.seen == ["geofence_veto"]
     assert math.isfinite(guard.vetoed)
+
+
+def test_replay_keeps_everything_before_a_cut_off_last_line(tmp_path, capsys):
+    from soarguide.cli import main
+    rec = tmp_path / "rec.jsonl"
+    rec.write_text('{"type": "start"}\n{"type": "vehicle", "t": 1.0, "alt_rel_m": 250.0}\n'
+                   '{"type": "guidance", "t": 1.0, "state": "IDLE"}\n{"type": "vehic')
+    assert main(["replay", str(rec)]) == 0
+    out = capsys.readouterr()
+    assert "3 records" in out.out and "guidance: IDLE" in out.out
+    assert "rec.jsonl:4: not a complete JSON record" in out.err

@@ -38,3 +38,8 @@ def test_wilson_interval_contains_the_estimate(k, extra):
     n = k + extra
     lo, hi = wilson_interval(k, n)
     assert 0 <= lo <= k / n <= hi <= 1
+
+
+def test_wilson_interval_edges_are_exact():
+    assert wilson_interval(0, 283)[0] == 0.0
+    assert wilson_interval(283, 283)[1] == 1.0

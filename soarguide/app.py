@@ -286,13 +286,17 @@ class App:
                 self.event("command_skipped", f"{intent.kind}: vehicle link down")
                 return False
             s = self.vehicle.state
+            mission_style = getattr(self.vehicle, "divert_method", "reposition") == "mission"
             if intent.kind in ("divert", "orbit"):
                 if s.home is None:
                     return False
                 lat, lon = s.home.to_global(intent.north_m, intent.east_m)
-                ok = await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
+                if mission_style and intent.kind == "divert":
+                    ok = await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m)
+                else:
+                    ok = await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
             elif intent.kind == "resume":
-                ok = await self.vehicle.resume_mission()
+                ok = await (self.vehicle.restore_mission() if mission_style else self.vehicle.resume_mission())
             else:
                 self.event("intent_unknown", intent.kind)
                 return False

@@ -61,11 +61,13 @@ class SimProcess:
 
 
 def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port: int | None = None,
-                      frame_port: int | None = None, ready_timeout: float = 30.0) -> SimProcess:
+                      frame_port: int | None = None, ready_timeout: float = 30.0,
+                      autopilot: str = "px4") -> SimProcess:
     port = port or free_port(socket.SOCK_DGRAM)
     frame_port = frame_port or free_port()
     cmd = [sys.executable, "-m", "soarguide", "sim-vehicle", "--world", str(world), "--speedup", str(speedup),
-           "--port", str(port), "--frame-port", str(frame_port), "--max-sim-s", str(max_sim_s)]
+           "--port", str(port), "--frame-port", str(frame_port), "--max-sim-s", str(max_sim_s),
+           "--autopilot", autopilot]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     deadline = time.monotonic() + ready_timeout
     assert proc.stdout is not None
@@ -81,10 +83,10 @@ def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port:
     raise RuntimeError("sim-vehicle did not become ready")
 
 
-def baseline_flight_time(world_file: str | Path, duration_s: float) -> float:
+def baseline_flight_time(world_file: str | Path, duration_s: float, autopilot: str = "px4") -> float:
     """The same world flown by the same glider physics with no guidance at all."""
     sc = load_scenario(str(world_file))
-    sim = GliderSim(sc, world_from_scenario(sc))
+    sim = GliderSim(sc, world_from_scenario(sc), autopilot)
     while sim.state.t < duration_s and not sim.state.landed:
         sim.step(0.25)
     return min(sim.flight_time_s, duration_s)
@@ -105,7 +107,8 @@ async def run_app(settings: Settings, duration_s: float | None, web: bool, on_re
     from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle
 
     silence_mavsdk_logs()
-    vehicle = MavsdkVehicle(settings.vehicle.url, settings.vehicle.connect_timeout_s, settings.vehicle.command_retries)
+    vehicle = MavsdkVehicle(settings.vehicle.url, settings.vehicle.connect_timeout_s, settings.vehicle.command_retries,
+                            settings.vehicle.divert_method)
     await vehicle.connect()
     vehicle.start_telemetry()
     app = App(settings, vehicle)
@@ -125,10 +128,10 @@ async def run_app(settings: Settings, duration_s: float | None, web: bool, on_re
 
 
 def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: float, web: bool = False,
-            guidance: bool = True, on_ready=None) -> dict[str, Any]:
+            guidance: bool = True, on_ready=None, autopilot: str = "px4") -> dict[str, Any]:
     """One guided closed-loop flight against sim-vehicle, plus the unguided baseline."""
     world_sc = load_scenario(str(world))
-    sim = start_sim_vehicle(world, speedup, max_sim_s=duration_s + 5.0)
+    sim = start_sim_vehicle(world, speedup, max_sim_s=duration_s + 5.0, autopilot=autopilot)
     try:
         s = closed_loop_settings(settings, sim, speedup, world_sc, web)
         s = dataclasses.replace(s, guidance=dataclasses.replace(s.guidance, enabled=guidance))
@@ -138,13 +141,14 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
     g = snap.get("guidance") or {}
     return {
         "flight_time_s": round(min(summary.get("flight_time_s", 0.0), duration_s), 1),
-        "baseline_flight_time_s": round(baseline_flight_time(world, duration_s), 1),
+        "baseline_flight_time_s": round(baseline_flight_time(world, duration_s, autopilot), 1),
         "diversions": g.get("diversions", 0),
         "thermals_entered": summary.get("thermals_entered", 0),
         "max_alt_m": summary.get("max_alt_m"),
         "commands_sent": snap["vehicle"]["commands_sent"],
         "commands_acked": snap["vehicle"]["commands_acked"],
         "final_state": g.get("state", "n/a"),
+        "autopilot": autopilot,
         "landed": summary.get("landed"),
         "frames_processed": snap["detector"]["frames"],
         "dropped_frames": snap["detector"]["dropped_frames"],

@@ -197,6 +197,9 @@ class VehicleSettings:
                      "(ArduPilot SITL), serial:///dev/ttyAMA0:921600 (a real link)")
     connect_timeout_s: float = param(15.0, "s", "wait this long for the autopilot's heartbeat", min=0.5, max=3600.0)
     command_retries: int = param(3, "-", "attempts per command before giving up", min=1, max=20)
+    divert_method: str = param("auto", "-", "'auto' (mission re-aim when ArduSoar's SOAR_* parameters exist, "
+                               "else reposition), 'mission' or 'reposition'",
+                               choices=("auto", "mission", "reposition"))
     max_telemetry_age_s: float = param(3.0, "s", "telemetry older than this counts as a lost link", min=0.1, max=600.0)
 
 

@@ -147,3 +147,41 @@ def test_replay_keeps_everything_before_a_cut_off_last_line(tmp_path, capsys):
     out = capsys.readouterr()
     assert "3 records" in out.out and "guidance: IDLE" in out.out
     assert "rec.jsonl:4: not a complete JSON record" in out.err
+
+
+class LoiterCtx:
+    def __init__(self):
+        from fakes import FakeVehicle
+        self.vehicle = FakeVehicle()
+        self.vehicle_state = self.vehicle.state
+        self.t = 0.0
+        self.north = 0.0
+
+    def latest_pose(self):
+        return Pose(self.t, 0.0, alt_m=self.vehicle_state.alt_rel_m, north_m=self.north)
+
+    def flight_time(self):
+        return self.t
+
+    def link_ok(self):
+        return True
+
+
+def test_thermal_loiter_circles_recentres_and_leaves_at_the_limit():
+    loiter = load_plugins(["thermal_loiter"])[0]
+    ctx = LoiterCtx()
+    s = ctx.vehicle_state
+    s.climb_mps = 0.8
+    kinds = []
+    for step in range(0, 200):
+        ctx.t = step * 1.0
+        ctx.north = 30.0 * math.sin(step / 5.0)
+        s.climb_mps = 0.8 + 0.4 * math.sin(step / 5.0)   # stronger on one side
+        s.alt_rel_m = 300.0 + 4.0 * step
+        kinds += [(i.kind, ctx.t, i.north_m) for i in loiter.on_tick(ctx)]
+        if kinds and kinds[-1][0] == "resume":
+            break
+    assert kinds[0][0] == "orbit" and kinds[0][1] == 5.0
+    recentres = [k for k in kinds if k[0] == "orbit"][1:]
+    assert recentres and all(k[2] > 0 for k in recentres)   # toward the strong side (north > 0)
+    assert kinds[-1][0] == "resume" and s.alt_rel_m >= 1000.0

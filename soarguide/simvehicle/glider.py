@@ -6,11 +6,14 @@ with turns, so it can stand in for an autopilot over MAVLink:
 
 - MISSION: fly toward the mission destination F;
 - HOLD (after DO_REPOSITION): fly to the reposition point and orbit it;
-- in every mode an ArduSoar-like soaring controller notices a thermal when
-  the aircraft passes within its core radius, circles in it up to its top
-  (or SOAR_ALT_MAX), then carries on.  (Real PX4 has no soaring controller;
-  the simulator keeps one in all modes so that the same world tests both
-  diversion styles.  soarguide's own loiter plugin is not needed for it.)
+- MISSION with an uploaded mission: fly its waypoints in order, then F;
+- an ArduSoar-like soaring controller notices a thermal when the aircraft
+  passes within its core radius, circles in it up to its top (or
+  SOAR_ALT_MAX), then carries on.  Profile ``ardupilot``: only in MISSION
+  (AUTO), as real ArduSoar (GUIDED turns it off, which is why soarguide
+  re-aims the mission there).  Profile ``px4``: in every mode (real PX4 has
+  no soaring controller; the simulator stands in for one so that the PX4-style
+  reposition divert can be tested end to end).
 
 Engine-off flight ends at SOAR_ALT_MIN: the glider is then "landed" for the
 purpose of flight time (a real one would start its motor).
@@ -51,10 +54,16 @@ class GliderState:
     thermals_entered: int = 0
     max_alt_m: float = 0.0
     events: list[str] = field(default_factory=list)
+    mission: list[tuple[float, float]] = field(default_factory=list)
+    mission_index: int = 0
+    items_completed: int = 0
 
 
 class GliderSim:
-    def __init__(self, scenario: Scenario, world: World) -> None:
+    def __init__(self, scenario: Scenario, world: World, profile: str = "px4") -> None:
+        if profile not in ("px4", "ardupilot"):
+            raise ValueError(f"unknown autopilot profile {profile!r}")
+        self.profile = profile
         self.sc = scenario
         self.world = world
         g = scenario.glider
@@ -68,6 +77,17 @@ class GliderSim:
         self.state.target = (north_m, east_m)
         self.state.events.append(f"t={self.state.t:.0f} reposition to {north_m:.0f} N {east_m:.0f} E")
 
+    def set_mission(self, points: list[tuple[float, float]], current: int = 0) -> None:
+        self.state.mission = list(points)
+        self.state.mission_index = max(0, min(current, len(points)))
+        self.state.events.append(f"t={self.state.t:.0f} mission of {len(points)} waypoint(s), current {current}")
+
+    def set_mission_current(self, index: int) -> None:
+        self.state.mission_index = max(0, min(index, len(self.state.mission)))
+
+    def soaring_active(self) -> bool:
+        return self.profile == "px4" or self.state.mode == "MISSION"
+
     def set_mode(self, mode: str) -> None:
         if mode == "MISSION":
             self.state.target = None
@@ -79,6 +99,13 @@ class GliderSim:
         s = self.state
         if s.mode == "HOLD" and s.target is not None:
             tn, te = s.target
+        elif s.mode == "MISSION" and s.mission_index < len(s.mission):
+            tn, te = s.mission[s.mission_index]
+            if math.hypot(tn - s.north_m, te - s.east_m) < ORBIT_RADIUS_M:
+                s.mission_index += 1
+                s.items_completed += 1
+                s.events.append(f"t={s.t:.0f} reached mission item {s.mission_index - 1}")
+                return self._desired_heading()
         else:
             te, tn = self.world.finish
         dn, de = tn - s.north_m, te - s.east_m
@@ -132,7 +159,7 @@ class GliderSim:
             s.events.append(f"t={s.t:.0f} reached SOAR_ALT_MIN: engine-off flight over")
             return
         for i, th in enumerate(self.world.thermals):
-            if not th.used and math.hypot(th.y - s.north_m, th.x - s.east_m) <= th.radius_m:
+            if self.soaring_active() and not th.used and math.hypot(th.y - s.north_m, th.x - s.east_m) <= th.radius_m:
                 s.thermal = i
                 s.thermals_entered += 1
                 s.thermal_angle = math.degrees(math.atan2(s.east_m - th.x, s.north_m - th.y)) % 360.0

@@ -52,6 +52,7 @@ class SimVehicleConfig:
     home: GeoOrigin = GeoOrigin(47.3977, 8.5456, 488.0)
     max_sim_s: float = 1e9
     release_after_s: float = 60.0
+    profile: str = "px4"
 
 
 def silence_mavsdk_logs(level: int = 2) -> None:
@@ -73,7 +74,7 @@ class SimVehicle:
         self.cfg = cfg
         self.scenario = scenario
         self.world = world_from_scenario(scenario)
-        self.sim = GliderSim(scenario, self.world)
+        self.sim = GliderSim(scenario, self.world, cfg.profile)
         self.camera = SimCamera(self.world)
         self.commands_received = 0
         self.commands_acked = 0
@@ -125,10 +126,13 @@ class SimVehicle:
             direct = MavlinkDirectServerAsync(sc)
             params = ParamServerAsync(sc)
             g = self.scenario.glider
-            for name, value in (("SOAR_ALT_MIN", g.alt_min_m), ("SOAR_ALT_MAX", g.alt_max_m),
-                                ("SOAR_ALT_CUTOFF", g.start_alt_m)):
-                await params.provide_param_float(name, float(value))
-            await params.provide_param_int("SOAR_ENABLE", 1)
+            if self.cfg.profile == "ardupilot":  # ArduSoar's parameters exist only on ArduPilot
+                for name, value in (("SOAR_ALT_MIN", g.alt_min_m), ("SOAR_ALT_MAX", g.alt_max_m),
+                                    ("SOAR_ALT_CUTOFF", g.start_alt_m)):
+                    await params.provide_param_float(name, float(value))
+                await params.provide_param_int("SOAR_ENABLE", 1)
+            from mavsdk.asyncio.plugins.mission_raw_server import MissionRawServerAsync
+            missions = MissionRawServerAsync(sc)
             await act.set_armed_state(True)
             from mavsdk.plugins.action_server import AllowableFlightModes
             await act.set_allowable_flight_modes(AllowableFlightModes(
@@ -170,7 +174,37 @@ class SimVehicle:
                     if name in modes:
                         self.sim.set_mode(name)
 
-            tasks = [asyncio.create_task(c()) for c in (on_reposition, on_mission_start, on_mode_change)]
+            async def on_mission() -> None:
+                async for _result, plan in missions.subscribe_incoming_mission():
+                    points, current = [], 0
+                    for item in plan.mission_items:
+                        if item.command == 16:  # NAV_WAYPOINT
+                            points.append(self.cfg.home.to_local(item.x / 1e7, item.y / 1e7))
+                            if item.current:
+                                current = len(points) - 1
+                    self.sim.set_mission(points, current)
+
+            async def on_current() -> None:
+                async for item in missions.subscribe_current_item_changed():
+                    self.sim.set_mission_current(int(item.seq))
+
+            async def on_clear() -> None:
+                async for _ in missions.subscribe_clear_all():
+                    self.sim.set_mission([], 0)
+
+            async def report_progress() -> None:
+                done = 0
+                while True:
+                    await asyncio.sleep(0.1)
+                    while done < self.sim.state.items_completed:
+                        done += 1
+                        try:
+                            await missions.set_current_item_complete()
+                        except Exception:
+                            pass
+
+            tasks = [asyncio.create_task(c()) for c in (on_reposition, on_mission_start, on_mode_change, on_mission,
+                                                         on_current, on_clear, report_progress)]
             period = 1.0 / self.cfg.telemetry_hz
             reported_mode = None
             try:
@@ -236,6 +270,7 @@ class SimVehicle:
                 pass
         server = await asyncio.start_server(self._serve_frames, "127.0.0.1", self.cfg.frame_port)
         print(json.dumps({"event": "ready", "mavlink": f"udpout://127.0.0.1:{self.cfg.port}",
+                          "profile": self.cfg.profile,
                           "frames": f"127.0.0.1:{self.cfg.frame_port}", "speedup": self.cfg.speedup}), flush=True)
         physics = asyncio.create_task(self.physics_loop())
         mav = asyncio.create_task(self.mavlink())

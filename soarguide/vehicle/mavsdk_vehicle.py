@@ -9,11 +9,15 @@ One ``MavsdkVehicle`` per autopilot:
   updates ``VehicleState`` and, on every position/heading/attitude sample,
   appends a pose stamped with its arrival time on CLOCK_MONOTONIC, the same
   clock the frames' capture times use;
-- ``reposition()`` is the divert for PX4 and generic autopilots
-  (DO_REPOSITION through ``action.goto_location``), ``resume_mission()``
-  hands the vehicle back (MISSION_START through ``mission_raw``); both retry
-  a bounded number of times on timeout or denial and count what was sent and
-  acknowledged.
+- the divert suits the autopilot (``divert_method``): on ArduPilot (ArduSoar's
+  SOAR_* parameters present) ``reaim_mission()`` keeps the aircraft in AUTO,
+  where ArduSoar works: it saves the mission, uploads it with a waypoint
+  toward the cloud in front, sets that current; ``restore_mission()`` puts
+  the original back.  On PX4 and generic autopilots ``reposition()``
+  (DO_REPOSITION through ``action.goto_location``) diverts and
+  ``resume_mission()`` (MISSION_START) hands back.  Every command retries a
+  bounded number of times on timeout or denial and counts what was sent and
+  acknowledged; a command given up leaves the mission as it was.
 - ``read_soaring_params()`` reads SOAR_ALT_MIN/MAX/CUTOFF when present.
 """
 
@@ -66,8 +70,11 @@ class VehicleState:
 
 
 class MavsdkVehicle:
-    def __init__(self, url: str, connect_timeout_s: float = 10.0, command_retries: int = 3) -> None:
+    def __init__(self, url: str, connect_timeout_s: float = 10.0, command_retries: int = 3,
+                 divert_method: str = "auto") -> None:
         self.url = url
+        self._divert_method = divert_method
+        self._original_mission: list | None = None
         self.connect_timeout_s = connect_timeout_s
         self.command_retries = command_retries
         self.state = VehicleState()
@@ -193,6 +200,13 @@ class MavsdkVehicle:
         self.state.soar_params = out
         return out
 
+    @property
+    def divert_method(self) -> str:
+        """'mission' (ArduPilot: re-aim inside AUTO) or 'reposition' (PX4, generic)."""
+        if self._divert_method != "auto":
+            return self._divert_method
+        return "mission" if self.state.soar_params else "reposition"
+
     # ----------------------------------------------------------- commands
     async def _command(self, name: str, call) -> bool:
         """Send with bounded retries; True when acknowledged."""
@@ -216,6 +230,52 @@ class MavsdkVehicle:
         action = ActionAsync(self._system)
         return await self._command("DO_REPOSITION",
                                    lambda: action.goto_location(lat_deg, lon_deg, alt_amsl_m, float("nan")))
+
+    async def reaim_mission(self, lat_deg: float, lon_deg: float, alt_rel_m: float) -> bool:
+        """ArduPilot: a waypoint toward the cloud in front of the saved mission, current, in AUTO."""
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.plugins.mission_raw import MissionItem
+
+        mission = MissionRawAsync(self._system)
+        if self._original_mission is None:
+            try:
+                self._original_mission = list(await asyncio.wait_for(mission.download_mission(), 10.0))
+            except Exception as exc:
+                log.warning("event=mission_download_failed error=%r (treating it as empty)", exc)
+                self._original_mission = []
+
+        def item(seq: int, lat: float, lon: float, alt: float, current: int) -> Any:
+            return MissionItem(seq, 6, 16, current, 1, 0.0, 0.0, 0.0, float("nan"), int(round(lat * 1e7)),
+                               int(round(lon * 1e7)), float(alt), 0)
+
+        items = [item(0, lat_deg, lon_deg, alt_rel_m, 1)]
+        for i, orig in enumerate(self._original_mission, start=1):
+            items.append(MissionItem(i, orig.frame, orig.command, 0, orig.autocontinue, orig.param1, orig.param2,
+                                     orig.param3, orig.param4, orig.x, orig.y, orig.z, orig.mission_type))
+
+        async def upload_and_start() -> None:
+            await mission.upload_mission(items)
+            await mission.set_current_mission_item(0)
+            await mission.start_mission()
+        return await self._command("MISSION_REAIM", upload_and_start)
+
+    async def restore_mission(self) -> bool:
+        """ArduPilot: put the saved mission back and continue it in AUTO."""
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+        mission = MissionRawAsync(self._system)
+        original = self._original_mission or []
+
+        async def restore() -> None:
+            if original:
+                await mission.upload_mission(original)
+            else:
+                await mission.clear_mission()
+            await mission.start_mission()
+        ok = await self._command("MISSION_RESTORE", restore)
+        if ok:
+            self._original_mission = None
+        return ok
 
     async def resume_mission(self) -> bool:
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync

@@ -108,7 +108,7 @@ async def run_app(settings: Settings, duration_s: float | None, web: bool, on_re
 
     silence_mavsdk_logs()
     vehicle = MavsdkVehicle(settings.vehicle.url, settings.vehicle.connect_timeout_s, settings.vehicle.command_retries,
-                            settings.vehicle.divert_method)
+                            settings.vehicle.divert_method, settings.app.time_scale)
     await vehicle.connect()
     vehicle.start_telemetry()
     app = App(settings, vehicle)

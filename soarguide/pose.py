@@ -28,19 +28,29 @@ class Pose:
 
 
 class PoseHistory:
-    def __init__(self, maxlen: int = 2000, max_gap_s: float = 1.0, max_extrapolate_s: float = 0.5) -> None:
+    def __init__(self, maxlen: int = 2000, max_gap_s: float = 1.0, max_extrapolate_s: float = 0.5,
+                 max_speed_mps: float = 150.0) -> None:
         self._samples: deque[Pose] = deque(maxlen=maxlen)
         self._times: deque[float] = deque(maxlen=maxlen)
         self.max_gap_s = max_gap_s
         self.max_extrapolate_s = max_extrapolate_s
+        self.max_speed_mps = max_speed_mps
         self.rejected = 0
 
     def add(self, pose: Pose) -> bool:
-        """Append a sample; non-finite values and time going backwards are rejected and counted."""
-        values = (pose.t, pose.heading_deg, pose.pitch_deg, pose.roll_deg, pose.alt_m)
+        """Append a sample; rejected and counted: non-finite values, time going
+        backwards, and position jumps faster than ``max_speed_mps`` (a GPS glitch)."""
+        values = (pose.t, pose.heading_deg, pose.pitch_deg, pose.roll_deg, pose.alt_m, pose.north_m, pose.east_m)
         if not all(math.isfinite(v) for v in values) or (self._samples and pose.t <= self._samples[-1].t):
             self.rejected += 1
             return False
+        if self._samples:
+            last = self._samples[-1]
+            dist = math.hypot(pose.north_m - last.north_m, pose.east_m - last.east_m)
+            # Allow 20 m of noise on top of the speed limit so that close samples are not over-judged.
+            if dist > self.max_speed_mps * (pose.t - last.t) + 20.0:
+                self.rejected += 1
+                return False
         self._samples.append(pose)
         self._times.append(pose.t)
         return True

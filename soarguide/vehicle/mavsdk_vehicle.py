@@ -71,14 +71,17 @@ class VehicleState:
 
 class MavsdkVehicle:
     def __init__(self, url: str, connect_timeout_s: float = 10.0, command_retries: int = 3,
-                 divert_method: str = "auto") -> None:
+                 divert_method: str = "auto", time_scale: float = 1.0) -> None:
         self.url = url
         self._divert_method = divert_method
         self._original_mission: list | None = None
         self.connect_timeout_s = connect_timeout_s
         self.command_retries = command_retries
         self.state = VehicleState()
-        self.poses = PoseHistory(maxlen=4000, max_gap_s=1.0, max_extrapolate_s=0.5)
+        # A position jump faster than 150 m/s of flight time is a glitch (a
+        # sailplane does 15 to 40 m/s); in an accelerated simulation flight
+        # time runs time_scale times faster than the wall clock the samples carry.
+        self.poses = PoseHistory(maxlen=4000, max_gap_s=1.0, max_extrapolate_s=0.5, max_speed_mps=150.0 * time_scale)
         self.commands_sent = 0
         self.commands_acked = 0
         self.commands_failed = 0

@@ -1,0 +1,253 @@
+"""Injected faults: camera, detector, vehicle link, commands, telemetry, configuration, disk."""
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from soarguide.app import App
+from soarguide.framelink import LinkFrame, encode_frame
+from soarguide.pose import Pose, PoseHistory
+from soarguide.settings import load_settings
+from soarguide.synthetic import sample_scenes
+from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle
+from fakes import FakeVehicle
+from conftest import REPO
+
+
+def make_app(tmp_path, *overrides):
+    s = load_settings(None, ["app.plugins=['cloud_divert']", *overrides])
+    return App(s, FakeVehicle())
+
+
+async def _frame_server(port_holder, script):
+    """A frame-link server that runs ``script(writer)`` for each connection."""
+    async def handle(reader, writer):
+        try:
+            await script(writer)
+        finally:
+            writer.close()
+    server = await asyncio.start_server(handle, "127.0.0.1", 0)
+    port_holder.append(server.sockets[0].getsockname()[1])
+    return server
+
+
+def test_camera_stops_sends_garbage_changes_resolution_and_comes_back(tmp_path):
+    cumulus = sample_scenes()["cumulus"]
+    small = cv2.resize(cumulus, (640, 360))
+    connections = []
+
+    async def script(writer):
+        connections.append(time.monotonic())
+        n = len(connections)
+        if n == 1:  # three good frames, then the camera stops
+            for i in range(3):
+                writer.write(encode_frame(cumulus, {"t": time.monotonic(), "seq": i}))
+                await writer.drain()
+                await asyncio.sleep(0.05)
+        elif n == 2:  # garbage
+            writer.write(b"\x00\x00\x00\x05{bad}" + b"\x00" * 10)
+            await writer.drain()
+        else:  # back, at another resolution
+            for i in range(3):
+                writer.write(encode_frame(small, {"t": time.monotonic(), "seq": 100 + i}))
+                await writer.drain()
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(5)
+
+    async def go():
+        port = []
+        server = await _frame_server(port, script)
+        app = make_app(tmp_path, f"app.frame_source='tcp://127.0.0.1:{port[0]}'")
+        tasks = [asyncio.create_task(app.read_frames()), asyncio.create_task(app.detect_frames())]
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and app.frames_processed < 6:
+            await asyncio.sleep(0.05)
+        app.stop()
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        server.close()
+        return app
+
+    app = asyncio.run(go())
+    assert app.frames_processed >= 4  # frames from before and after the outage
+    kinds = [e["kind"] for e in app.events]
+    assert kinds.count("camera_connected") >= 2 and "camera_lost" in kinds
+    # Back-off between reconnects: the third connection came after at least two waits.
+    assert len(connections) >= 3 and connections[2] - connections[0] >= 1.0
+
+
+def test_a_bad_frame_is_dropped_and_counted_and_the_next_one_is_processed(tmp_path):
+    async def go():
+        app = make_app(tmp_path)
+        task = asyncio.create_task(app.detect_frames())
+        app.slot.put(LinkFrame(time.monotonic(), 1, np.zeros((100, 100, 2), np.uint8), {}))
+        await asyncio.sleep(0.3)
+        app.slot.put(LinkFrame(time.monotonic(), 2, sample_scenes()["cumulus"], {}))
+        for _ in range(100):
+            if app.frames_processed:
+                break
+            await asyncio.sleep(0.05)
+        app.stop()
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        return app
+    app = asyncio.run(go())
+    assert app.detector_errors == 1 and app.frames_processed == 1
+    assert any(e["kind"] == "frame_rejected" for e in app.events)
+
+
+def test_frames_without_a_trusted_pose_stay_out_of_the_sky_map(tmp_path):
+    async def go():
+        app = make_app(tmp_path)
+        app.vehicle.poses = PoseHistory()  # no pose at all
+        task = asyncio.create_task(app.detect_frames())
+        app.slot.put(LinkFrame(time.monotonic(), 1, sample_scenes()["cumulus"], {}))
+        for _ in range(100):
+            if app.frames_processed:
+                break
+            await asyncio.sleep(0.05)
+        app.stop()
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        return app
+    app = asyncio.run(go())
+    assert app.frames_processed == 1 and app.sky.frames_dropped_no_pose == 1 and app.sky.evidence.sum() == 0
+
+
+def test_no_command_is_sent_while_the_link_is_down(tmp_path):
+    from soarguide.plugins import Intent
+
+    async def go():
+        app = make_app(tmp_path)
+        app.vehicle.state.last_update = time.monotonic() - 60  # telemetry a minute old
+        ok = await app.execute(Intent("divert", "test", 1000.0, 0.0))
+        app.vehicle.state.last_update = time.monotonic()       # the link is back
+        ok2 = await app.execute(Intent("divert", "test", 1000.0, 0.0))
+        return app, ok, ok2
+    app, ok, ok2 = asyncio.run(go())
+    assert ok is False and ok2 is True
+    assert len(app.vehicle.commands) == 1
+    assert any(e["kind"] == "command_skipped" for e in app.events)
+
+
+def test_a_refused_command_is_retried_a_bounded_number_of_times_then_given_up():
+    v = MavsdkVehicle("udpin://0.0.0.0:1", command_retries=3)
+    calls = []
+
+    async def refuse():
+        calls.append(1)
+        raise RuntimeError("COMMAND_DENIED")
+
+    assert asyncio.run(v._command("DO_REPOSITION", refuse)) is False
+    assert len(calls) == 3 and v.commands_sent == 3 and v.commands_acked == 0 and v.commands_failed == 1
+
+
+def test_telemetry_glitches_are_rejected_and_counted():
+    h = PoseHistory(max_speed_mps=100.0)
+    assert h.add(Pose(0.0, 10.0, north_m=0.0))
+    assert not h.add(Pose(1.0, float("nan")))                 # NaN heading
+    assert not h.add(Pose(2.0, 10.0, north_m=5000.0))         # a 5 km jump in 2 s
+    assert not h.add(Pose(-1.0, 10.0))                        # time going backwards
+    assert h.add(Pose(2.0, 12.0, north_m=30.0))
+    assert h.rejected == 3 and len(h) == 2
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[vehicle]\nurl = 5\n", "vehicle.url: expected a string"),
+    ("[web]\nport = 70000\n", "web.port: 70000 is above the maximum"),
+    ("[app]\nplugins = 'cloud_divert'\n", "app.plugins: expected a list"),
+    ("[guidance]\nenabled = 'yes'\n", "guidance.enabled: expected true or false"),
+])
+def test_invalid_configuration_exits_2_naming_the_key(tmp_path, text, key):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "soarguide", "run", "--config", str(cfg)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and key in proc.stderr and "Traceback" not in proc.stderr
+
+
+RECORDER_CHILD = r"""
+import sys, time
+sys.path.insert(0, {plugins!r})
+from flight_recorder import FlightRecorder
+class Ctx:
+    shared = {{}}
+    class settings:
+        class app:
+            recorder_path = {path!r}
+    def settings_dict(self): return {{}}
+    def flight_time(self): return time.monotonic() - T0
+    class vehicle_state:
+        @staticmethod
+        def to_dict(): return {{"alt_rel_m": 300.0}}
+    class sky:
+        @staticmethod
+        def snapshot(): return {{}}
+T0 = time.monotonic()
+r = FlightRecorder(); ctx = Ctx(); r.on_start(ctx)
+print("started", flush=True)
+while True:
+    r.on_tick(ctx); time.sleep(0.02)
+"""
+
+
+def test_sigkill_mid_flight_loses_at_most_the_last_second(tmp_path):
+    path = tmp_path / "rec.jsonl"
+    code = RECORDER_CHILD.format(plugins=str(REPO / "plugins"), path=str(path))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "started"
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    from soarguide.commands.replay import read_recording
+    records, problems = read_recording(str(path))
+    assert len(problems) <= 1  # at most a last line cut short
+    times = [r["t"] for r in records if "t" in r]
+    assert times and max(times) >= 3.0 - 1.0 - 0.3  # killed at ~3 s of flight
+
+
+def test_a_full_disk_stops_the_recording_not_the_app(tmp_path, caplog):
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("fr", REPO / "plugins" / "flight_recorder.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rec = mod.FlightRecorder()
+
+    class Full:
+        name = "full.jsonl"
+
+        def write(self, _):
+            raise OSError(28, "No space left on device")
+
+    rec._fh = Full()
+    rec._write({"type": "x"})
+    rec._write({"type": "y"})
+    assert rec.failed and rec.records == 0
+    assert "recorder_stopped" in caplog.text
+
+
+def test_sigterm_hands_back_and_exits_0_with_a_summary(tmp_path):
+    """The demo, stopped by SIGTERM, exits 0 and prints its summary."""
+    from soarguide.closedloop import free_port
+    proc = subprocess.Popen([sys.executable, "-m", "soarguide", "demo", "--speedup", "20", "--set",
+                             f"web.port={free_port()}", "--set", f"app.recorder_path='{tmp_path / 'r.jsonl'}'"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=tmp_path)
+    line = proc.stdout.readline()
+    assert "dashboard at" in line
+    time.sleep(3)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["commands_acked"] == summary["commands_sent"]
+    assert (tmp_path / "r.jsonl").read_text().rstrip().endswith('}')
+    assert os.path.getsize(tmp_path / "r.jsonl") > 0

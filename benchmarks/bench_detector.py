@@ -30,7 +30,7 @@ from filterpy.kalman import KalmanFilter
 
 from soarguide.detector import create_detector
 from soarguide.detector.colour import is_cloud_bgr
-from soarguide.settings import DetectorSettings
+from soarguide.settings import DetectorSettings, load_settings
 from soarguide.synthetic import CloudSprite, render_sky
 
 DEFAULT_DIR = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "drone-sky" / "frames"
@@ -154,9 +154,10 @@ def main() -> int:
     parser.add_argument("dir", nargs="?", type=Path, default=DEFAULT_DIR)
     parser.add_argument("--limit", type=int, default=200, help="frames to load")
     parser.add_argument("--memory", type=int, default=0, metavar="N", help="also run N frames and report RSS")
+    parser.add_argument("--config", default=None, help="settings file (e.g. config/calibrated-drone-sky.toml)")
     args = parser.parse_args()
     cv2.setNumThreads(1)
-    settings = DetectorSettings()
+    settings = load_settings(args.config).detector if args.config else DetectorSettings()
     frames = load_frames(args.dir, args.limit)
     detector = create_detector(settings, smoothing=True)
     for f in frames[:5]:

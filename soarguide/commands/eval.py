@@ -28,6 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", help="write report.md, tiles.csv and plots here")
     parser.add_argument("--smooth", action="store_true", help="Kalman-smooth across the frames of each video")
     parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
+    parser.add_argument("--cv", choices=("video",), default=None,
+                        help="leave-one-video-out: the colour test and decision threshold are tuned on the other "
+                             "videos only, then each video is scored (the figure that counts in flight)")
+    parser.add_argument("--cv-budget", type=int, default=1,
+                        help="with --cv: Canny/Hough settings searched per fold (1: only the configured ones)")
 
 
 def _progress(total: int, label: str) -> tqdm:
@@ -66,6 +71,24 @@ def run_class_folders(args: argparse.Namespace, settings: Settings) -> int:
     return 0
 
 
+def run_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
+    from soarguide.evaluation.calibrate import calibrate
+    with _progress(args.cv_budget * len(ds.frames), "cv") as bar:
+        result = calibrate(ds, settings.detector, args.cv_budget, 0, 0, args.workers or None, bar.update)
+    per_video = {name: {**c.to_dict(), "tuned_on_others": result.fold_choice[name]}
+                 for name, c in result.fold_confusion_best.items()}
+    pooled = result.cv_best.to_dict()
+    untuned = result.cv_default.to_dict()
+    if args.json:
+        print(json.dumps({"protocol": "leave-one-video-out", "pooled": pooled, "videos": per_video,
+                          "configured_untuned": untuned}))
+    else:
+        print("Leave-one-video-out (colour test and threshold tuned on the other videos)")
+        print(metrics_table({"pooled": result.cv_best, **result.fold_confusion_best}, "Video"))
+        print(f"\nconfigured settings without tuning, same tiles: BA {untuned['ba']}")
+    return 0
+
+
 def run(args: argparse.Namespace, settings: Settings) -> int:
     try:
         if not Path(args.dataset).is_dir():
@@ -74,6 +97,10 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
             return run_class_folders(args, settings)
         g = settings.detector.grid
         ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
+        if args.cv:
+            if len(ds.videos) < 2:
+                raise DatasetError(f"{args.dataset}: --cv video needs at least two videos")
+            return run_cv(args, settings, ds)
         with _progress(len(ds.frames), "eval") as bar:
             features = extract_many([f.path for f in ds.frames], settings.detector, args.workers or None, bar.update)
         table = build_table(ds, features, settings.detector, smooth=args.smooth)

@@ -95,6 +95,8 @@ class CalibrationResult:
     cv_best: Confusion
     fold_ba_default: dict[str, float | None]
     fold_ba_best: dict[str, float | None]
+    fold_confusion_best: dict[str, Confusion]
+    fold_choice: dict[str, dict[str, float]]
     train_ba_best: float
     evaluated: int
     table_labels: np.ndarray = field(repr=False)
@@ -159,6 +161,8 @@ def calibrate(ds: TileDataset, start: DetectorSettings, budget: int = 20, seed: 
     cv_default, cv_best = Confusion(), Confusion()
     fold_default: dict[str, float | None] = {}
     fold_best: dict[str, float | None] = {}
+    fold_conf: dict[str, Confusion] = {}
+    fold_choice: dict[str, dict[str, float]] = {}
     for name, test in folds:
         train = ~test
         cd = Confusion.from_arrays(label[test], start_pred[test])
@@ -166,9 +170,14 @@ def calibrate(ds: TileDataset, start: DetectorSettings, budget: int = 20, seed: 
         cb = Confusion.from_arrays(label[test], cand.score[test] > thr)
         cv_default, cv_best = cv_default + cd, cv_best + cb
         fold_default[name], fold_best[name] = cd.ba, cb.ba
+        fold_conf[name] = cb
+        fold_choice[name] = {"threshold": thr, "min_channel": cand.settings.colour.min_channel,
+                             "min_red_blue_ratio": cand.settings.colour.min_red_blue_ratio,
+                             "canny_lower": cand.settings.canny.lower, "canny_upper": cand.settings.canny.upper}
     cand, thr, ba = _select(cands, label, np.ones(len(label), bool))
     best = dataclasses.replace(cand.settings, decision=dataclasses.replace(cand.settings.decision, threshold=thr))
-    return CalibrationResult(best, cv_default, cv_best, fold_default, fold_best, ba, len(geometries), label)
+    return CalibrationResult(best, cv_default, cv_best, fold_default, fold_best, fold_conf, fold_choice, ba,
+                             len(geometries), label)
 
 
 def detector_toml(settings: DetectorSettings, header: list[str]) -> str:

@@ -120,3 +120,13 @@ def test_eval_on_the_shared_labels(shared_sky, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["tiles"] == 1152
     assert 0.6 < out["overall"]["ba"] < 0.9
+
+
+def test_eval_cv_video_reports_every_held_out_video(tiny, capsys):
+    assert main(["eval", str(tiny), "--cv", "video", "--json", "--workers", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["protocol"] == "leave-one-video-out"
+    assert set(out["videos"]) == {"VID_0000", "VID_0001", "VID_0002"}
+    pooled = out["pooled"]
+    assert pooled["tp"] + pooled["tn"] + pooled["fp"] + pooled["fn"] == 144
+    assert all("threshold" in v["tuned_on_others"] for v in out["videos"].values())

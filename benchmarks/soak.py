@@ -10,8 +10,9 @@ every 10 wall seconds.  Prints the samples and one summary line:
     rss_start_mb=... rss_end_mb=... rss_max_mb=... fds_start=... fds_end=... tasks_start=... tasks_end=...
     latency_p50_ms=... latency_p99_ms=... first_half_p50_ms=... second_half_p50_ms=... frames=... ws_messages=...
 
-The world is the built-in one; with a 1000 m type-2 thermal the glider
-stays up, so the whole hour is flown.
+The world is the built-in one; the glider climbs in its thermal and may
+reach SOAR_ALT_MIN before the hour is over (the app keeps running with the
+landed vehicle, which is part of what a soak should see).
 """
 
 from __future__ import annotations

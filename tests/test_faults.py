@@ -85,41 +85,34 @@ def test_camera_stops_sends_garbage_changes_resolution_and_comes_back(tmp_path):
     assert len(connections) >= 3 and connections[2] - connections[0] >= 1.0
 
 
-def test_a_bad_frame_is_dropped_and_counted_and_the_next_one_is_processed(tmp_path):
+def detect_through_app(app, images, gap_s=0.3):
+    """Feed images through the app's real slot -> executor -> sky map path; wait for the last."""
     async def go():
-        app = make_app(tmp_path)
         task = asyncio.create_task(app.detect_frames())
-        app.slot.put(LinkFrame(time.monotonic(), 1, np.zeros((100, 100, 2), np.uint8), {}))
-        await asyncio.sleep(0.3)
-        app.slot.put(LinkFrame(time.monotonic(), 2, sample_scenes()["cumulus"], {}))
+        for i, img in enumerate(images):
+            app.slot.put(LinkFrame(time.monotonic(), i, img, {}))
+            await asyncio.sleep(gap_s)
         for _ in range(100):
-            if app.frames_processed:
+            if app.frames_processed + app.detector_errors >= len(images):
                 break
             await asyncio.sleep(0.05)
         app.stop()
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
-        return app
-    app = asyncio.run(go())
+    asyncio.run(go())
+    return app
+
+
+def test_a_bad_frame_is_dropped_and_counted_and_the_next_one_is_processed(tmp_path):
+    app = detect_through_app(make_app(tmp_path), [np.zeros((100, 100, 2), np.uint8), sample_scenes()["cumulus"]])
     assert app.detector_errors == 1 and app.frames_processed == 1
     assert any(e["kind"] == "frame_rejected" for e in app.events)
 
 
 def test_frames_without_a_trusted_pose_stay_out_of_the_sky_map(tmp_path):
-    async def go():
-        app = make_app(tmp_path)
-        app.vehicle.poses = PoseHistory()  # no pose at all
-        task = asyncio.create_task(app.detect_frames())
-        app.slot.put(LinkFrame(time.monotonic(), 1, sample_scenes()["cumulus"], {}))
-        for _ in range(100):
-            if app.frames_processed:
-                break
-            await asyncio.sleep(0.05)
-        app.stop()
-        task.cancel()
-        await asyncio.gather(task, return_exceptions=True)
-        return app
-    app = asyncio.run(go())
+    app = make_app(tmp_path)
+    app.vehicle.poses = PoseHistory()  # no pose at all
+    detect_through_app(app, [sample_scenes()["cumulus"]])
     assert app.frames_processed == 1 and app.sky.frames_dropped_no_pose == 1 and app.sky.evidence.sum() == 0
 
 

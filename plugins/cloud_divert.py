@@ -17,6 +17,7 @@ class CloudDivert:
 
     def __init__(self) -> None:
         self.machine: GuidanceMachine | None = None
+        self._reported = 0
 
     def on_start(self, ctx) -> None:
         ranking = ctx.ranking_settings()
@@ -36,7 +37,13 @@ class CloudDivert:
                         heading_deg=pose.heading_deg, climb_mps=climb, detection_age_s=ctx.detection_age(),
                         enabled=ctx.guidance_enabled, scan_requested=ctx.take_scan_request(),
                         link_ok=ctx.link_ok(), destination=(a.destination_north_m, a.destination_east_m))
-        return self.machine.tick(inputs)
+        intents = self.machine.tick(inputs)
+        # Transitions go to the app's event log (dashboard, structured logs) too.
+        new = self.machine.transition_count - self._reported
+        for tr in self.machine.transitions[-new:] if new > 0 else []:
+            ctx.event("guidance", f"{tr.from_state} -> {tr.to_state}: {tr.reason}")
+        self._reported = self.machine.transition_count
+        return intents
 
 
 PLUGIN = CloudDivert

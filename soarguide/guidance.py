@@ -88,6 +88,7 @@ class GuidanceMachine:
     transitions: list[Transition] = field(default_factory=list)
     diversions: int = 0
     thermals: int = 0
+    transition_count: int = 0    # all transitions ever (the list keeps the recent ones)
     _since: float = 0.0
     _climb_since: float | None = None
     _sink_since: float | None = None
@@ -97,12 +98,16 @@ class GuidanceMachine:
 
     # ----------------------------------------------------------- helpers
     def _go(self, to: State, t: float, reason: str) -> None:
-        self.transitions.append(Transition(t, self.state.value, to.value, reason))
-        if len(self.transitions) > 500:
-            del self.transitions[:100]
+        self._record(Transition(t, self.state.value, to.value, reason))
         log.info("event=guidance_transition from=%s to=%s reason=%r", self.state.value, to.value, reason)
         self.state = to
         self._since = t
+
+    def _record(self, tr: Transition) -> None:
+        self.transitions.append(tr)
+        self.transition_count += 1
+        if len(self.transitions) > 500:
+            del self.transitions[:100]
 
     def _position_of(self, c: Candidate, n: float, e: float) -> tuple[float, float]:
         b = math.radians(c.bearing_deg)
@@ -222,7 +227,7 @@ class GuidanceMachine:
         if self.state != State.DIVERTING:
             self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")
         else:
-            self.transitions.append(Transition(x.t, "DIVERTING", "DIVERTING", f"{why}: {best.reason}"))
+            self._record(Transition(x.t, "DIVERTING", "DIVERTING", f"{why}: {best.reason}"))
         self.diversions += 1
         out.append(Intent("divert", f"{why}: {best.reason}", *self.target_pos,
                           data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m)}))

@@ -85,6 +85,12 @@ def test_dashboard_in_headless_chromium(demo):
         out.mkdir(exist_ok=True)
         page.wait_for_timeout(2500)
         page.screenshot(path=str(out / "dashboard.png"), full_page=True)
+        # Readable on a phone held in the field: no sideways scrolling at 390 px.
+        phone = browser.new_page(viewport={"width": 390, "height": 844}, device_scale_factor=2)
+        phone.goto(url)
+        phone.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
+        assert phone.evaluate("document.documentElement.scrollWidth") <= 392
+        phone.screenshot(path=str(out / "dashboard-phone.png"), full_page=True)
         browser.close()
     proc.send_signal(signal.SIGINT)
     stdout, _ = proc.communicate(timeout=30)

@@ -130,3 +130,19 @@ def test_eval_cv_video_reports_every_held_out_video(tiny, capsys):
     pooled = out["pooled"]
     assert pooled["tp"] + pooled["tn"] + pooled["fp"] + pooled["fn"] == 144
     assert all("threshold" in v["tuned_on_others"] for v in out["videos"].values())
+
+
+def test_class_folders_give_the_papers_table_8(tmp_path, capsys):
+    import cv2
+    from soarguide.synthetic import sample_scenes
+    scenes = sample_scenes()
+    for cls, names in {"clear-sky": ["clear"], "thick-white": ["cumulus"], "veil": ["veil"]}.items():
+        (tmp_path / cls).mkdir()
+        for name in names:
+            cv2.imwrite(str(tmp_path / cls / f"{name}.png"), scenes[name])
+    (tmp_path / "veil" / "broken.png").write_bytes(b"nope")
+    assert main(["eval", str(tmp_path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)["classes"]
+    assert out["clear-sky"] == {"cumuliform": 0, "non_cumuliform": 1, "skipped": 0}
+    assert out["thick-white"]["cumuliform"] == 1
+    assert out["veil"] == {"cumuliform": 0, "non_cumuliform": 1, "skipped": 1}

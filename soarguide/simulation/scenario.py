@@ -93,6 +93,8 @@ class Scenario:
     type2: ThermalType = field(default_factory=lambda: ThermalType(0.739, 0.0172, 800.0))
     thermals: tuple[ThermalSpec, ...] = param((), "-", "thermals ([[thermals]] tables)")
     clouds: tuple[CloudSpec, ...] = param((), "-", "clouds without thermals ([[clouds]] tables)")
+    veils: tuple[CloudSpec, ...] = param((), "-", "thin veils ([[veils]] tables): rendered by the simulated camera, "
+                                         "no lift, and the detector should not take them for cumulus")
     ranking: RankingSettings = field(default_factory=RankingSettings)
     skymap: SkyMapSettings = field(default_factory=SkyMapSettings)
     sky: RandomSky = field(default_factory=RandomSky)

@@ -34,6 +34,7 @@ class World:
     cloud_base_agl_m: float
     thermals: list[Thermal] = field(default_factory=list)
     clouds: list[Cloud] = field(default_factory=list)
+    veils: list[Cloud] = field(default_factory=list)   # rendered only: no evidence in the idealised perception
 
     def cloud_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(east, north, strength) of all clouds as arrays, cached (clouds do not move)."""
@@ -60,6 +61,8 @@ def world_from_scenario(sc: Scenario, rng: np.random.Generator | None = None) ->
             w.clouds.append(Cloud(spec.east_m, spec.north_m, spec.cloud_strength, len(w.thermals) - 1))
     for c in sc.clouds:
         w.clouds.append(Cloud(c.east_m, c.north_m, c.strength, None))
+    for v in sc.veils:
+        w.veils.append(Cloud(v.east_m, v.north_m, v.strength, None))
     return w
 
 

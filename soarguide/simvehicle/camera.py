@@ -33,8 +33,14 @@ class SimCamera:
 
     def project(self, north_m: float, east_m: float, alt_m: float, heading_deg: float,
                 pitch_deg: float, roll_deg: float) -> list[CloudSprite]:
-        """Clouds in view as sprites in pixel coordinates (nearest drawn last)."""
+        """Clouds (and veils) in view as sprites in pixel coordinates (nearest drawn last)."""
         cx, cy, strength = self.world.cloud_arrays()
+        veils = self.world.veils
+        kinds = ["cumulus"] * len(cx) + ["veil"] * len(veils)
+        if veils:
+            cx = np.concatenate([cx, [v.x for v in veils]])
+            cy = np.concatenate([cy, [v.y for v in veils]])
+            strength = np.concatenate([strength, [v.strength for v in veils]])
         if len(cx) == 0:
             return []
         dn, de = cy - north_m, cx - east_m
@@ -58,7 +64,7 @@ class SimCamera:
             size = float(np.clip(m.focal_px * CLOUD_DIAMETER_M / max(dist[i], 1.0) / 2.0, MIN_SPRITE_PX, MAX_SPRITE_PX))
             if -size < u < m.width + size and -size < v < m.height + size:
                 # (u, v) is the base centre; the sprite is centred above it.
-                out.append(CloudSprite(float(u), float(v - 0.35 * size), size,
+                out.append(CloudSprite(float(u), float(v - 0.35 * size), size, kind=kinds[i],
                                        brightness=float(np.clip(0.75 + strength[i] / 80.0, 0.75, 1.0))))
         return out
 

@@ -46,6 +46,16 @@ class FrameSettings:
 
 
 @dataclass(frozen=True)
+class PreprocessSettings:
+    clahe_clip: float = param(0.0, "-", "CLAHE contrast normalisation of lightness before Canny (0: off, the paper)",
+                              min=0.0, max=40.0)
+    clahe_tiles: int = param(8, "cells", "CLAHE grid size across the frame width", min=1, max=64)
+    colour_mode: str = param("fixed", "-", "'fixed': the paper's R, G, B > min_channel; 'frame': min_channel is "
+                             "taken relative to the frame (min_channel x frame median gray / 128)",
+                             choices=("fixed", "frame"))
+
+
+@dataclass(frozen=True)
 class CannySettings:
     lower: float = param(150.0, "gradient", "hysteresis lower threshold (paper Table 2)", min=0.0, max=10000.0)
     upper: float = param(300.0, "gradient", "hysteresis upper threshold (paper Table 2)", min=0.0, max=10000.0)
@@ -115,6 +125,7 @@ class DetectorSettings:
     method: str = param("canny_hough", "-", "detector plugin: 'canny_hough' (the paper's method)",
                         choices=("canny_hough",))
     frame: FrameSettings = field(default_factory=FrameSettings)
+    preprocess: PreprocessSettings = field(default_factory=PreprocessSettings)
     canny: CannySettings = field(default_factory=CannySettings)
     circles: CircleSettings = field(default_factory=CircleSettings)
     lines: LineSettings = field(default_factory=LineSettings)

@@ -89,7 +89,15 @@ def find_primitives(bgr: np.ndarray, analysed_height: int, settings: DetectorSet
     """Canny + Hough on the analysed rows of ``bgr`` (H, W, 3 uint8), with the colour test."""
     roi = bgr[:analysed_height]
     c = settings.canny
-    edges = cv2.Canny(roi, c.lower, c.upper, apertureSize=c.aperture, L2gradient=c.l2_gradient)
+    pre = settings.preprocess
+    edge_input = roi
+    if pre.clahe_clip > 0:
+        # Contrast-normalise lightness only; the colour test still sees the original pixels.
+        lab = cv2.cvtColor(roi, cv2.COLOR_BGR2LAB)
+        clahe = cv2.createCLAHE(clipLimit=pre.clahe_clip, tileGridSize=(pre.clahe_tiles, max(1, pre.clahe_tiles * roi.shape[0] // roi.shape[1])))
+        lab[..., 0] = clahe.apply(lab[..., 0])
+        edge_input = cv2.cvtColor(lab, cv2.COLOR_LAB2BGR)
+    edges = cv2.Canny(edge_input, c.lower, c.upper, apertureSize=c.aperture, L2gradient=c.l2_gradient)
     lines = np.zeros((0, 4), dtype=np.float32)
     circles = np.zeros((0, 3), dtype=np.float32)
     if settings.lines.enabled:
@@ -103,13 +111,23 @@ def find_primitives(bgr: np.ndarray, analysed_height: int, settings: DetectorSet
                                              maxRadius=cs.max_radius), 3)
     col = settings.colour
     if col.enabled:
+        min_channel = effective_min_channel(roi, col.min_channel, pre.colour_mode)
         line_pts, circle_pts = sample_points(lines, circles, col.sample)
-        lines_cloud = is_cloud_bgr(sample_bgr(roi, line_pts, col.sample), col.min_channel, col.min_red_blue_ratio)
-        circles_cloud = is_cloud_bgr(sample_bgr(roi, circle_pts, col.sample), col.min_channel, col.min_red_blue_ratio)
+        lines_cloud = is_cloud_bgr(sample_bgr(roi, line_pts, col.sample), min_channel, col.min_red_blue_ratio)
+        circles_cloud = is_cloud_bgr(sample_bgr(roi, circle_pts, col.sample), min_channel, col.min_red_blue_ratio)
     else:
         lines_cloud = np.ones(len(lines), dtype=bool)
         circles_cloud = np.ones(len(circles), dtype=bool)
     return Primitives(lines, circles, lines_cloud, circles_cloud)
+
+
+def effective_min_channel(roi: np.ndarray, min_channel: float, mode: str) -> float:
+    """The colour test's channel floor: fixed (the paper) or scaled by the frame's median gray."""
+    if mode != "frame":
+        return min_channel
+    small = roi[::8, ::8]
+    median = float(np.median(cv2.cvtColor(np.ascontiguousarray(small), cv2.COLOR_BGR2GRAY)))
+    return min_channel * median / 128.0
 
 
 class CannyHoughDetector:

@@ -24,7 +24,7 @@ from typing import Callable, Iterable
 import cv2
 import numpy as np
 
-from soarguide.detector.canny_hough import find_primitives
+from soarguide.detector.canny_hough import effective_min_channel, find_primitives
 from soarguide.detector.colour import is_cloud_bgr, sample_bgr, sample_points
 from soarguide.detector.frames import FrameError, normalise_frame
 from soarguide.detector.grid import Grid
@@ -80,15 +80,25 @@ def extract_features(path: Path, settings: DetectorSettings) -> FrameFeatures:
     roi = bgr[:analysed_h]
     mode = settings.colour.sample
     line_pts, circle_pts = sample_points(prims.lines, prims.circles, mode)
+    # In 'frame' colour mode the floor scales with the frame: store samples
+    # rescaled so that the fixed-floor sweep in calibration stays exact.
+    scale = effective_min_channel(roi, 128.0, settings.preprocess.colour_mode) / 128.0
     gray_mean = float(cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY).mean())
     return FrameFeatures(
         name=path.name, grid=grid,
         line_shares=grid.line_shares(prims.lines).astype(np.float32),
-        line_bgr=sample_bgr(roi, line_pts, mode),
+        line_bgr=_rescale(sample_bgr(roi, line_pts, mode), scale),
         circle_shares=grid.circle_shares(prims.circles).astype(np.float32),
-        circle_bgr=sample_bgr(roi, circle_pts, mode),
+        circle_bgr=_rescale(sample_bgr(roi, circle_pts, mode), scale),
         mean_brightness=gray_mean,
         image_size=(image.shape[1], image.shape[0]))
+
+
+def _rescale(bgr: np.ndarray, scale: float) -> np.ndarray:
+    """Divide samples by the frame's floor scale: (px > s * t) == (px / s > t); ratios are unchanged."""
+    if scale == 1.0 or len(bgr) == 0:
+        return bgr
+    return (bgr.astype(np.float32) / max(scale, 1e-6)).astype(np.float32)
 
 
 def _worker_init() -> None:

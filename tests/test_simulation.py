@@ -118,3 +118,10 @@ def test_bad_scenario_files_name_the_field(tmp_path, text, field):
 def test_unknown_scenario_lists_the_known_ones(capsys):
     assert main(["simulate", "--scenario", "nope"]) == 2
     assert "paper-a" in capsys.readouterr().err
+
+
+def test_simulate_writes_plan_and_altitude_plots(tmp_path, capsys):
+    assert main(["simulate", "--scenario", "paper-a", "--out", str(tmp_path)]) == 0
+    for name in ("plan.png", "altitude.png"):
+        assert (tmp_path / name).stat().st_size > 5000
+    assert "250 m short of F" in capsys.readouterr().out

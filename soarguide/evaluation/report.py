@@ -10,6 +10,7 @@ import numpy as np
 
 from soarguide.evaluation.evaluate import TileTable, threshold_sweep
 from soarguide.evaluation.metrics import Confusion, format_rate
+from soarguide.plotting import finish, pyplot
 
 
 def confusion_table(rows: dict[str, Confusion], title: str = "Subset") -> str:
@@ -40,10 +41,7 @@ def write_tiles_csv(path: Path, table: TileTable, threshold: float) -> None:
 
 
 def write_plots(out_dir: Path, table: TileTable, threshold: float) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     top = max(30.0, float(np.percentile(table.score, 99)) if len(table.score) else 30.0)
     sweep = threshold_sweep(table, np.linspace(0, top, 301))
     paths = []
@@ -53,16 +51,10 @@ def write_plots(out_dir: Path, table: TileTable, threshold: float) -> list[Path]
     ax.axvline(threshold, color="gray", linestyle="--", label=f"threshold {threshold:g}")
     best = int(np.argmax(sweep["ba"]))
     ax.plot(sweep["threshold"][best], sweep["ba"][best], "o", color="tab:blue")
-    ax.set_xlabel("decision threshold (lines + circles)")
-    ax.set_ylabel("rate")
     ax.set_ylim(0, 1.02)
-    ax.set_title(f"Rates against the threshold (best BA {sweep['ba'][best]:.3f} at {sweep['threshold'][best]:.1f})")
-    ax.legend(loc="lower right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    paths.append(out_dir / "threshold.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(finish(fig, ax, out_dir / "threshold.png", "decision threshold (lines + circles)", "rate",
+                        f"Rates against the threshold (best BA {sweep['ba'][best]:.3f} at "
+                        f"{sweep['threshold'][best]:.1f})", "lower right"))
 
     fig, ax = plt.subplots(figsize=(4.8, 4.8))
     ax.plot(sweep["fpr"], sweep["tpr"], color="tab:blue")
@@ -71,15 +63,8 @@ def write_plots(out_dir: Path, table: TileTable, threshold: float) -> list[Path]
     ax.plot(sweep["fpr"][i], sweep["tpr"][i], "o", color="tab:red", label=f"threshold {threshold:g}")
     order = np.argsort(sweep["fpr"])
     auc = float(np.trapezoid(sweep["tpr"][order], sweep["fpr"][order])) if hasattr(np, "trapezoid") else 0.0
-    ax.set_xlabel("false positive rate (1 - TNR)")
-    ax.set_ylabel("true positive rate")
-    ax.set_title(f"ROC (area {auc:.3f} over the swept range)")
-    ax.legend(loc="lower right")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    paths.append(out_dir / "roc.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(finish(fig, ax, out_dir / "roc.png", "false positive rate (1 - TNR)", "true positive rate",
+                        f"ROC (area {auc:.3f} over the swept range)", "lower right"))
     return paths
 
 

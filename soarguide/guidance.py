@@ -90,6 +90,7 @@ class GuidanceMachine:
     thermals: int = 0
     transition_count: int = 0    # all transitions ever (the list keeps the recent ones)
     _since: float = 0.0
+    _far_point: tuple[float, float] | None = None   # where the target could still be, if not at the aim point
     _climb_since: float | None = None
     _sink_since: float | None = None
 
@@ -176,6 +177,14 @@ class GuidanceMachine:
                 reason = "at the altitude floor"
             elif x.t - self._since > s.divert_timeout_s:
                 reason = "diversion timed out"
+            elif dist < s.arrival_radius_m and self._far_point is not None and \
+                    math.dist(self._far_point, self.target_pos) > s.arrival_radius_m:
+                # The distance came from a quadrant's centre elevation; the cloud may
+                # be as far as the quadrant's lower edge implies.  Search on to there.
+                self.target_pos, self._far_point = self._far_point, None
+                out.append(Intent("divert", "no lift at the estimated distance: searching on under the cloud",
+                                  *self.target_pos))
+                self._record(Transition(x.t, "DIVERTING", "DIVERTING", "searching on to the far estimate"))
             elif dist < s.arrival_radius_m:
                 self.visited.append(self.target_pos)
                 reason = "reached the target without lift (remembered as visited)"
@@ -211,7 +220,7 @@ class GuidanceMachine:
                 self._divert(best, x, out, "a clearly better cloud")
             return
         nearer = best.distance_m < math.dist(here, self.target_pos) - self.settings.arrival_radius_m
-        if nearer and math.dist(best_pos, self.target_pos) > self.settings.arrival_radius_m:
+        if nearer and self._far_point is not None and math.dist(best_pos, self.target_pos) > self.settings.arrival_radius_m:
             # Same cloud, seen nearer than we thought.  Estimates that push it
             # farther away are not taken: a cloud coming overhead leaves the top
             # of the frame and its last quadrant underestimates its elevation.
@@ -224,6 +233,9 @@ class GuidanceMachine:
     def _divert(self, best: Candidate, x: Inputs, out: list[Intent], why: str) -> None:
         self.target = best
         self.target_pos = self._position_of(best, x.north_m, x.east_m)
+        b = math.radians(best.bearing_deg)
+        far = min(best.distance_far_m, self.settings.max_diversion_m)
+        self._far_point = (x.north_m + far * math.cos(b), x.east_m + far * math.sin(b))
         if self.state != State.DIVERTING:
             self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")
         else:

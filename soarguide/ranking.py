@@ -49,10 +49,11 @@ class Candidate:
     score: float
     reason: str
     chosen: bool = False
+    distance_far_m: float = 0.0     # the farthest the seeing quadrant allows (its lowest elevation)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        for k in ("bearing_deg", "elevation_deg", "distance_m", "evidence", "score"):
+        for k in ("bearing_deg", "elevation_deg", "distance_m", "evidence", "score", "distance_far_m"):
             d[k] = round(d[k], 2)
         return d
 
@@ -157,7 +158,8 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
             reason = f"{dist:.0f} m away (up to {max(dist, far):.0f} m), beyond the {reach:.0f} m glide range"
         else:
             reason = f"{evidence:.1f} primitives at {elev:.1f} deg, {dist:.0f} m of {reach:.0f} m range"
-        cand = Candidate(bearing, elev, dist, known, reachable, evidence, score, reason)
+        cand = Candidate(bearing, elev, dist, known, reachable, evidence, score, reason,
+                         distance_far_m=max(dist, far) if far_known else dist)
         if exclude is not None and exclude(cand):
             continue
         out.append(cand)

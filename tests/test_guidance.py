@@ -67,11 +67,16 @@ def test_stale_detections_end_a_diversion():
     assert out and out[0].kind == "resume" and "stale" in out[0].reason
 
 
-def test_reaching_the_target_without_lift_marks_it_visited():
+def test_no_lift_at_the_estimate_searches_on_then_marks_the_cloud_visited():
     m = machine(sky_with_cloud())
     m.tick(inputs(0.0))
+    near = m.target_pos
+    out = m.tick(inputs(100.0, north_m=near[0], east_m=near[1]))
+    # The quadrant's lower edge allows a farther cloud: search on along the same bearing.
+    assert out[0].kind == "divert" and "searching on" in out[0].reason
     tn, te = m.target_pos
-    out = m.tick(inputs(100.0, north_m=tn, east_m=te))
+    assert math.hypot(tn, te) > math.hypot(*near) + 200
+    out = m.tick(inputs(200.0, north_m=tn, east_m=te))
     assert out[0].kind == "resume" and "visited" in out[0].reason
     m.tick(inputs(101.0, north_m=tn, east_m=te))
     assert m.tick(inputs(102.0, north_m=tn, east_m=te)) == []  # the visited cloud is not chosen again

@@ -2,14 +2,13 @@
 
 import json
 
-import numpy as np
 import pytest
 
 from soarguide.cli import main
 from soarguide.settings import ConfigError, build
 from soarguide.simulation.flight import fly
 from soarguide.simulation.montecarlo import run_monte_carlo, summarise
-from soarguide.simulation.scenario import Scenario, ThermalSpec, load_scenario
+from soarguide.simulation.scenario import Scenario, load_scenario
 
 # (total flight time s, distance to F m) from Table 10.
 TABLE_10 = {"paper-direct": (232, 6850), "paper-a": (1156, 250), "paper-b": (232, 7070), "paper-c": (1998, 0)}

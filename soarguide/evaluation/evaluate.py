@@ -80,7 +80,7 @@ def build_table(ds: TileDataset, features: list[FrameFeatures], settings: Detect
                                                    "lines", "circles", "brightness")}
     smoothers: dict[str, CountSmoother] = {}
     mappings: dict[tuple[int, int], dict] = {}
-    for i, (frame, feat) in enumerate(zip(ds.frames, features), start=1):
+    for i, (frame, feat) in enumerate(zip(ds.frames, features, strict=True), start=1):
         if feat.error:
             raise DatasetError(feat.error)
         if feat.image_size not in mappings:

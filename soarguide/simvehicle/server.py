@@ -244,7 +244,7 @@ class SimVehicle:
                 pose = (s.north_m, s.east_m, s.alt_m, s.heading_deg, s.pitch_deg, s.roll_deg)
                 self._frame_seq += 1
                 seq = self._frame_seq
-                img = await loop.run_in_executor(None, lambda: self.camera.render(*pose, frame_seed=seq))
+                img = await loop.run_in_executor(None, lambda p=pose, q=seq: self.camera.render(*p, frame_seed=q))
                 header = {"t": t_capture, "seq": seq, "sim_t": round(s.t, 2)}
                 writer.write(encode_frame(img, header))
                 await writer.drain()

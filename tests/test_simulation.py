@@ -124,3 +124,22 @@ def test_simulate_writes_plan_and_altitude_plots(tmp_path, capsys):
     for name in ("plan.png", "altitude.png"):
         assert (tmp_path / name).stat().st_size > 5000
     assert "250 m short of F" in capsys.readouterr().out
+
+
+def test_sim_glider_motor_climbs_from_the_floor_to_the_cutoff():
+    import dataclasses
+    from soarguide.simulation.world import world_from_scenario
+    from soarguide.simvehicle.glider import GliderSim
+    sc = load_scenario("paper-direct")
+    sc = dataclasses.replace(sc, glider=dataclasses.replace(sc.glider, motor=True))
+    sim = GliderSim(sc, world_from_scenario(sc))
+    while sim.state.t < 400:
+        sim.step(0.25)
+    s = sim.state
+    assert not s.landed and s.motor_runs == 1
+    assert s.motor_s == pytest.approx(85 / 2.0, abs=1.0)   # 100 m -> 185 m at 2 m/s
+    off = dataclasses.replace(sc, glider=dataclasses.replace(sc.glider, motor=False))
+    sim2 = GliderSim(off, world_from_scenario(off))
+    while sim2.state.t < 400:
+        sim2.step(0.25)
+    assert sim2.state.landed and sim2.flight_time_s == pytest.approx(231.6, abs=0.5)

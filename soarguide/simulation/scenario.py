@@ -26,6 +26,9 @@ class GliderParams:
     start_alt_m: float = param(185.0, "m", "altitude at S: SOAR_ALT_CUTOFF, where the motor stops", min=0.0, max=10000.0)
     alt_min_m: float = param(100.0, "m", "SOAR_ALT_MIN: engine-off flight ends here", min=0.0, max=10000.0)
     alt_max_m: float = param(1000.0, "m", "SOAR_ALT_MAX: thermalling stops here", min=1.0, max=20000.0)
+    motor: bool = param(False, "-", "sim-vehicle: at SOAR_ALT_MIN the motor climbs back to SOAR_ALT_CUTOFF "
+                        "(ArduSoar stage 2) instead of ending the engine-off flight")
+    motor_climb_mps: float = param(2.0, "m/s", "climb rate under motor", min=0.1, max=50.0)
     rotation_s: float = param(2.5, "s", "time of a 360 deg rotation on the spot for an overview (paper Table 10)", min=0.0, max=600.0)
     camera_hfov_deg: float = param(60.0, "deg", "forward camera field of view (+-30 deg)", min=1.0, max=360.0)
 

@@ -53,6 +53,9 @@ class GliderState:
     landed_t: float | None = None
     thermals_entered: int = 0
     max_alt_m: float = 0.0
+    motor_on: bool = False
+    motor_s: float = 0.0
+    motor_runs: int = 0
     events: list[str] = field(default_factory=list)
     mission: list[tuple[float, float]] = field(default_factory=list)
     mission_index: int = 0
@@ -150,8 +153,22 @@ class GliderSim:
         h = math.radians(s.heading_deg)
         s.north_m += s.speed_mps * math.cos(h) * dt
         s.east_m += s.speed_mps * math.sin(h) * dt
+        if s.motor_on:
+            # ArduSoar stage 2: motor climb to SOAR_ALT_CUTOFF, then glide again.
+            s.climb_mps = g.motor_climb_mps
+            s.alt_m += g.motor_climb_mps * dt
+            s.motor_s += dt
+            if s.alt_m >= g.start_alt_m:
+                s.motor_on = False
+                s.events.append(f"t={s.t:.0f} motor off at {s.alt_m:.0f} m")
+            return
         s.climb_mps = -g.sink_mps
         s.alt_m -= g.sink_mps * dt
+        if s.alt_m <= g.alt_min_m and g.motor:
+            s.motor_on = True
+            s.motor_runs += 1
+            s.events.append(f"t={s.t:.0f} SOAR_ALT_MIN: motor on")
+            return
         if s.alt_m <= g.alt_min_m:
             s.alt_m = g.alt_min_m
             s.landed, s.landed_t = True, s.t

@@ -258,6 +258,7 @@ class SimVehicle:
         s = self.sim.state
         return {"event": "summary", "flight_time_s": round(self.sim.flight_time_s, 1), "sim_time_s": round(s.t, 1),
                 "landed": s.landed, "thermals_entered": s.thermals_entered, "max_alt_m": round(s.max_alt_m, 1),
+                "motor_s": round(s.motor_s, 1), "motor_runs": s.motor_runs,
                 "commands_received": self.commands_received, "commands_acked": self.commands_acked,
                 "events": s.events[-50:]}
 

@@ -146,3 +146,13 @@ def test_class_folders_give_the_papers_table_8(tmp_path, capsys):
     assert out["clear-sky"] == {"cumuliform": 0, "non_cumuliform": 1, "skipped": 0}
     assert out["thick-white"]["cumuliform"] == 1
     assert out["veil"] == {"cumuliform": 0, "non_cumuliform": 1, "skipped": 1}
+
+
+def test_cost_bounded_calibration_drops_expensive_settings(tiny):
+    from soarguide.evaluation.calibrate import frame_cost_ms
+    ds = load_tile_dataset(tiny)
+    start = load_settings().detector
+    assert frame_cost_ms(ds, start) > 0
+    unbounded = calibrate(ds, start, budget=4, seed=2, workers=1)
+    bounded = calibrate(ds, start, budget=4, seed=2, workers=1, max_cost_ratio=0.01)
+    assert unbounded.evaluated == 4 and bounded.evaluated == 1  # nothing is 100x cheaper than the start

@@ -23,6 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random seed of the search")
     parser.add_argument("--folds", type=int, default=0, help="video-grouped folds (default: leave one video out)")
     parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
+    parser.add_argument("--max-cost-ratio", type=float, default=0.0,
+                        help="only consider Canny/Hough settings at most this many times as costly per frame as the "
+                             "starting configuration (measured side by side; 0: no limit)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -38,7 +41,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         with tqdm(total=args.budget * len(ds.frames), unit="frame", desc="calibrate", file=sys.stderr,
                   dynamic_ncols=True, leave=False) as bar:
             result = calibrate(ds, settings.detector, args.budget, args.seed, args.folds,
-                               args.workers or None, bar.update)
+                               args.workers or None, bar.update, args.max_cost_ratio)
     except DatasetError as exc:
         print(f"soarguide: dataset error: {exc}", file=sys.stderr)
         return 2
@@ -49,7 +52,9 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         f"score: balanced accuracy, {'leave-one-video-out' if args.folds <= 0 else f'{args.folds} video-grouped folds'}",
         f"cross-validated BA: calibrated {summary['cv_ba_calibrated']}, starting configuration {summary['cv_ba_default']}",
         f"fit on all videos: BA {summary['fit_ba_all_videos']} (optimistic; judge by the cross-validated figure)",
-        f"search: {args.budget} Canny/Hough settings x colour grid x thresholds, seed {args.seed}",
+        f"search: {args.budget} Canny/Hough settings x colour grid x thresholds, seed {args.seed}"
+        + (f", cost at most {args.max_cost_ratio:g}x the start's ({summary['geometries_evaluated']} kept)"
+           if args.max_cost_ratio > 0 else ""),
         f"written {_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds')}",
     ]
     Path(args.out).write_text(detector_toml(result.best, header))

@@ -142,11 +142,46 @@ def _select(cands: list[Candidate], label: np.ndarray, train: np.ndarray) -> tup
     return best
 
 
+def frame_cost_ms(ds: TileDataset, geometry: DetectorSettings, frames: int = 12) -> float:
+    """Median single-threaded Canny + Hough time of ``geometry`` on a few of the data set's frames."""
+    import time
+
+    import cv2
+
+    from soarguide.detector.canny_hough import find_primitives
+    from soarguide.detector.frames import normalise_frame
+    from soarguide.sources import read_image
+
+    cv2.setNumThreads(1)
+    g = geometry.grid
+    times = []
+    step = max(1, len(ds.frames) // frames)
+    for f in ds.frames[::step][:frames]:
+        img = read_image(f.path)
+        if img is None:
+            continue
+        bgr, padded_h = normalise_frame(img, geometry.frame, g.rows, g.cols, g.excluded_bottom_rows)
+        analysed = min(int(round((g.rows - g.excluded_bottom_rows) * padded_h / g.rows)), bgr.shape[0])
+        t0 = time.perf_counter()
+        find_primitives(bgr, analysed, geometry)
+        times.append((time.perf_counter() - t0) * 1000.0)
+    return float(np.median(times)) if times else 0.0
+
+
 def calibrate(ds: TileDataset, start: DetectorSettings, budget: int = 20, seed: int = 0, n_folds: int = 0,
-              workers: int | None = None, progress: Callable[[int], None] | None = None) -> CalibrationResult:
-    """Search ``budget`` geometries (the first is ``start``) and cross-validate the search."""
+              workers: int | None = None, progress: Callable[[int], None] | None = None,
+              max_cost_ratio: float = 0.0) -> CalibrationResult:
+    """Search ``budget`` geometries (the first is ``start``) and cross-validate the search.
+
+    ``max_cost_ratio`` > 0 drops geometries whose Canny + Hough time exceeds
+    that multiple of the starting configuration's, measured side by side on
+    the same frames (a ratio, so a busy machine does not move the bound).
+    """
     rng = np.random.default_rng(seed)
     geometries = [start] + [sample_geometry(rng, start) for _ in range(max(0, budget - 1))]
+    if max_cost_ratio > 0:
+        base = frame_cost_ms(ds, start)
+        geometries = [start] + [g for g in geometries[1:] if frame_cost_ms(ds, g) <= max_cost_ratio * base]
     cands: list[Candidate] = []
     table = None
     for geo in geometries:

@@ -6,7 +6,7 @@ circumference (a circle) that lies inside, so quadrant counts are fractional.
 Both attributions here are exact (no sampling) and vectorised over all
 primitives at once: every primitive is cut at the grid lines it crosses,
 each piece is assigned to the cell holding its midpoint, and the pieces'
-shares are summed per primitive and cell with ``np.add.at``.  There is no Python loop over
+shares are summed per cell (or per primitive and cell) with ``np.bincount``.  There is no Python loop over
 primitives or cells.
 
 Coordinates are continuous pixel coordinates: pixel column ``i`` belongs to
@@ -67,18 +67,32 @@ class Grid:
     def _y_breaks(self) -> np.ndarray:
         return np.arange(self.rows + 1, dtype=np.float64) * self.cell_height
 
-    def _shares(self, px: np.ndarray, py: np.ndarray, share: np.ndarray, n: int) -> np.ndarray:
-        """(n, rows * cols): each primitive's pieces summed per cell; pieces outside are dropped.
-
-        px, py, share: (n, k) piece midpoints and shares of primitive i in row i.
-        """
+    def _cells(self, px: np.ndarray, py: np.ndarray, share: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(cell index, inside mask) of piece midpoints; pieces outside the frame are masked out."""
         col = np.floor(px / self.cell_width).astype(np.int64)
         row = np.floor(py / self.cell_height).astype(np.int64)
-        owner = np.broadcast_to(np.arange(n)[:, None], px.shape)
         inside = (col >= 0) & (col < self.cols) & (row >= 0) & (row < self.rows) & (share > 0)
-        out = np.zeros((n, self.rows * self.cols), dtype=np.float64)
-        np.add.at(out, (owner[inside], row[inside] * self.cols + col[inside]), share[inside])
-        return out
+        return row * self.cols + col, inside
+
+    def _sum(self, pieces: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> np.ndarray:
+        """(rows, cols): all pieces' shares summed per cell (np.bincount: no Python loop, no add.at)."""
+        if pieces is None:
+            return np.zeros((self.rows, self.cols))
+        px, py, share = pieces
+        cell, inside = self._cells(px, py, share)
+        counts = np.bincount(cell[inside], weights=share[inside], minlength=self.rows * self.cols)
+        return counts.reshape(self.rows, self.cols)
+
+    def _per_primitive(self, pieces: tuple[np.ndarray, np.ndarray, np.ndarray] | None, n: int) -> np.ndarray:
+        """(n, rows * cols): each primitive's pieces summed per cell (row i = primitive i)."""
+        cells = self.rows * self.cols
+        if pieces is None:
+            return np.zeros((0, cells))
+        px, py, share = pieces
+        cell, inside = self._cells(px, py, share)
+        owner = np.broadcast_to(np.arange(n)[:, None], px.shape)
+        flat = owner[inside] * cells + cell[inside]
+        return np.bincount(flat, weights=share[inside], minlength=n * cells).reshape(n, cells)
 
     def attribute_lines(self, segments: np.ndarray) -> np.ndarray:
         """Share of each segment's length per cell, summed over segments.
@@ -86,7 +100,7 @@ class Grid:
         segments: (N, 4) float array of x1, y1, x2, y2 in px.
         Returns (rows, cols) float64; a segment wholly inside the frame adds 1.
         """
-        return self.line_shares(segments).sum(axis=0).reshape(self.rows, self.cols)
+        return self._sum(self._line_pieces(segments))
 
     def attribute_circles(self, circles: np.ndarray) -> np.ndarray:
         """Share of each circle's circumference per cell, summed over circles.
@@ -94,13 +108,23 @@ class Grid:
         circles: (N, 3) float array of centre x, centre y and radius in px.
         Returns (rows, cols) float64; a circle wholly inside the frame adds 1.
         """
-        return self.circle_shares(circles).sum(axis=0).reshape(self.rows, self.cols)
+        return self._sum(self._circle_pieces(circles))
 
     def line_shares(self, segments: np.ndarray) -> np.ndarray:
         """(N, rows * cols): the share of each segment's length in each cell."""
         seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+        return self._per_primitive(self._line_pieces(seg), seg.shape[0])
+
+    def circle_shares(self, circles: np.ndarray) -> np.ndarray:
+        """(N, rows * cols): the share of each circle's circumference in each cell."""
+        circ = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
+        return self._per_primitive(self._circle_pieces(circ), circ.shape[0])
+
+    def _line_pieces(self, segments: np.ndarray):
+        """Segments cut at every grid line: (midpoint x, midpoint y, share of length), each (N, k)."""
+        seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
         if seg.shape[0] == 0:
-            return np.zeros((0, self.rows * self.cols))
+            return None
         x1, y1, x2, y2 = (seg[:, i:i + 1] for i in range(4))
         dx, dy = x2 - x1, y2 - y1
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -114,13 +138,13 @@ class Grid:
         cuts.sort(axis=1)
         share = np.diff(cuts, axis=1)
         mid = 0.5 * (cuts[:, :-1] + cuts[:, 1:])
-        return self._shares(x1 + mid * dx, y1 + mid * dy, share, seg.shape[0])
+        return x1 + mid * dx, y1 + mid * dy, share
 
-    def circle_shares(self, circles: np.ndarray) -> np.ndarray:
-        """(N, rows * cols): the share of each circle's circumference in each cell."""
+    def _circle_pieces(self, circles: np.ndarray):
+        """Circles cut where they cross grid lines: (arc midpoint x, y, share of circumference)."""
         circ = np.asarray(circles, dtype=np.float64).reshape(-1, 3)
         if circ.shape[0] == 0:
-            return np.zeros((0, self.rows * self.cols))
+            return None
         cx, cy, r = (circ[:, i:i + 1] for i in range(3))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             # Circle point at angle a: (cx + r cos a, cy + r sin a).
@@ -135,4 +159,4 @@ class Grid:
         angles.sort(axis=1)
         share = np.diff(angles, axis=1) / TWO_PI
         mid = 0.5 * (angles[:, :-1] + angles[:, 1:])
-        return self._shares(cx + r * np.cos(mid), cy + r * np.sin(mid), share, circ.shape[0])
+        return cx + r * np.cos(mid), cy + r * np.sin(mid), share

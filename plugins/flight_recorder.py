@@ -67,7 +67,7 @@ class FlightRecorder:
                          "target": None if guidance.target is None else guidance.target.to_dict()})
         if now - self._last_snapshot >= self.SNAPSHOT_S:
             self._last_snapshot = now
-            self._write({"type": "skymap", "t": round(ctx.flight_time(), 2), **ctx.sky.snapshot()})
+            self._write({"type": "skymap", "t": round(ctx.flight_time(), 2), "skymap": ctx.sky.snapshot()})
         return []
 
     def on_stop(self, ctx) -> None:

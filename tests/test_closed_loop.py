@@ -24,6 +24,9 @@ def test_guided_flight_outlasts_the_baseline(tmp_path, autopilot):
     assert r["flight_time_s"] > r["baseline_flight_time_s"]
     recording = (tmp_path / "rec.jsonl").read_text().splitlines()
     assert recording[0].startswith('{"type": "start"') and any('"type": "detection"' in l for l in recording)
+    import json
+    times = [json.loads(line)["t"] for line in recording if '"t":' in line]
+    assert max(times) < 450.0 * 1.3  # every record's t is flight time, not some other clock
 
     if autopilot == "ardupilot":
         assert any("mission of 1 waypoint" in e for e in r["sim_events"])

@@ -55,7 +55,9 @@ function render(s) {
     ["flight time", fmt(s.time.flight_s, 0, " s")], ["commands", `${v.commands_acked}/${v.commands_sent} acked`]];
   $("vehicle").innerHTML = rows.map(([k, x]) => `<dt>${k}</dt><dd>${x}</dd>`).join("");
   const tr = gd.transitions && gd.transitions.length ? gd.transitions[gd.transitions.length - 1] : null;
-  $("decision").textContent = `${gd.state}${gd.enabled ? "" : " (diverting paused)"}` + (tr ? ` \u2014 ${tr.reason}` : "");
+  const tg = gd.target;
+  $("decision").textContent = `${gd.state}${gd.enabled ? "" : " (diverting paused)"}` + (tr ? ` \u2014 ${tr.reason}` : "") +
+    (tg ? ` | target ${fmt(tg.bearing_deg, 0, "\u00b0")}, ${fmt(tg.distance_m / 1000, 2, " km")}` : "");
   const body = $("ranked").querySelector("tbody");
   body.innerHTML = (gd.candidates || []).map((c) =>
     `<tr class="${c.chosen ? "chosen" : ""} ${c.reachable ? "" : "unreach"}"><td>${fmt(c.bearing_deg, 0, "\u00b0")}</td>` +

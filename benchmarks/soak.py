@@ -55,7 +55,7 @@ def main() -> int:
     rec = os.path.join(tempfile.mkdtemp(), "soak.jsonl")
     base = load_settings(None, [f"web.port={port}", f"app.recorder_path={rec!r}"])
     sim = start_sim_vehicle(DEFAULT_WORLD, args.speedup, max_sim_s=args.sim_seconds + 10)
-    settings = closed_loop_settings(base, sim, args.speedup, world, web=True)
+    settings = closed_loop_settings(base, sim, args.speedup, world)
     samples: list[dict] = []
     ws_count = [0]
     holder: dict = {}

@@ -92,8 +92,7 @@ def baseline_flight_time(world_file: str | Path, duration_s: float, autopilot: s
     return min(sim.flight_time_s, duration_s)
 
 
-def closed_loop_settings(base: Settings, sim: SimProcess, speedup: float, world: Scenario,
-                         web: bool) -> Settings:
+def closed_loop_settings(base: Settings, sim: SimProcess, speedup: float, world: Scenario) -> Settings:
     app = dataclasses.replace(base.app, frame_source=f"tcp://127.0.0.1:{sim.frame_port}", time_scale=speedup,
                               destination_north_m=world.finish_north_m, destination_east_m=world.finish_east_m)
     ranking = dataclasses.replace(base.ranking, cloud_base_agl_m=world.cloud_base_agl_m)
@@ -133,7 +132,7 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
     world_sc = load_scenario(str(world))
     sim = start_sim_vehicle(world, speedup, max_sim_s=duration_s + 5.0, autopilot=autopilot)
     try:
-        s = closed_loop_settings(settings, sim, speedup, world_sc, web)
+        s = closed_loop_settings(settings, sim, speedup, world_sc)
         s = dataclasses.replace(s, guidance=dataclasses.replace(s.guidance, enabled=guidance))
         snap = asyncio.run(run_app(s, duration_s, web, on_ready))
     finally:

@@ -223,7 +223,6 @@ class GuidanceSettings:
     divert_timeout_s: float = param(400.0, "s", "give up a diversion after this much flight time", min=10.0, max=36000.0)
     arrival_radius_m: float = param(200.0, "m", "at the target without lift: mark it visited and resume", min=10.0, max=5000.0)
     max_diversion_m: float = param(6000.0, "m", "never divert to a target farther than this", min=100.0, max=1e6)
-    retarget_deg: float = param(12.0, "deg", "a new target this far off the old one re-sends the divert", min=1.0, max=180.0)
     max_data_age_s: float = param(5.0, "s", "stop diverting on detections older than this (wall time)", min=0.1, max=600.0)
     scan_timeout_s: float = param(120.0, "s", "give up a 360 deg overview after this much flight time", min=1.0, max=3600.0)
     scan_coverage: float = param(0.9, "-", "share of the 360 deg that completes an overview", min=0.1, max=1.0)

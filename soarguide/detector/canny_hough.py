@@ -85,6 +85,14 @@ def _as_array(result: Any, width: int) -> np.ndarray:
     return np.asarray(result, dtype=np.float32).reshape(-1, width)
 
 
+def prepare_frame(image: object, settings: DetectorSettings) -> tuple[np.ndarray, Grid, int]:
+    """Validated, resized BGR frame, the grid over its (padded) extent, and its analysed height in px."""
+    g = settings.grid
+    bgr, padded_h = normalise_frame(image, settings.frame, g.rows, g.cols, g.excluded_bottom_rows)
+    grid = Grid(bgr.shape[1], padded_h, g.rows, g.cols, g.excluded_bottom_rows)
+    return bgr, grid, min(grid.analysed_height, bgr.shape[0])
+
+
 def find_primitives(bgr: np.ndarray, analysed_height: int, settings: DetectorSettings) -> Primitives:
     """Canny + Hough on the analysed rows of ``bgr`` (H, W, 3 uint8), with the colour test."""
     roi = bgr[:analysed_height]
@@ -154,9 +162,7 @@ class CannyHoughDetector:
         t0 = time.perf_counter()
         s = self.settings
         g = s.grid
-        bgr, padded_h = normalise_frame(image, s.frame, g.rows, g.cols, g.excluded_bottom_rows)
-        grid = Grid(bgr.shape[1], padded_h, g.rows, g.cols, g.excluded_bottom_rows)
-        analysed_h = min(grid.analysed_height, bgr.shape[0])
+        bgr, grid, analysed_h = prepare_frame(image, s)
         prims = find_primitives(bgr, analysed_h, s)
         excluded = grid.excluded_mask()
         raw_lines = grid.attribute_lines(prims.lines[prims.lines_cloud])

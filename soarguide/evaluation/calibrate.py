@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -99,7 +99,6 @@ class CalibrationResult:
     fold_choice: dict[str, dict[str, float]]
     train_ba_best: float
     evaluated: int
-    table_labels: np.ndarray = field(repr=False)
 
     def summary(self) -> dict[str, Any]:
         def spread(d: dict[str, float | None]) -> dict[str, float | None]:
@@ -148,20 +147,17 @@ def frame_cost_ms(ds: TileDataset, geometry: DetectorSettings, frames: int = 12)
 
     import cv2
 
-    from soarguide.detector.canny_hough import find_primitives
-    from soarguide.detector.frames import normalise_frame
+    from soarguide.detector.canny_hough import find_primitives, prepare_frame
     from soarguide.sources import read_image
 
     cv2.setNumThreads(1)
-    g = geometry.grid
     times = []
     step = max(1, len(ds.frames) // frames)
     for f in ds.frames[::step][:frames]:
         img = read_image(f.path)
         if img is None:
             continue
-        bgr, padded_h = normalise_frame(img, geometry.frame, g.rows, g.cols, g.excluded_bottom_rows)
-        analysed = min(int(round((g.rows - g.excluded_bottom_rows) * padded_h / g.rows)), bgr.shape[0])
+        bgr, _, analysed = prepare_frame(img, geometry)
         t0 = time.perf_counter()
         find_primitives(bgr, analysed, geometry)
         times.append((time.perf_counter() - t0) * 1000.0)
@@ -212,7 +208,7 @@ def calibrate(ds: TileDataset, start: DetectorSettings, budget: int = 20, seed: 
     cand, thr, ba = _select(cands, label, np.ones(len(label), bool))
     best = dataclasses.replace(cand.settings, decision=dataclasses.replace(cand.settings.decision, threshold=thr))
     return CalibrationResult(best, cv_default, cv_best, fold_default, fold_best, fold_conf, fold_choice, ba,
-                             len(geometries), label)
+                             len(geometries))
 
 
 def detector_toml(settings: DetectorSettings, header: list[str]) -> str:

@@ -24,9 +24,9 @@ from typing import Callable, Iterable
 import cv2
 import numpy as np
 
-from soarguide.detector.canny_hough import effective_min_channel, find_primitives
+from soarguide.detector.canny_hough import effective_min_channel, find_primitives, prepare_frame
 from soarguide.detector.colour import is_cloud_bgr, sample_bgr, sample_points
-from soarguide.detector.frames import FrameError, normalise_frame
+from soarguide.detector.frames import FrameError
 from soarguide.detector.grid import Grid
 from soarguide.settings import ColourSettings, DetectorSettings
 from soarguide.sources import read_image
@@ -70,12 +70,10 @@ def extract_features(path: Path, settings: DetectorSettings) -> FrameFeatures:
         return FrameFeatures(path.name, Grid(1, 1, g.rows, g.cols), empty, np.zeros((0, 3), np.uint8), empty,
                              np.zeros((0, 3), np.uint8), 0.0, (0, 0), error=f"{path}: cannot be read")
     try:
-        bgr, padded_h = normalise_frame(image, settings.frame, g.rows, g.cols, g.excluded_bottom_rows)
+        bgr, grid, analysed_h = prepare_frame(image, settings)
     except FrameError as exc:
         return FrameFeatures(path.name, Grid(1, 1, g.rows, g.cols), empty, np.zeros((0, 3), np.uint8), empty,
                              np.zeros((0, 3), np.uint8), 0.0, (0, 0), error=f"{path}: {exc}")
-    grid = Grid(bgr.shape[1], padded_h, g.rows, g.cols, g.excluded_bottom_rows)
-    analysed_h = min(grid.analysed_height, bgr.shape[0])
     prims = find_primitives(bgr, analysed_h, settings)
     roi = bgr[:analysed_h]
     mode = settings.colour.sample

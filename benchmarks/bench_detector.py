@@ -3,9 +3,16 @@
     python benchmarks/bench_detector.py [DIR] [--limit N] [--memory N]
 
 Prints one line:
-    p50_ms=... p95_ms=... fps=... frames=... floor_p50_ms=... naive_p50_ms=... speedup_vs_naive=...
+    method=... p50_ms=... p95_ms=... fps=... frames=... paper_p50_ms=... ratio_to_paper=...
+    floor_p50_ms=... naive_p50_ms=... speedup_vs_naive=...
 
-- p50/p95/fps: the full detector (smoothing on, as for video);
+- method, p50/p95/fps: the configured detector (the default, or --config),
+  smoothing on as for video;
+- paper_p50_ms: the paper's method with the paper's values, timed on the
+  same frames interleaved with the configured one (this machine's speed
+  moves by 40 % between runs, so only side-by-side figures compare), and
+  ratio_to_paper (the budgets: 5 ms for the paper, 7 ms for an improved
+  default, a ratio of 1.4);
 - floor: only what the method cannot avoid (colour Canny on the analysed
   rows, HoughLinesP, HoughCircles);
 - naive: a straightforward implementation that loops in Python over every
@@ -141,6 +148,18 @@ def naive_fn(s: DetectorSettings):
     return run
 
 
+def time_interleaved(fns: list, frames: list[np.ndarray], repeats: int = 2) -> list[np.ndarray]:
+    """Per-frame milliseconds of each function, alternating them frame by frame."""
+    out: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for frame in frames:
+            for k, fn in enumerate(fns):
+                t0 = time.perf_counter()
+                fn(frame)
+                out[k].append((time.perf_counter() - t0) * 1000.0)
+    return [np.asarray(x) for x in out]
+
+
 def rss_mb() -> float:
     with open("/proc/self/status") as fh:
         for line in fh:
@@ -157,18 +176,23 @@ def main() -> int:
     parser.add_argument("--config", default=None, help="settings file (e.g. config/calibrated-drone-sky.toml)")
     args = parser.parse_args()
     cv2.setNumThreads(1)
-    settings = load_settings(args.config).detector if args.config else DetectorSettings()
+    settings = load_settings(args.config).detector
+    paper_settings = DetectorSettings(method="canny_hough")
     frames = load_frames(args.dir, args.limit)
     detector = create_detector(settings, smoothing=True)
+    paper = create_detector(paper_settings, smoothing=True)
     for f in frames[:5]:
         detector.detect(f)  # warm-up
-    full = time_per_frame(detector.detect, frames)
-    floor = time_per_frame(floor_fn(settings), frames, repeats=1)
-    naive = time_per_frame(naive_fn(settings), frames[:: 4], repeats=1)
+        paper.detect(f)
+    full, paper_ms = time_interleaved([detector.detect, paper.detect], frames)
+    floor = time_per_frame(floor_fn(paper_settings), frames, repeats=1)
+    naive = time_per_frame(naive_fn(paper_settings), frames[:: 4], repeats=1)
     p50 = float(np.percentile(full, 50))
-    line = (f"p50_ms={p50:.2f} p95_ms={np.percentile(full, 95):.2f} fps={1000.0 / full.mean():.1f} "
-            f"frames={len(full)} floor_p50_ms={np.percentile(floor, 50):.2f} "
-            f"naive_p50_ms={np.percentile(naive, 50):.2f} speedup_vs_naive={np.percentile(naive, 50) / p50:.2f}")
+    paper_p50 = float(np.percentile(paper_ms, 50))
+    line = (f"method={detector.name} p50_ms={p50:.2f} p95_ms={np.percentile(full, 95):.2f} "
+            f"fps={1000.0 / full.mean():.1f} frames={len(full)} paper_p50_ms={paper_p50:.2f} "
+            f"ratio_to_paper={p50 / paper_p50:.2f} floor_p50_ms={np.percentile(floor, 50):.2f} "
+            f"naive_p50_ms={np.percentile(naive, 50):.2f} speedup_vs_naive={np.percentile(naive, 50) / paper_p50:.2f}")
     if args.memory:
         start = rss_mb()
         for i in range(args.memory):

@@ -252,7 +252,7 @@ class App:
             self.frames_processed += 1
             self._last_detection_wall = done
             analysed = ~result.excluded
-            placed = self.sky.add(Observation(frame.t, result.score, analysed), self.vehicle.poses)
+            placed = self.sky.add(Observation(frame.t, result.evidence, analysed), self.vehicle.poses)
             self.last_quadrants = result.quadrants()
             if done - self._last_overlay >= OVERLAY_PERIOD_S and self._overlay_task is None:
                 # The dashboard needs a few frames a second at most: draw and

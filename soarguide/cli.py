@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("replay", "read a flight recording back"),
     "detect": ("detect", "detect cumuliform quadrants in images, folders and videos"),
     "calibrate": ("calibrate", "tune the detector's parameters, cross-validated by video"),
+    "train": ("train", "fit the learned tile classifier, validated leave-one-video-out"),
     "simulate": ("simulate", "the paper's flight simulation (Table 10) and a Monte Carlo over random skies"),
     "eval": ("eval", "score the detector against a labelled data set (the paper's Tables 6 to 8)"),
 }

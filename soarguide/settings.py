@@ -121,9 +121,20 @@ class DecisionSettings:
 
 
 @dataclass(frozen=True)
+class ClassifierSettings:
+    model: str = param("config/models/tile-classifier-drone-sky.json", "path",
+                       "tile-classifier model file (relative paths: the working directory, then the soarguide "
+                       "install); made by 'soarguide train'")
+    probability_threshold: float = param(0.0, "probability", "a tile is cumuliform above this probability "
+                                         "(0: the threshold stored in the model)", min=0.0, max=0.999)
+
+
+@dataclass(frozen=True)
 class DetectorSettings:
-    method: str = param("canny_hough", "-", "detector plugin: 'canny_hough' (the paper's method)",
-                        choices=("canny_hough",))
+    method: str = param("canny_hough", "-", "detector plugin: 'canny_hough' (the paper's method) or "
+                        "'tile_classifier' (learned, on the paper's counts and cloud-sky boundary features; "
+                        "falls back to 'canny_hough' when its model cannot be used)",
+                        choices=("canny_hough", "tile_classifier"))
     frame: FrameSettings = field(default_factory=FrameSettings)
     preprocess: PreprocessSettings = field(default_factory=PreprocessSettings)
     canny: CannySettings = field(default_factory=CannySettings)
@@ -133,6 +144,7 @@ class DetectorSettings:
     colour: ColourSettings = field(default_factory=ColourSettings)
     smoothing: SmoothingSettings = field(default_factory=SmoothingSettings)
     decision: DecisionSettings = field(default_factory=DecisionSettings)
+    classifier: ClassifierSettings = field(default_factory=ClassifierSettings)
 
     def check(self) -> None:
         if self.canny.lower > self.canny.upper:

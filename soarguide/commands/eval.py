@@ -9,7 +9,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from soarguide.detector import FrameError, create_detector
+from soarguide.detector import FrameError, TileClassifierDetector, create_detector
 from soarguide.evaluation.datasets import (DatasetError, LabelGrid, is_tile_dataset, load_class_dataset,
                                            load_tile_dataset)
 from soarguide.evaluation.evaluate import build_table, condition_masks, confusion_at, subset_masks
@@ -28,8 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--smooth", action="store_true", help="Kalman-smooth across the frames of each video")
     parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
     parser.add_argument("--cv", choices=("video",), default=None,
-                        help="leave-one-video-out: the colour test and decision threshold are tuned on the other "
-                             "videos only, then each video is scored (the figure that counts in flight)")
+                        help="leave-one-video-out: whatever the configured detector tunes or learns (the paper's "
+                             "colour test and threshold; the tile classifier's model) is fitted on the other videos "
+                             "only, then each video is scored (the figure that counts in flight)")
     parser.add_argument("--cv-budget", type=int, default=1,
                         help="with --cv: Canny/Hough settings searched per fold (1: only the configured ones)")
 
@@ -88,7 +89,31 @@ def run_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
     return 0
 
 
+def run_classifier_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
+    from soarguide.commands.train import print_cv
+    from soarguide.evaluation.train import collect, cross_validate
+    with _progress(len(ds.frames), "cv") as bar:
+        table = collect(ds, settings.detector, workers=args.workers or None, progress=bar.update)
+    cv = cross_validate(table)
+    if args.json:
+        print(json.dumps(cv.summary()))
+    else:
+        print_cv(cv.summary(), cv.pooled, cv.videos)
+    return 0
+
+
+def classifier_table(args: argparse.Namespace, det: TileClassifierDetector, ds):
+    """The labelled tiles scored by the configured model (fit on its own data: optimistic there)."""
+    from soarguide.evaluation.train import collect
+    with _progress(len(ds.frames), "eval") as bar:
+        table = collect(ds, det.counts_settings, det.model.downsample, args.workers or None, bar.update)
+    table.probability = det.model.probability(table.features)
+    table.score = table.probability
+    return table
+
+
 def run(args: argparse.Namespace, settings: Settings) -> int:
+    from soarguide.evaluation.train import TrainingUnavailable
     try:
         if not Path(args.dataset).is_dir():
             raise DatasetError(f"{args.dataset}: not a folder")
@@ -96,24 +121,39 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
             return run_class_folders(args, settings)
         g = settings.detector.grid
         ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
+        classifier = settings.detector.method == "tile_classifier"
         if args.cv:
             if len(ds.videos) < 2:
                 raise DatasetError(f"{args.dataset}: --cv video needs at least two videos")
-            return run_cv(args, settings, ds)
-        with _progress(len(ds.frames), "eval") as bar:
-            features = extract_many([f.path for f in ds.frames], settings.detector, args.workers or None, bar.update)
-        table = build_table(ds, features, settings.detector, smooth=args.smooth)
+            return run_classifier_cv(args, settings, ds) if classifier else run_cv(args, settings, ds)
+        det = create_detector(settings.detector, smoothing=False) if classifier else None
+        if isinstance(det, TileClassifierDetector):
+            table = classifier_table(args, det, ds)
+            threshold, line_weight, circle_weight = det.threshold, 1.0, 1.0
+        else:
+            if det is not None:
+                print(f"soarguide: warning: {det.fallback_reason}; evaluating the paper's method instead",
+                      file=sys.stderr)
+            with _progress(len(ds.frames), "eval") as bar:
+                features = extract_many([f.path for f in ds.frames], settings.detector, args.workers or None,
+                                        bar.update)
+            table = build_table(ds, features, settings.detector, smooth=args.smooth)
+            d = settings.detector.decision
+            threshold, line_weight, circle_weight = d.threshold, d.line_weight, d.circle_weight
         masks = subset_masks(table, args.subsets)
     except DatasetError as exc:
         print(f"soarguide: dataset error: {exc}", file=sys.stderr)
         return 2
-    d = settings.detector.decision
-    conf = lambda mask=None: confusion_at(table, d.threshold, d.line_weight, d.circle_weight, mask)  # noqa: E731
+    except TrainingUnavailable as exc:
+        print(f"soarguide: {exc}", file=sys.stderr)
+        return 2
+    method = "tile_classifier" if isinstance(det, TileClassifierDetector) else "canny_hough"
+    conf = lambda mask=None: confusion_at(table, threshold, line_weight, circle_weight, mask)  # noqa: E731
     overall = conf()
     subsets = {name: conf(m) for name, m in masks.items()}
     conditions = {name: conf(m) for name, m in condition_masks(table).items() if m.any()}
     if args.json:
-        print(json.dumps({"overall": overall.to_dict(), "subsets": {k: v.to_dict() for k, v in subsets.items()},
+        print(json.dumps({"method": method, "overall": overall.to_dict(), "subsets": {k: v.to_dict() for k, v in subsets.items()},
                           "conditions": {k: v.to_dict() for k, v in conditions.items()},
                           "frames": len(ds.frames), "tiles": overall.total}))
     else:
@@ -121,9 +161,9 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_tiles_csv(out / "tiles.csv", table, d.threshold)
-        plots = write_plots(out, table, d.threshold)
-        summary = {"dataset": args.dataset, "method": settings.detector.method, "threshold": d.threshold,
+        write_tiles_csv(out / "tiles.csv", table, threshold)
+        plots = write_plots(out, table, threshold)
+        summary = {"dataset": args.dataset, "method": method, "threshold": threshold,
                    "smooth": args.smooth, "frames": len(ds.frames)}
         (out / "report.md").write_text(markdown_report(summary, overall, subsets, conditions, plots))
         print(f"soarguide: report written to {out / 'report.md'}", file=sys.stderr)

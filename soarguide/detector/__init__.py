@@ -1,21 +1,53 @@
-"""Cumuliform cloud detection: the paper's Canny + Hough method.
+"""Cumuliform cloud detection: the paper's Canny + Hough method and the learned tile classifier.
 
 ``create_detector(settings)`` returns the detector named by
-``detector.method``; every detector has ``detect(image) -> FrameResult`` and
-``reset()``.
+``detector.method``; every detector has ``name``, ``detect(image) ->
+FrameResult`` and ``reset()``.  A tile classifier whose model file cannot
+be used falls back to the paper's method with a warning naming the file
+(``fallback_reason`` on the returned detector says why).
 """
 
 from __future__ import annotations
 
+import logging
+from pathlib import Path
+from typing import Union
+
 from soarguide.detector.canny_hough import CannyHoughDetector, FrameResult, Primitives
 from soarguide.detector.frames import FrameError
 from soarguide.detector.grid import Grid
+from soarguide.detector.tile_classifier import TileClassifierDetector
+from soarguide.detector.tile_model import ModelError, load_model
 from soarguide.settings import DetectorSettings
 
-__all__ = ["CannyHoughDetector", "FrameError", "FrameResult", "Grid", "Primitives", "create_detector"]
+__all__ = ["CannyHoughDetector", "Detector", "FrameError", "FrameResult", "Grid", "ModelError", "Primitives",
+           "TileClassifierDetector", "create_detector", "resolve_model_path"]
+
+Detector = Union[CannyHoughDetector, TileClassifierDetector]
+INSTALL_ROOT = Path(__file__).resolve().parents[2]
+log = logging.getLogger("soarguide.detector")
 
 
-def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -> CannyHoughDetector:
+def resolve_model_path(name: str) -> Path:
+    """A model path as configured: absolute, else the working directory, else the soarguide install."""
+    path = Path(name).expanduser()
+    if path.is_absolute() or path.exists():
+        return path
+    installed = INSTALL_ROOT / path
+    return installed if installed.exists() else path
+
+
+def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -> Detector:
+    """The configured detector; ``smoothing`` (paper method only) overrides ``detector.smoothing.enabled``."""
     if settings.method == "canny_hough":
         return CannyHoughDetector(settings, smoothing=smoothing)
+    if settings.method == "tile_classifier":
+        path = resolve_model_path(settings.classifier.model)
+        try:
+            return TileClassifierDetector(settings, load_model(path), source=str(path))
+        except ModelError as exc:
+            log.warning("event=detector_fallback detector=tile_classifier error=%r using=canny_hough", str(exc))
+            fallback = CannyHoughDetector(settings, smoothing=smoothing)
+            fallback.fallback_reason = str(exc)
+            return fallback
     raise ValueError(f"detector.method: unknown detector {settings.method!r}")

@@ -59,6 +59,13 @@ class FrameResult:
     primitives: Primitives
     image: np.ndarray = field(repr=False)
     elapsed_ms: float = 0.0
+    # What the sky map accumulates, in primitives (the paper's unit, so that
+    # ranking.min_evidence means the same for every detector); None: score.
+    evidence: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.evidence is None:
+            self.evidence = self.score
 
     def quadrants(self) -> list[dict[str, Any]]:
         out = []
@@ -146,6 +153,7 @@ class CannyHoughDetector:
     """
 
     name = "canny_hough"
+    fallback_reason: str | None = None   # set when a configured tile classifier could not be used
 
     def __init__(self, settings: DetectorSettings, smoothing: bool | None = None) -> None:
         self.settings = settings

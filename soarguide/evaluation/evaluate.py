@@ -37,17 +37,23 @@ class TileTable:
     lines: np.ndarray
     circles: np.ndarray
     brightness: np.ndarray   # (T,) mean gray level of the tile's frame
+    features: np.ndarray | None = None      # (T, F) tile-classifier features, when collected
+    probability: np.ndarray | None = None   # (T,) tile-classifier P(cumuliform): replaces the count score
     score: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        self.score = self.lines + self.circles
+        self.score = self.lines + self.circles if self.probability is None else self.probability
 
     def weighted_score(self, line_weight: float, circle_weight: float) -> np.ndarray:
+        if self.probability is not None:
+            return self.probability
         return line_weight * self.lines + circle_weight * self.circles
 
     def subset(self, mask: np.ndarray) -> "TileTable":
+        optional = {f: None if getattr(self, f) is None else getattr(self, f)[mask] for f in ("features", "probability")}
         return TileTable(*(getattr(self, f)[mask] for f in (
-            "frame", "video", "index", "row", "col", "label", "votes", "lines", "circles", "brightness")))
+            "frame", "video", "index", "row", "col", "label", "votes", "lines", "circles", "brightness")),
+            **optional)
 
 
 def align_tiles(label_grid: LabelGrid, image_size: tuple[int, int], feat: FrameFeatures) -> dict[tuple[int, int], tuple[int, int]]:
@@ -75,9 +81,11 @@ def align_tiles(label_grid: LabelGrid, image_size: tuple[int, int], feat: FrameF
 
 
 def build_table(ds: TileDataset, features: list[FrameFeatures], settings: DetectorSettings,
-                smooth: bool = False) -> TileTable:
+                smooth: bool = False, tile_arrays: list[np.ndarray] | None = None) -> TileTable:
+    """One row per labelled tile; ``tile_arrays`` (per frame, (rows, cols, F)) adds classifier features."""
     cols: dict[str, list[Any]] = {k: [] for k in ("frame", "video", "index", "row", "col", "label", "votes",
                                                    "lines", "circles", "brightness")}
+    gathered: list[np.ndarray] = []
     smoothers: dict[str, CountSmoother] = {}
     mappings: dict[tuple[int, int], dict] = {}
     for i, (frame, feat) in enumerate(zip(ds.frames, features, strict=True), start=1):
@@ -106,8 +114,13 @@ def build_table(ds: TileDataset, features: list[FrameFeatures], settings: Detect
             cols["lines"].append(float(lines[dr, dc]))
             cols["circles"].append(float(circles[dr, dc]))
             cols["brightness"].append(feat.mean_brightness)
+            if tile_arrays is not None:
+                gathered.append(tile_arrays[i - 1][dr, dc])
     arrays = {k: np.asarray(v) for k, v in cols.items()}
     arrays["label"] = arrays["label"].astype(bool)
+    if tile_arrays is not None:
+        width = tile_arrays[0].shape[-1] if tile_arrays else 0
+        arrays["features"] = np.asarray(gathered, dtype=np.float64).reshape(-1, width)
     return TileTable(**arrays)
 
 

@@ -1,0 +1,67 @@
+"""``soarguide train DATASET --out MODEL``: fit the tile classifier, validated leave-one-video-out."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from soarguide.evaluation.datasets import DatasetError, LabelGrid, load_tile_dataset
+from soarguide.evaluation.metrics import Confusion
+from soarguide.evaluation.report import metrics_table
+from soarguide.evaluation.train import DEFAULT_C, TrainingUnavailable, collect, cross_validate, train
+from soarguide.settings import Settings
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("dataset", metavar="DATASET", help="tile-labelled folder (frames/ + labels.csv)")
+    parser.add_argument("--out", required=True, metavar="MODEL.json", help="where to write the model")
+    parser.add_argument("--c", type=float, default=DEFAULT_C,
+                        help=f"inverse L2 regularisation strength of the logistic regression (default {DEFAULT_C})")
+    parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
+    parser.add_argument("--json", action="store_true", help="print the cross-validation summary as JSON")
+
+
+def print_cv(cv_summary: dict, pooled: Confusion, videos: dict[str, Confusion]) -> None:
+    print("Leave-one-video-out (the classifier trained on the other videos only)")
+    print(metrics_table({"pooled": pooled, **videos}, "Video"))
+    worst = cv_summary["worst_video"]
+    print(f"\nworst video: {worst['video']} BA {worst['ba']}")
+
+
+def run(args: argparse.Namespace, settings: Settings) -> int:
+    if not args.c > 0:
+        print("soarguide: --c must be positive", file=sys.stderr)
+        return 2
+    g = settings.detector.grid
+    out = Path(args.out)
+    try:
+        ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
+        if len(ds.videos) < 2:
+            raise DatasetError(f"{args.dataset}: leave-one-video-out needs at least two videos")
+        with tqdm(total=len(ds.frames), unit="frame", desc="features", file=sys.stderr,
+                  dynamic_ncols=True, leave=False) as bar:
+            table = collect(ds, settings.detector, workers=args.workers or None, progress=bar.update)
+        cv = cross_validate(table, args.c)
+        model = train(ds, table, settings.detector, args.dataset, args.c, cv=cv)
+    except DatasetError as exc:
+        print(f"soarguide: dataset error: {exc}", file=sys.stderr)
+        return 2
+    except TrainingUnavailable as exc:
+        print(f"soarguide: {exc}", file=sys.stderr)
+        return 2
+    try:
+        model.save(out)
+    except OSError as exc:
+        print(f"soarguide: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    summary = {**cv.summary(), "model": str(out), "tiles": int(len(table.label)), "frames": len(ds.frames)}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print_cv(summary, cv.pooled, cv.videos)
+        print(f"written {out} (use with --set detector.method=tile_classifier --set detector.classifier.model={out})")
+    return 0

@@ -1,0 +1,91 @@
+"""The learned tile classifier: the paper's counts plus cloud-sky boundary features.
+
+One pass per frame: the paper's Canny + Hough pass (with the settings the
+model was trained on) gives colour-tested line and circle counts per tile;
+``tile_features`` adds the cheap colour features; the model's logistic
+regression turns them into P(cumuliform) per tile, which is the ``score``,
+and a tile is cumuliform above the model's probability threshold.  For
+the sky map the probability is rescaled to primitive-equivalents
+(``evidence``): the model's threshold maps to ``detector.decision.threshold``
+(the paper's 7), so ``ranking.min_evidence`` keeps its meaning.
+
+Each frame is judged on its own (the model was trained on single frames);
+temporal fusion happens in the sky map, whose blend and half-life already
+smooth sightings over time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from soarguide.detector.canny_hough import FrameResult, find_primitives, prepare_frame
+from soarguide.detector.tile_features import tile_features
+from soarguide.detector.tile_model import ModelError, TileModel
+from soarguide.settings import ConfigError, DetectorSettings, build
+
+# Sections of DetectorSettings that shape the count features; the model
+# stores them so a config edit cannot silently change what it was trained on.
+COUNT_SECTIONS = ("preprocess", "canny", "circles", "lines", "colour")
+
+
+def counts_settings_of(settings: DetectorSettings) -> dict[str, Any]:
+    """The count-shaping sections of ``settings`` as plain data, for the model file."""
+    return {name: dataclasses.asdict(getattr(settings, name)) for name in COUNT_SECTIONS}
+
+
+def with_counts_settings(settings: DetectorSettings, counts: dict[str, Any], source: str) -> DetectorSettings:
+    """``settings`` with the model's count-shaping sections put back."""
+    unknown = set(counts) - set(COUNT_SECTIONS)
+    if unknown:
+        raise ModelError(f"{source}: unknown counts_settings sections {sorted(unknown)}")
+    try:
+        sections = {name: build(type(getattr(settings, name)), counts[name], f"counts_settings.{name}.")
+                    for name in counts}
+        return dataclasses.replace(settings, **sections)
+    except ConfigError as exc:
+        raise ModelError(f"{source}: {exc}") from None
+
+
+class TileClassifierDetector:
+    """Per-frame learned detector; same interface as ``CannyHoughDetector``."""
+
+    name = "tile_classifier"
+
+    def __init__(self, settings: DetectorSettings, model: TileModel, source: str = "model") -> None:
+        self.settings = settings
+        self.model = model
+        self.counts_settings = with_counts_settings(settings, model.counts_settings, source)
+        override = settings.classifier.probability_threshold
+        self.threshold = override if override > 0 else model.threshold
+        self.smoothing = False   # see the module docstring
+
+    def reset(self) -> None:
+        """Nothing carries over between frames."""
+
+    def detect(self, image: np.ndarray) -> FrameResult:
+        """Detect cumuliform quadrants in ``image`` (BGR uint8, any size; see frames.py)."""
+        t0 = time.perf_counter()
+        s = self.counts_settings
+        bgr, grid, analysed_h = prepare_frame(image, s)
+        prims = find_primitives(bgr, analysed_h, s)
+        excluded = grid.excluded_mask()
+        lines = grid.attribute_lines(prims.lines[prims.lines_cloud])
+        circles = grid.attribute_circles(prims.circles[prims.circles_cloud])
+        lines[excluded] = 0.0
+        circles[excluded] = 0.0
+        rows = grid.analysed_rows
+        feats = tile_features(bgr[:analysed_h], grid, lines[:rows], circles[:rows], self.model.downsample)
+        score = np.zeros_like(lines)
+        score[:rows] = self.model.probability(feats)
+        cumuliform = (score > self.threshold) & ~excluded
+        # Probability rescaled so the classifier's decision boundary sits at
+        # the paper's count threshold: the sky map and ranking keep one unit.
+        evidence = score / self.threshold * self.settings.decision.threshold
+        return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=lines,
+                           raw_circles=circles, lines=lines, circles=circles, score=score,
+                           cumuliform=cumuliform, excluded=excluded, primitives=prims, image=bgr,
+                           elapsed_ms=(time.perf_counter() - t0) * 1000.0, evidence=evidence)

@@ -1,0 +1,195 @@
+"""Training and leave-one-video-out validation of the tile classifier.
+
+``collect`` reduces each labelled frame once to the paper's colour-tested
+counts and the tile features (``detector/tile_features.py``), with the very
+functions the running detector uses, so what is trained is what flies.
+``cross_validate`` fits the whole procedure on all videos but one and
+scores the one left out, for every video: the figure that counts, because
+the aircraft always flies under a sky it was not trained on.  ``train``
+fits on everything and writes that figure into the model file.
+
+scikit-learn is needed here only (``pip install 'soarguide[train]'``);
+the aircraft runs the model with numpy.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+
+from soarguide.detector.canny_hough import prepare_frame
+from soarguide.detector.tile_classifier import counts_settings_of
+from soarguide.detector.tile_features import FEATURE_NAMES, tile_features
+from soarguide.detector.tile_model import TileModel, transform
+from soarguide.evaluation.calibrate import grouped_folds
+from soarguide.evaluation.datasets import DatasetError, TileDataset
+from soarguide.evaluation.evaluate import TileTable, build_table
+from soarguide.evaluation.features import FrameFeatures, extract_features
+from soarguide.evaluation.metrics import Confusion
+from soarguide.settings import DetectorSettings
+from soarguide.sources import read_image
+
+DEFAULT_C = 0.1   # inverse L2 strength; 0.03 to 1 measured within 0.01 BA of each other (docs/evaluation.md)
+SPLIT_VOTE_WEIGHT = 1.0 / 3.0   # weight of a tile the labellers split on; unanimous tiles weigh 1
+
+
+class TrainingUnavailable(RuntimeError):
+    """scikit-learn is not installed."""
+
+
+def _sklearn() -> tuple[Any, Any]:
+    try:
+        from sklearn.linear_model import LogisticRegression
+        from sklearn.preprocessing import StandardScaler
+    except ImportError:
+        raise TrainingUnavailable("training needs scikit-learn: pip install 'soarguide[train]'") from None
+    return LogisticRegression, StandardScaler
+
+
+def frame_tile_arrays(path: Path, settings: DetectorSettings, downsample: int) -> tuple[FrameFeatures, np.ndarray]:
+    """One frame's cached primitive features and its (rows, cols, F) tile features (empty on error)."""
+    feat = extract_features(path, settings)
+    g = settings.grid
+    empty = np.zeros((g.rows, g.cols, len(FEATURE_NAMES)))
+    if feat.error:
+        return feat, empty
+    image = read_image(path)
+    bgr, grid, analysed_h = prepare_frame(image, settings)
+    lines, circles = feat.counts(settings.colour)
+    rows = grid.analysed_rows
+    out = empty.copy()
+    out[:rows] = tile_features(bgr[:analysed_h], grid, lines[:rows], circles[:rows], downsample)
+    return feat, out
+
+
+def _worker_init() -> None:
+    cv2.setNumThreads(1)
+
+
+def _frame_job(args: tuple[Path, DetectorSettings, int]) -> tuple[FrameFeatures, np.ndarray]:
+    return frame_tile_arrays(*args)
+
+
+def collect(ds: TileDataset, settings: DetectorSettings, downsample: int = 4, workers: int | None = None,
+            progress: Callable[[int], None] | None = None) -> TileTable:
+    """The labelled tiles with counts and ``features`` (T, F), frames in a process pool."""
+    jobs = [(f.path, settings, downsample) for f in ds.frames]
+    workers = workers or os.cpu_count() or 1
+    results: list[tuple[FrameFeatures, np.ndarray]] = []
+    if workers == 1 or len(jobs) < 8:
+        for job in jobs:
+            results.append(_frame_job(job))
+            if progress:
+                progress(1)
+    else:
+        # forkserver, not fork: see evaluation/features.py.
+        ctx = multiprocessing.get_context("forkserver")
+        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=ctx) as pool:
+            for result in pool.map(_frame_job, jobs, chunksize=4):
+                results.append(result)
+                if progress:
+                    progress(1)
+    return build_table(ds, [r[0] for r in results], settings, tile_arrays=[r[1] for r in results])
+
+
+def agreement_weights(votes: np.ndarray, labellers: int | None = None) -> np.ndarray:
+    """(T,) sample weights: 1 where every labeller agreed (or votes are unknown, -1), else SPLIT_VOTE_WEIGHT.
+
+    ``labellers`` defaults to the largest vote count in ``votes`` (3 in the
+    shared data).
+
+    The labels are softest on exactly the dark and backlit skies that are
+    hardest; letting split tiles pull the boundary a third as hard as
+    unanimous ones raised the worst held-out video from 0.69-0.77 to
+    0.76-0.80 at unchanged pooled BA (docs/evaluation.md).
+    """
+    votes = np.asarray(votes)
+    if labellers is None:
+        labellers = int(votes.max()) if votes.size else 0
+    unanimous = (votes <= 0) | (votes >= labellers)
+    return np.where(unanimous, 1.0, SPLIT_VOTE_WEIGHT)
+
+
+def fit(features: np.ndarray, label: np.ndarray, c: float = DEFAULT_C,
+        sample_weight: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(mean, scale, weights, bias) of a class-balanced L2 logistic regression on transformed features.
+
+    Class-balanced, because the score that counts is balanced accuracy and
+    the labelled skies hold about three cumuliform tiles for every other.
+    """
+    if len(np.unique(label)) < 2:
+        raise DatasetError("training needs both cumuliform and non-cumuliform tiles")
+    LogisticRegression, StandardScaler = _sklearn()
+    z = transform(features)
+    scaler = StandardScaler().fit(z)
+    scale = np.where(scaler.scale_ > 0, scaler.scale_, 1.0)
+    model = LogisticRegression(C=c, class_weight="balanced", max_iter=5000)
+    model.fit((z - scaler.mean_) / scale, label.astype(int), sample_weight=sample_weight)
+    return scaler.mean_.copy(), scale, model.coef_[0].copy(), float(model.intercept_[0])
+
+
+def predict(params: tuple[np.ndarray, np.ndarray, np.ndarray, float], features: np.ndarray) -> np.ndarray:
+    mean, scale, weights, bias = params
+    return TileModel(list(FEATURE_NAMES), mean, scale, weights, bias).probability(features)
+
+
+@dataclass
+class CrossValidation:
+    pooled: Confusion
+    videos: dict[str, Confusion]
+    probability: np.ndarray     # (T,) each tile's held-out P(cumuliform)
+
+    def summary(self) -> dict[str, Any]:
+        worst = min(((c.ba, v) for v, c in self.videos.items() if c.ba is not None), default=(None, None))
+        return {"protocol": "leave-one-video-out", "pooled": self.pooled.to_dict(),
+                "worst_video": {"video": worst[1], "ba": None if worst[0] is None else round(worst[0], 4)},
+                "videos": {v: c.to_dict() for v, c in self.videos.items()}}
+
+
+def cross_validate(table: TileTable, c: float = DEFAULT_C, threshold: float = 0.5, n_folds: int = 0) -> CrossValidation:
+    """Fit on all videos but one, score that one, for every video (or ``n_folds`` video-grouped folds)."""
+    if table.features is None:
+        raise ValueError("cross_validate: the table has no features (use collect)")
+    if len(set(table.video.tolist())) < 2:
+        raise DatasetError("leave-one-video-out needs at least two videos")
+    prob = np.zeros(len(table.label))
+    videos: dict[str, Confusion] = {}
+    weight = agreement_weights(table.votes)
+    for name, test in grouped_folds(table.video, n_folds):
+        params = fit(table.features[~test], table.label[~test], c, weight[~test])
+        prob[test] = predict(params, table.features[test])
+        videos[name] = Confusion.from_arrays(table.label[test], prob[test] > threshold)
+    return CrossValidation(Confusion.from_arrays(table.label, prob > threshold), videos, prob)
+
+
+def _file_digest(path: Path) -> str | None:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    except OSError:
+        return None
+
+
+def train(ds: TileDataset, table: TileTable, settings: DetectorSettings, dataset: str, c: float = DEFAULT_C,
+          downsample: int = 4, cv: CrossValidation | None = None) -> TileModel:
+    """The model fitted on every labelled tile, with its provenance and held-out figures."""
+    cv = cv or cross_validate(table, c)
+    mean, scale, weights, bias = fit(table.features, table.label, c, agreement_weights(table.votes))
+    videos = sorted(set(table.video.tolist()))
+    return TileModel(
+        features=list(FEATURE_NAMES), mean=mean, scale=scale, weights=weights, bias=bias, threshold=0.5,
+        downsample=downsample, counts_settings=counts_settings_of(settings),
+        trained_on={"dataset": dataset, "frames": len(ds.frames), "tiles": int(len(table.label)),
+                    "cumuliform_tiles": int(table.label.sum()), "videos": videos,
+                    "labels_sha256_16": _file_digest(Path(ds.root) / "labels.csv"),
+                    "regularisation_c": c, "split_vote_weight": round(SPLIT_VOTE_WEIGHT, 4),
+                    "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")},
+        cross_validation=cv.summary())

@@ -8,9 +8,11 @@ import cv2
 
 from soarguide.cli import main
 
+PAPER = ["--set", "detector.method=canny_hough"]   # these tests check the paper's method end to end
+
 
 def test_json_lines_for_images_and_folders(samples_dir, capsys):
-    assert main(["detect", str(samples_dir), "--json"]) == 0
+    assert main(["detect", str(samples_dir), "--json", *PAPER]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [l["source"].rsplit("/", 1)[-1] for l in lines] == ["clear.jpg", "cumulus.jpg", "veil.jpg"]
     cumulus = lines[1]
@@ -29,7 +31,7 @@ def test_unreadable_file_is_named_and_skipped(samples_dir, tmp_path, capsys):
 
 
 def test_overrides_change_the_outcome(samples_dir, capsys):
-    main(["detect", str(samples_dir / "cumulus.jpg"), "--json", "--set", "detector.decision.threshold=1000"])
+    main(["detect", str(samples_dir / "cumulus.jpg"), "--json", "--set", "detector.decision.threshold=1000", *PAPER])
     out = json.loads(capsys.readouterr().out)
     assert not any(q["cumuliform"] for q in out["quadrants"])
 
@@ -50,7 +52,7 @@ def test_video_is_smoothed_across_frames_and_overlays_written(samples_dir, tmp_p
         writer.write(frame)
     writer.release()
     out_dir = tmp_path / "overlays"
-    assert main(["detect", str(video), "--json", "--out", str(out_dir)]) == 0
+    assert main(["detect", str(video), "--json", "--out", str(out_dir), *PAPER]) == 0
     frames = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert len(frames) == 12 and frames[3]["source"].endswith("#3")
     s = [f["quadrants"][0]["score"] for f in frames]

@@ -10,9 +10,12 @@ from soarguide.settings import DetectorSettings, load_settings
 from soarguide.synthetic import CloudSprite, render_sky, sample_scenes
 
 
+PAPER = DetectorSettings(method="canny_hough")   # these tests are about the paper's method
+
+
 @pytest.fixture
 def still():
-    return create_detector(DetectorSettings(), smoothing=False)
+    return create_detector(PAPER, smoothing=False)
 
 
 def test_cumulus_quadrants_are_flagged_and_clear_sky_is_not(still):
@@ -31,7 +34,7 @@ def test_a_thin_veil_does_not_trigger(still):
 def test_a_dark_shaded_cumulus_fails_the_papers_colour_test(still):
     dark = render_sky(1024, 576, [CloudSprite(640, 80, 110, brightness=0.4)], seed=4)
     assert not still.detect(dark).cumuliform.any()
-    relaxed = create_detector(load_settings(None, ["detector.colour.min_channel=40"]).detector, smoothing=False)
+    relaxed = create_detector(load_settings(None, ["detector.method=canny_hough", "detector.colour.min_channel=40"]).detector, smoothing=False)
     assert relaxed.detect(dark).cumuliform[0, 2]
 
 
@@ -97,9 +100,9 @@ def test_opencv_4_and_5_hough_shapes_are_both_supported():
 
 
 def test_smoothing_builds_up_over_video_frames_and_resets():
-    det = create_detector(DetectorSettings())
+    det = create_detector(PAPER)
     img = sample_scenes()["cumulus"]
-    raw = create_detector(DetectorSettings(), smoothing=False).detect(img).score[0, 0]
+    raw = create_detector(PAPER, smoothing=False).detect(img).score[0, 0]
     first = det.detect(img).score[0, 0]
     for _ in range(30):
         last = det.detect(img).score[0, 0]

@@ -116,14 +116,14 @@ def test_calibrate_command_writes_a_usable_config(tiny, tmp_path, capsys):
 
 
 def test_eval_on_the_shared_labels(shared_sky, capsys):
-    assert main(["eval", str(shared_sky), "--json"]) == 0
+    assert main(["eval", str(shared_sky), "--json", "--set", "detector.method=canny_hough"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["tiles"] == 1152
     assert 0.6 < out["overall"]["ba"] < 0.9
 
 
 def test_eval_cv_video_reports_every_held_out_video(tiny, capsys):
-    assert main(["eval", str(tiny), "--cv", "video", "--json", "--workers", "1"]) == 0
+    assert main(["eval", str(tiny), "--cv", "video", "--json", "--workers", "1", "--set", "detector.method=canny_hough"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["protocol"] == "leave-one-video-out"
     assert set(out["videos"]) == {"VID_0000", "VID_0001", "VID_0002"}

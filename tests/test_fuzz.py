@@ -10,7 +10,8 @@ from soarguide.evaluation.datasets import DatasetError, load_tile_dataset
 from soarguide.settings import ConfigError, DetectorSettings, Settings, build
 from soarguide.simulation.scenario import Scenario
 
-DET = create_detector(DetectorSettings(), smoothing=False)
+DETECTORS = {"canny_hough": create_detector(DetectorSettings(method="canny_hough"), smoothing=False),
+             "tile_classifier": create_detector(DetectorSettings(method="tile_classifier"), smoothing=False)}
 
 shapes = st.one_of(
     st.tuples(st.integers(0, 80), st.integers(0, 160)),
@@ -21,16 +22,19 @@ dtypes = st.sampled_from([np.uint8, np.uint16, np.float32, np.float64, np.int8, 
 
 
 @hsettings(max_examples=150, deadline=None)
-@given(shapes, dtypes, st.integers(0, 2**32 - 1))
-def test_detector_input(shape, dtype, seed):
+@given(shapes, dtypes, st.integers(0, 2**32 - 1), st.sampled_from(sorted(DETECTORS)))
+def test_detector_input(shape, dtype, seed, method):
     rng = np.random.default_rng(seed)
     img = (rng.random(shape) * 255).astype(dtype)
+    det = DETECTORS[method]
+    assert det.name == method   # the shipped model loads; no silent fallback
     try:
-        r = DET.detect(img)
+        r = det.detect(img)
     except FrameError as exc:
         assert str(exc)
         return
     assert r.score.shape == (4, 4) and np.isfinite(r.score).all() and (r.score >= 0).all()
+    assert np.isfinite(r.evidence).all() and (r.evidence >= 0).all()
 
 
 toml_values = st.recursive(

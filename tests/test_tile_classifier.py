@@ -49,7 +49,7 @@ def tiny_table(tiny):
 
 def test_boundary_is_found_where_white_cloud_meets_blue_sky_and_nowhere_else():
     img = _sky()
-    img[150:280, 300:480] = (225, 235, 240)   # a white, slightly warm block straddling tiles (1, 1) and (1, 2)
+    img[150:280, 400:620] = (225, 235, 240)   # a white, slightly warm block straddling tiles (1, 1) and (1, 2)
     zeros = np.zeros((3, 4))
     f = tile_features(img, GRID, zeros, zeros)
     assert f.shape == (3, 4, len(FEATURE_NAMES))

@@ -63,6 +63,7 @@ def test_dashboard_in_headless_chromium(demo):
         page.wait_for_function("document.querySelector('#link').textContent.includes('live')", timeout=20000)
         page.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
         first_alt = page.inner_text("#vehicle")
+        assert "tile classifier" in page.inner_text("#fps")   # which detector is flying is on screen
         # The annotated frame loads and changes.
         page.wait_for_function("document.querySelector('#frame').naturalWidth > 0", timeout=20000)
         src1 = page.get_attribute("#frame", "src")

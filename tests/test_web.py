@@ -35,6 +35,7 @@ def test_state_frame_and_page(monkeypatch):
             assert r.status == 200
             s = await r.json()
             assert {"vehicle", "detector", "skymap", "guidance", "events", "time"} <= set(s)
+            assert s["detector"]["method"] == "tile_classifier" and s["detector"]["fallback_reason"] is None
             assert s["control"]["token_configured"] is False
             assert (await c.get("/api/frame.jpg")).status == 503  # no frame yet
             app.last_frame_jpeg = b"\xff\xd8jpeg"

@@ -47,7 +47,10 @@ function render(s) {
   const v = s.vehicle, d = s.detector, gd = s.guidance;
   badge($("vlink"), v.link_ok, "vehicle: " + (v.link_ok ? v.flight_mode : "link down"));
   badge($("cam"), d.camera_ok, "camera: " + (d.camera_ok ? "ok" : "down"));
-  $("fps").textContent = `${fmt(d.fps, 1)} fps, latency ${fmt(d.latency_ms_p50, 0)} ms, dropped ${d.dropped_frames}`;
+  const method = d.method === "tile_classifier" ? "tile classifier" : "paper's Canny + Hough";
+  $("fps").textContent = `${method}${d.fallback_reason ? " (classifier model unusable: fallback)" : ""}, ` +
+    `${fmt(d.fps, 1)} fps, latency ${fmt(d.latency_ms_p50, 0)} ms, dropped ${d.dropped_frames}`;
+  $("fps").title = d.fallback_reason || "";
   $("coverage").textContent = `coverage ${fmt(100 * s.skymap.coverage, 0)} %`;
   const rows = [["mode", v.flight_mode], ["stage", v.soaring_stage], ["altitude", fmt(v.alt_rel_m, 0, " m")],
     ["climb", fmt(v.climb_mps, 2, " m/s")], ["heading", fmt(v.heading_deg, 0, "\u00b0")],

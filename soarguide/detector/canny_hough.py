@@ -62,6 +62,7 @@ class FrameResult:
     # What the sky map accumulates, in primitives (the paper's unit, so that
     # ranking.min_evidence means the same for every detector); None: score.
     evidence: np.ndarray | None = None
+    score_kind: str = "primitives"   # what ``score`` counts: 'primitives' or 'probability'
 
     def __post_init__(self) -> None:
         if self.evidence is None:

@@ -3,7 +3,8 @@
 Grid lines; accepted lines in red and circles in light blue; two numbers in
 the top-left corner of every analysed quadrant (lines above, circles below),
 green/yellow when the quadrant is cumuliform and red/pink when not; excluded
-rows shaded.  Colours are BGR.
+rows shaded.  For the tile classifier a third number, the probability
+(``p 0.83``), says how sure it is.  Colours are BGR.
 """
 
 from __future__ import annotations
@@ -50,4 +51,7 @@ def draw_overlay(result: FrameResult) -> np.ndarray:
                         cv2.FONT_HERSHEY_SIMPLEX, scale, GREEN if yes else RED, 1, cv2.LINE_AA)
             cv2.putText(canvas, f"{result.circles[r, c]:.2f}", (x, y + int(36 * scale / 0.4)),
                         cv2.FONT_HERSHEY_SIMPLEX, scale, YELLOW if yes else PINK, 1, cv2.LINE_AA)
+            if result.score_kind == "probability":
+                cv2.putText(canvas, f"p {result.score[r, c]:.2f}", (x, y + int(54 * scale / 0.4)),
+                            cv2.FONT_HERSHEY_SIMPLEX, scale, GREEN if yes else RED, 1, cv2.LINE_AA)
     return canvas

@@ -88,4 +88,5 @@ class TileClassifierDetector:
         return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=lines,
                            raw_circles=circles, lines=lines, circles=circles, score=score,
                            cumuliform=cumuliform, excluded=excluded, primitives=prims, image=bgr,
-                           elapsed_ms=(time.perf_counter() - t0) * 1000.0, evidence=evidence)
+                           elapsed_ms=(time.perf_counter() - t0) * 1000.0, evidence=evidence,
+                           score_kind="probability")

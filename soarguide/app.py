@@ -121,6 +121,9 @@ class App:
         self._overlay_executor = ThreadPoolExecutor(1, thread_name_prefix="overlay")
         self._overlay_task: asyncio.Task | None = None
         self._last_overlay = -math.inf
+        fallback = getattr(self.detector, "fallback_reason", None)
+        if fallback:
+            self.event("detector_fallback", f"{fallback}; running the paper's Canny + Hough method")
 
     # ------------------------------------------------------ plugin context
     @property

@@ -244,3 +244,16 @@ def test_sigterm_hands_back_and_exits_0_with_a_summary(tmp_path):
     assert summary["commands_acked"] == summary["commands_sent"]
     assert (tmp_path / "r.jsonl").read_text().rstrip().endswith('}')
     assert os.path.getsize(tmp_path / "r.jsonl") > 0
+
+
+def test_an_unusable_classifier_model_falls_back_and_says_so(tmp_path):
+    bad = tmp_path / "model.json"
+    bad.write_text('{"format": "soarguide-tile-classifier", "version": 0}')
+    app = make_app(tmp_path, f"detector.classifier.model={bad}")
+    assert app.detector.name == "canny_hough"
+    events = [e for e in app.events if e["kind"] == "detector_fallback"]
+    assert len(events) == 1 and str(bad) in events[0]["message"] and "version 0" in events[0]["message"]
+    state = app.snapshot()["detector"]
+    assert state["method"] == "canny_hough" and str(bad) in state["fallback_reason"]
+    detect_through_app(app, [sample_scenes()["cumulus"]])   # and it still sees clouds
+    assert app.frames_processed == 1 and app.last_quadrants

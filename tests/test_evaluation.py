@@ -113,6 +113,8 @@ def test_calibrate_command_writes_a_usable_config(tiny, tmp_path, capsys):
     text = out.read_text()
     assert text.startswith("# soarguide detector calibration") and "cross-validated BA" in text
     assert load_settings(out).detector.decision.threshold >= 0
+    # It tunes the paper's method, so the file selects it even though the default detector is the classifier.
+    assert load_settings(out).detector.method == "canny_hough"
 
 
 def test_eval_on_the_shared_labels(shared_sky, capsys):

@@ -32,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "colour test and threshold; the tile classifier's model) is fitted on the other videos "
                              "only, then each video is scored (the figure that counts in flight)")
     parser.add_argument("--cv-budget", type=int, default=1,
-                        help="with --cv: Canny/Hough settings searched per fold (1: only the configured ones)")
+                        help="with --cv and the paper's method: Canny/Hough settings searched per fold "
+                             "(1: only the configured ones)")
 
 
 def _progress(total: int, label: str) -> tqdm:
@@ -122,6 +123,9 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         g = settings.detector.grid
         ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
         classifier = settings.detector.method == "tile_classifier"
+        if args.cv and classifier and args.cv_budget != 1:
+            raise DatasetError("--cv-budget searches the paper's Canny/Hough settings: use it with "
+                               "--config config/paper.toml (the tile classifier is retrained per fold instead)")
         if args.cv:
             if len(ds.videos) < 2:
                 raise DatasetError(f"{args.dataset}: --cv video needs at least two videos")

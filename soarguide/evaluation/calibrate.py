@@ -172,7 +172,10 @@ def calibrate(ds: TileDataset, start: DetectorSettings, budget: int = 20, seed: 
     ``max_cost_ratio`` > 0 drops geometries whose Canny + Hough time exceeds
     that multiple of the starting configuration's, measured side by side on
     the same frames (a ratio, so a busy machine does not move the bound).
+    Calibration tunes the paper's method, so the result always selects it
+    (``method = "canny_hough"``) whatever ``start`` names.
     """
+    start = dataclasses.replace(start, method="canny_hough")
     rng = np.random.default_rng(seed)
     geometries = [start] + [sample_geometry(rng, start) for _ in range(max(0, budget - 1))]
     if max_cost_ratio > 0:

@@ -115,6 +115,10 @@ def classifier_table(args: argparse.Namespace, det: TileClassifierDetector, ds):
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
     from soarguide.evaluation.train import TrainingUnavailable
+    if args.cv and args.cv_budget != 1 and settings.detector.method == "tile_classifier":
+        print("soarguide: --cv-budget searches the paper's Canny/Hough settings: use it with --config "
+              "config/paper.toml (the tile classifier is retrained per fold instead)", file=sys.stderr)
+        return 2
     try:
         if not Path(args.dataset).is_dir():
             raise DatasetError(f"{args.dataset}: not a folder")
@@ -123,9 +127,6 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         g = settings.detector.grid
         ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
         classifier = settings.detector.method == "tile_classifier"
-        if args.cv and classifier and args.cv_budget != 1:
-            raise DatasetError("--cv-budget searches the paper's Canny/Hough settings: use it with "
-                               "--config config/paper.toml (the tile classifier is retrained per fold instead)")
         if args.cv:
             if len(ds.videos) < 2:
                 raise DatasetError(f"{args.dataset}: --cv video needs at least two videos")

@@ -224,9 +224,14 @@ def test_train_command_writes_a_model_that_eval_uses(tiny, tmp_path, capsys):
     assert main(["eval", str(tiny), "--json", "--workers", "1", "--set", f"detector.classifier.model={out}"]) == 0
     ev = json.loads(capsys.readouterr().out)
     assert ev["method"] == "tile_classifier" and ev["tiles"] == 144
-    assert main(["eval", str(tiny), "--cv", "video", "--json", "--workers", "1"]) == 0
+    report = tmp_path / "report"
+    assert main(["eval", str(tiny), "--cv", "video", "--json", "--workers", "1", "--out", str(report)]) == 0
     cv = json.loads(capsys.readouterr().out)
     assert cv["pooled"] == summary["pooled"]    # eval --cv runs the same procedure as train
+    assert {"dark (<110)", "glare (>= 1 % saturated)", "no glare"} & set(cv["conditions"])
+    text = (report / "report.md").read_text()
+    assert "leave-one-video-out" in text and "By condition" in text
+    assert (report / "threshold.png").stat().st_size > 0 and (report / "tiles.csv").exists()
 
 
 def test_train_refuses_bad_input(tmp_path, capsys):

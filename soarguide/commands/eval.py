@@ -91,16 +91,34 @@ def run_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
 
 
 def run_classifier_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
+    """Leave-one-video-out of the tile classifier; reports and plots use the held-out probabilities."""
     from soarguide.commands.train import print_cv
     from soarguide.evaluation.train import collect, cross_validate
     with _progress(len(ds.frames), "cv") as bar:
         table = collect(ds, settings.detector, workers=args.workers or None, progress=bar.update)
     cv = cross_validate(table)
+    table.probability = table.score = cv.probability
+    threshold = 0.5
+    conditions = {name: confusion_at(table, threshold, mask=m) for name, m in condition_masks(table).items() if m.any()}
     if args.json:
-        print(json.dumps(cv.summary()))
+        print(json.dumps({**cv.summary(), "conditions": {k: v.to_dict() for k, v in conditions.items()}}))
     else:
         print_cv(cv.summary(), cv.pooled, cv.videos)
+        print("\nHeld out, by condition\n" + metrics_table(conditions, "Condition"))
+    if args.out:
+        summary = {"dataset": args.dataset, "method": "tile_classifier", "protocol": "leave-one-video-out "
+                   "(each video scored by a model trained on the others)", "threshold": threshold,
+                   "smooth": False, "frames": len(ds.frames)}
+        write_report(Path(args.out), table, threshold, summary, cv.pooled, cv.videos, conditions)
     return 0
+
+
+def write_report(out: Path, table, threshold: float, summary: dict, overall, subsets: dict, conditions: dict) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    write_tiles_csv(out / "tiles.csv", table, threshold)
+    plots = write_plots(out, table, threshold)
+    (out / "report.md").write_text(markdown_report(summary, overall, subsets, conditions, plots))
+    print(f"soarguide: report written to {out / 'report.md'}", file=sys.stderr)
 
 
 def classifier_table(args: argparse.Namespace, det: TileClassifierDetector, ds):
@@ -164,12 +182,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
     else:
         print(metrics_table({"all": overall, **subsets}))
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        write_tiles_csv(out / "tiles.csv", table, threshold)
-        plots = write_plots(out, table, threshold)
         summary = {"dataset": args.dataset, "method": method, "threshold": threshold,
                    "smooth": args.smooth, "frames": len(ds.frames)}
-        (out / "report.md").write_text(markdown_report(summary, overall, subsets, conditions, plots))
-        print(f"soarguide: report written to {out / 'report.md'}", file=sys.stderr)
+        write_report(Path(args.out), table, threshold, summary, overall, subsets, conditions)
     return 0

@@ -37,6 +37,7 @@ class TileTable:
     lines: np.ndarray
     circles: np.ndarray
     brightness: np.ndarray   # (T,) mean gray level of the tile's frame
+    glare: np.ndarray | None = None         # (T,) share of saturated pixels in the tile's frame, 0..1
     features: np.ndarray | None = None      # (T, F) tile-classifier features, when collected
     probability: np.ndarray | None = None   # (T,) tile-classifier P(cumuliform): replaces the count score
     score: np.ndarray = field(init=False)
@@ -50,7 +51,8 @@ class TileTable:
         return line_weight * self.lines + circle_weight * self.circles
 
     def subset(self, mask: np.ndarray) -> "TileTable":
-        optional = {f: None if getattr(self, f) is None else getattr(self, f)[mask] for f in ("features", "probability")}
+        optional = {f: None if getattr(self, f) is None else getattr(self, f)[mask]
+                    for f in ("glare", "features", "probability")}
         return TileTable(*(getattr(self, f)[mask] for f in (
             "frame", "video", "index", "row", "col", "label", "votes", "lines", "circles", "brightness")),
             **optional)
@@ -86,6 +88,7 @@ def build_table(ds: TileDataset, features: list[FrameFeatures], settings: Detect
     cols: dict[str, list[Any]] = {k: [] for k in ("frame", "video", "index", "row", "col", "label", "votes",
                                                    "lines", "circles", "brightness")}
     gathered: list[np.ndarray] = []
+    glare: list[float] = []
     smoothers: dict[str, CountSmoother] = {}
     mappings: dict[tuple[int, int], dict] = {}
     for i, (frame, feat) in enumerate(zip(ds.frames, features, strict=True), start=1):
@@ -114,10 +117,12 @@ def build_table(ds: TileDataset, features: list[FrameFeatures], settings: Detect
             cols["lines"].append(float(lines[dr, dc]))
             cols["circles"].append(float(circles[dr, dc]))
             cols["brightness"].append(feat.mean_brightness)
+            glare.append(feat.glare_fraction)
             if tile_arrays is not None:
                 gathered.append(tile_arrays[i - 1][dr, dc])
     arrays = {k: np.asarray(v) for k, v in cols.items()}
     arrays["label"] = arrays["label"].astype(bool)
+    arrays["glare"] = np.asarray(glare, dtype=np.float64)
     if tile_arrays is not None:
         width = tile_arrays[0].shape[-1] if tile_arrays else 0
         arrays["features"] = np.asarray(gathered, dtype=np.float64).reshape(-1, width)
@@ -158,9 +163,16 @@ def subset_masks(table: TileTable, spec: str) -> dict[str, np.ndarray]:
 BRIGHTNESS_BANDS = ((0.0, 110.0, "dark (<110)"), (110.0, 150.0, "medium (110-150)"), (150.0, 256.0, "bright (>=150)"))
 
 
+GLARE_SHARE = 0.01   # a frame with at least 1 % saturated pixels has the sun or its glare in view
+
+
 def condition_masks(table: TileTable) -> dict[str, np.ndarray]:
-    """Tiles grouped by their frame's mean brightness: where the method fails."""
-    return {name: (table.brightness >= lo) & (table.brightness < hi) for lo, hi, name in BRIGHTNESS_BANDS}
+    """Tiles grouped by their frame's conditions (mean brightness; sun or glare in view): where the method fails."""
+    out = {name: (table.brightness >= lo) & (table.brightness < hi) for lo, hi, name in BRIGHTNESS_BANDS}
+    if table.glare is not None:
+        out["glare (>= 1 % saturated)"] = table.glare >= GLARE_SHARE
+        out["no glare"] = table.glare < GLARE_SHARE
+    return out
 
 
 def threshold_sweep(table: TileTable, thresholds: np.ndarray, line_weight: float = 1.0,

@@ -32,6 +32,9 @@ from soarguide.settings import ColourSettings, DetectorSettings
 from soarguide.sources import read_image
 
 
+GLARE_GRAY = 250   # [gray level] a pixel this bright is saturated: the sun or its glare
+
+
 @dataclass
 class FrameFeatures:
     name: str
@@ -42,6 +45,7 @@ class FrameFeatures:
     circle_bgr: np.ndarray
     mean_brightness: float        # mean gray level of the analysed rows, 0..255
     image_size: tuple[int, int]   # (width, height) of the stored image
+    glare_fraction: float = 0.0   # share of analysed pixels at gray >= 250 (sun, glare), 0..1
     error: str | None = None
 
     def counts(self, colour: ColourSettings) -> tuple[np.ndarray, np.ndarray]:
@@ -81,7 +85,8 @@ def extract_features(path: Path, settings: DetectorSettings) -> FrameFeatures:
     # In 'frame' colour mode the floor scales with the frame: store samples
     # rescaled so that the fixed-floor sweep in calibration stays exact.
     scale = effective_min_channel(roi, 128.0, settings.preprocess.colour_mode) / 128.0
-    gray_mean = float(cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY).mean())
+    gray = cv2.cvtColor(roi, cv2.COLOR_BGR2GRAY)
+    gray_mean = float(gray.mean())
     return FrameFeatures(
         name=path.name, grid=grid,
         line_shares=grid.line_shares(prims.lines).astype(np.float32),
@@ -89,7 +94,8 @@ def extract_features(path: Path, settings: DetectorSettings) -> FrameFeatures:
         circle_shares=grid.circle_shares(prims.circles).astype(np.float32),
         circle_bgr=_rescale(sample_bgr(roi, circle_pts, mode), scale),
         mean_brightness=gray_mean,
-        image_size=(image.shape[1], image.shape[0]))
+        image_size=(image.shape[1], image.shape[0]),
+        glare_fraction=float(np.count_nonzero(gray >= GLARE_GRAY)) / max(gray.size, 1))
 
 
 def _rescale(bgr: np.ndarray, scale: float) -> np.ndarray:

@@ -42,7 +42,8 @@ def write_tiles_csv(path: Path, table: TileTable, threshold: float) -> None:
 
 def write_plots(out_dir: Path, table: TileTable, threshold: float) -> list[Path]:
     plt = pyplot()
-    top = max(30.0, float(np.percentile(table.score, 99)) if len(table.score) else 30.0)
+    probability = table.probability is not None
+    top = 1.0 if probability else max(30.0, float(np.percentile(table.score, 99)) if len(table.score) else 30.0)
     sweep = threshold_sweep(table, np.linspace(0, top, 301))
     paths = []
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -52,9 +53,10 @@ def write_plots(out_dir: Path, table: TileTable, threshold: float) -> list[Path]
     best = int(np.argmax(sweep["ba"]))
     ax.plot(sweep["threshold"][best], sweep["ba"][best], "o", color="tab:blue")
     ax.set_ylim(0, 1.02)
-    paths.append(finish(fig, ax, out_dir / "threshold.png", "decision threshold (lines + circles)", "rate",
-                        f"Rates against the threshold (best BA {sweep['ba'][best]:.3f} at "
-                        f"{sweep['threshold'][best]:.1f})", "lower right"))
+    paths.append(finish(fig, ax, out_dir / "threshold.png",
+                        "decision threshold (" + ("P(cumuliform)" if probability else "lines + circles") + ")",
+                        "rate", f"Rates against the threshold (best BA {sweep['ba'][best]:.3f} at "
+                        f"{sweep['threshold'][best]:.{2 if probability else 1}f})", "lower right"))
 
     fig, ax = plt.subplots(figsize=(4.8, 4.8))
     ax.plot(sweep["fpr"], sweep["tpr"], color="tab:blue")
@@ -86,12 +88,14 @@ def markdown_report(summary: dict[str, Any], overall: Confusion, subsets: dict[s
         "",
         metrics_table(all_rows),
         "",
-        "## By condition (frame mean brightness)",
+        "## By condition (frame mean brightness; sun or glare in view)",
         "",
         metrics_table(conditions, "Condition"),
         "",
         "## Plots",
         "",
     ]
+    if summary.get("protocol"):
+        parts[3:3] = ["", f"Protocol: {summary['protocol']}."]
     parts += [f"![{p.stem}]({p.name})" for p in plots]
     return "\n".join(parts) + "\n"

@@ -63,6 +63,9 @@ class CannySettings:
     upper: float = param(300.0, "gradient", "hysteresis upper threshold (paper Table 2)", min=0.0, max=10000.0)
     aperture: int = param(3, "px", "Sobel aperture size (3, 5 or 7)", min=3, max=7)
     l2_gradient: bool = param(False, "-", "use the L2 gradient norm instead of L1")
+    adaptive_percentile: float = param(0.0, "%", "per-frame thresholds: 'upper' becomes this percentile of the "
+                                       "frame's gray gradient magnitude and 'lower' keeps its ratio to it "
+                                       "(0: fixed thresholds, the paper)", min=0.0, max=99.99)
 
 
 @dataclass(frozen=True)

@@ -130,3 +130,13 @@ def test_real_frames_from_the_shared_data(shared_sky, still):
         assert r.excluded[3].all() and not r.excluded[:3].any()
         flagged += int(r.cumuliform.sum())
     assert 0 < flagged < 12 * len(frames)
+
+
+def test_adaptive_canny_thresholds_follow_the_frames_contrast():
+    from soarguide.detector.canny_hough import canny_thresholds
+    crisp = sample_scenes()["cumulus"]
+    flat = (crisp.astype(np.float32) * 0.3 + 60).astype(np.uint8)   # the same sky at 30 % contrast
+    assert canny_thresholds(crisp, 150.0, 300.0, 0.0) == (150.0, 300.0)   # off: the paper's fixed values
+    lo_c, up_c = canny_thresholds(crisp, 150.0, 300.0, 99.0)
+    lo_f, up_f = canny_thresholds(flat, 150.0, 300.0, 99.0)
+    assert up_f < up_c and lo_c == pytest.approx(up_c / 2) and lo_f == pytest.approx(up_f / 2)

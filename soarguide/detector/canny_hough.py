@@ -113,7 +113,8 @@ def find_primitives(bgr: np.ndarray, analysed_height: int, settings: DetectorSet
         clahe = cv2.createCLAHE(clipLimit=pre.clahe_clip, tileGridSize=(pre.clahe_tiles, max(1, pre.clahe_tiles * roi.shape[0] // roi.shape[1])))
         lab[..., 0] = clahe.apply(lab[..., 0])
         edge_input = cv2.cvtColor(lab, cv2.COLOR_LAB2BGR)
-    edges = cv2.Canny(edge_input, c.lower, c.upper, apertureSize=c.aperture, L2gradient=c.l2_gradient)
+    lower, upper = canny_thresholds(edge_input, c.lower, c.upper, c.adaptive_percentile)
+    edges = cv2.Canny(edge_input, lower, upper, apertureSize=c.aperture, L2gradient=c.l2_gradient)
     lines = np.zeros((0, 4), dtype=np.float32)
     circles = np.zeros((0, 3), dtype=np.float32)
     if settings.lines.enabled:
@@ -135,6 +136,21 @@ def find_primitives(bgr: np.ndarray, analysed_height: int, settings: DetectorSet
         lines_cloud = np.ones(len(lines), dtype=bool)
         circles_cloud = np.ones(len(circles), dtype=bool)
     return Primitives(lines, circles, lines_cloud, circles_cloud)
+
+
+def canny_thresholds(bgr: np.ndarray, lower: float, upper: float, percentile: float) -> tuple[float, float]:
+    """Canny's (lower, upper): fixed, or with ``percentile`` > 0 scaled to the frame's own contrast.
+
+    The gradient is the L1 Sobel magnitude of gray on every second pixel
+    (what Canny thresholds, up to the colour maximum), so a low-contrast
+    evening sky gets proportionally lower thresholds than a crisp noon one.
+    """
+    if percentile <= 0 or upper <= 0:
+        return lower, upper
+    gray = cv2.cvtColor(np.ascontiguousarray(bgr[::2, ::2]), cv2.COLOR_BGR2GRAY)
+    grad = np.abs(cv2.Sobel(gray, cv2.CV_32F, 1, 0)) + np.abs(cv2.Sobel(gray, cv2.CV_32F, 0, 1))
+    new_upper = max(float(np.percentile(grad, percentile)), 1.0)
+    return lower / upper * new_upper, new_upper
 
 
 def effective_min_channel(roi: np.ndarray, min_channel: float, mode: str) -> float:

@@ -127,9 +127,9 @@ class DecisionSettings:
 
 @dataclass(frozen=True)
 class ClassifierSettings:
-    model: str = param("config/models/tile-classifier-drone-sky.json", "path",
-                       "tile-classifier model file (relative paths: the working directory, then the soarguide "
-                       "install); made by 'soarguide train'")
+    model: str = param("tile-classifier-drone-sky", "name or path",
+                       "tile-classifier model: a name in config/models/ (without .json) or a file path (relative "
+                       "paths: the working directory, then the soarguide install); made by 'soarguide train'")
     probability_threshold: float = param(0.0, "probability", "a tile is cumuliform above this probability "
                                          "(0: the threshold stored in the model)", min=0.0, max=0.999)
 

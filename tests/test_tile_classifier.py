@@ -247,3 +247,14 @@ def test_leave_one_video_out_on_the_shared_labels(shared_sky):
     cv = cross_validate(collect(ds, DetectorSettings()))
     assert cv.pooled.ba > 0.87
     assert min(c.ba for c in cv.videos.values() if c.ba is not None) >= 0.75
+
+
+def test_models_are_found_by_name_or_path(tmp_path, monkeypatch):
+    from soarguide.detector import resolve_model_path
+    assert resolve_model_path("tile-classifier-drone-sky").resolve() == SHIPPED.resolve()
+    assert resolve_model_path("config/models/tile-classifier-drone-sky.json").resolve() == SHIPPED.resolve()
+    monkeypatch.chdir(tmp_path)   # a name is also looked up under the working directory first
+    (tmp_path / "config" / "models").mkdir(parents=True)
+    _model().save(tmp_path / "config" / "models" / "mine.json")
+    assert resolve_model_path("mine") == Path("config/models/mine.json")
+    assert "config/models/nothing.json" in str(resolve_model_path("nothing"))

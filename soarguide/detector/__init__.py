@@ -28,13 +28,25 @@ INSTALL_ROOT = Path(__file__).resolve().parents[2]
 log = logging.getLogger("soarguide.detector")
 
 
+MODELS_DIR = Path("config") / "models"
+
+
 def resolve_model_path(name: str) -> Path:
-    """A model path as configured: absolute, else the working directory, else the soarguide install."""
+    """The model file a configured name or path means.
+
+    A bare name (no folder, no suffix, e.g. ``tile-classifier-drone-sky``)
+    is ``config/models/NAME.json``; any path is taken as given.  Relative
+    ones are looked up in the working directory, then in the soarguide
+    install.  When nothing exists the first candidate is returned, so the
+    error names what was looked for.
+    """
     path = Path(name).expanduser()
-    if path.is_absolute() or path.exists():
+    if path.is_absolute():
         return path
-    installed = INSTALL_ROOT / path
-    return installed if installed.exists() else path
+    bare = len(path.parts) == 1 and not path.suffix
+    candidates = [MODELS_DIR / f"{name}.json", INSTALL_ROOT / MODELS_DIR / f"{name}.json"] if bare else \
+        [path, INSTALL_ROOT / path]
+    return next((c for c in candidates if c.exists()), candidates[0])
 
 
 def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -> Detector:

@@ -63,5 +63,6 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         print(json.dumps(summary))
     else:
         print_cv(summary, cv.pooled, cv.videos)
-        print(f"written {out} (use with --set detector.method=tile_classifier --set detector.classifier.model={out})")
+        print(f"written {out} (fly it with --set detector.classifier.model={out}; a file in config/models/ "
+              "can be named without folder and .json)")
     return 0

@@ -18,19 +18,20 @@ from soarguide.detector.tile_features import FEATURE_NAMES
 from soarguide.evaluation.calibrate import grouped_folds
 from soarguide.evaluation.datasets import LabelGrid, load_tile_dataset
 from soarguide.evaluation.metrics import Confusion
-from soarguide.evaluation.train import agreement_weights, collect, fit, predict
+from soarguide.evaluation.train import COLOUR_FEATURES, agreement_weights, collect, fit, predict
 from soarguide.settings import DetectorSettings
 
 DEFAULT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "drone-sky"
 
 
 def held_out(features: np.ndarray, label: np.ndarray, video: np.ndarray, weight: np.ndarray | None,
-             c: float) -> tuple[float, float, str]:
+             c: float, names: list[str]) -> tuple[float, float, str]:
     prob = np.zeros(len(label))
     per: dict[str, float] = {}
     for name, test in grouped_folds(video):
-        params = fit(features[~test], label[~test], c, None if weight is None else weight[~test])
-        prob[test] = predict(params, features[test])
+        cols = [FEATURE_NAMES.index(n) for n in names]
+        params = fit(features[~test][:, cols], label[~test], c, None if weight is None else weight[~test])
+        prob[test] = predict(params, features[test], names)
         ba = Confusion.from_arrays(label[test], prob[test] > 0.5).ba
         if ba is not None:
             per[name] = ba
@@ -45,13 +46,13 @@ def main() -> int:
         return 2
     ds = load_tile_dataset(root, LabelGrid(4, 4, 1))
     table = collect(ds, DetectorSettings())
-    all_features = list(range(len(FEATURE_NAMES)))
-    no_counts = [i for i, n in enumerate(FEATURE_NAMES) if n not in ("lines", "circles")]
+    all_features = list(FEATURE_NAMES)
+    no_counts = list(COLOUR_FEATURES)
     weights = {"agreement": agreement_weights(table.votes), "unweighted": None}
     for subset_name, cols in (("all", all_features), ("without_counts", no_counts)):
         for weighting, w in weights.items():
             for c in (0.03, 0.1, 0.3, 1.0):
-                ba, worst, video = held_out(table.features[:, cols], table.label, table.video, w, c)
+                ba, worst, video = held_out(table.features, table.label, table.video, w, c, cols)
                 print(f"features={subset_name} weighting={weighting} C={c:g} ba={ba:.3f} "
                       f"worst_ba={worst:.2f} worst_video={video}")
     return 0

@@ -15,14 +15,15 @@ from soarguide.detector.grid import Grid
 from soarguide.detector.tile_features import BOUNDARY_LEVELS, FEATURE_NAMES, tile_features
 from soarguide.detector.tile_model import ModelError, TileModel, load_model, transform
 from soarguide.evaluation.datasets import LabelGrid, load_tile_dataset
-from soarguide.evaluation.train import agreement_weights, collect, cross_validate, train
+from soarguide.evaluation.train import COLOUR_FEATURES, agreement_weights, collect, cross_validate, train
 from soarguide.settings import DetectorSettings, load_settings
 from soarguide.synthetic import sample_scenes
 
 from synthetic_dataset import make_tile_dataset
 
 REPO = Path(__file__).resolve().parents[1]
-SHIPPED = REPO / "config" / "models" / "tile-classifier-drone-sky.json"
+SHIPPED = REPO / "config" / "models" / "tile-classifier-drone-sky.json"            # colour only, the default
+WITH_COUNTS = REPO / "config" / "models" / "tile-classifier-drone-sky-counts.json"
 N_BOUNDARY = len(BOUNDARY_LEVELS)
 GRID = Grid(1024, 576, 4, 4, 1)
 
@@ -119,7 +120,8 @@ def test_model_round_trips_and_is_a_logistic_regression(tmp_path):
 @pytest.mark.parametrize("edit, message", [
     (lambda d: d.update(version=99), "model version 99"),
     (lambda d: d.update(format="other"), "not a soarguide tile-classifier model"),
-    (lambda d: d.update(features=d["features"][:-1]), "feature list does not match"),
+    (lambda d: d.update(features=d["features"][:-1] + ["sky_magic"]), "feature list does not match"),
+    (lambda d: d.update(features=d["features"][::-1]), "feature list does not match"),
     (lambda d: d.update(weights=d["weights"][:3]), "'weights' must be a list of"),
     (lambda d: d["scale"].__setitem__(0, 0.0), "'scale' must be positive"),
     (lambda d: d.update(threshold=1.5), "'threshold' must be a probability"),
@@ -152,12 +154,23 @@ def test_a_missing_model_falls_back_to_the_papers_method_with_a_warning(tmp_path
     assert det.detect(sample_scenes()["cumulus"]).score.shape == (4, 4)   # and it still works
 
 
-def test_the_shipped_model_loads_and_says_what_it_was_trained_on():
-    m = load_model(SHIPPED)
+@pytest.mark.parametrize("path, uses_counts", [(SHIPPED, False), (WITH_COUNTS, True)])
+def test_the_shipped_models_load_and_say_what_they_were_trained_on(path, uses_counts):
+    m = load_model(path)
+    assert m.uses_counts is uses_counts
     assert m.trained_on["tiles"] > 1000 and len(m.trained_on["videos"]) >= 10
     cv = m.cross_validation
     assert cv["protocol"] == "leave-one-video-out" and cv["pooled"]["ba"] > 0.85
     assert set(m.counts_settings) == {"preprocess", "canny", "circles", "lines", "colour"}
+
+
+def test_a_colour_only_model_runs_no_canny_hough_and_one_with_counts_does():
+    img = sample_scenes()["cumulus"]
+    colour = create_detector(DetectorSettings()).detect(img)
+    assert not colour.counts_used and len(colour.primitives.lines) == 0 and not colour.lines.any()
+    counts = create_detector(load_settings(REPO / "config" / "classifier-with-counts.toml").detector).detect(img)
+    assert counts.counts_used and len(counts.primitives.lines) > 0 and counts.lines.any()
+    assert colour.cumuliform.any() and counts.cumuliform.any()
 
 
 # -- detector ---------------------------------------------------------------
@@ -199,9 +212,11 @@ def test_held_out_predictions_do_not_depend_on_the_held_out_labels(tiny_table):
     assert not np.allclose(first.probability[~held], second.probability[~held])
 
 
-def test_training_path_and_running_detector_agree(tiny_table, tmp_path):
+@pytest.mark.parametrize("features", [FEATURE_NAMES, COLOUR_FEATURES], ids=["with_counts", "colour_only"])
+def test_training_path_and_running_detector_agree(tiny_table, tmp_path, features):
     ds, table = tiny_table
-    model = train(ds, table, DetectorSettings(), "tiny")
+    model = train(ds, table, DetectorSettings(), "tiny", features=features)
+    assert model.features == list(features)
     path = tmp_path / "model.json"
     model.save(path)
     det = create_detector(load_settings(None, [f"detector.classifier.model={path}"]).detector)

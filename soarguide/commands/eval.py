@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -90,13 +91,32 @@ def run_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
     return 0
 
 
+def classifier_recipe(settings: Settings) -> tuple[Any, list[str], float, int]:
+    """(count settings, features, C, downsample) of the configured model: what --cv retrains per fold."""
+    from soarguide.detector import ModelError, resolve_model_path
+    from soarguide.detector.tile_classifier import with_counts_settings
+    from soarguide.detector.tile_features import FEATURE_NAMES
+    from soarguide.detector.tile_model import load_model
+    from soarguide.evaluation.train import DEFAULT_C
+    path = resolve_model_path(settings.detector.classifier.model)
+    try:
+        model = load_model(path)
+        counts = with_counts_settings(settings.detector, model.counts_settings, str(path))
+    except ModelError as exc:
+        print(f"soarguide: warning: {exc}; cross-validating the full feature set with C={DEFAULT_C}", file=sys.stderr)
+        return settings.detector, list(FEATURE_NAMES), DEFAULT_C, 4
+    return counts, model.features, float(model.trained_on.get("regularisation_c", DEFAULT_C)), model.downsample
+
+
 def run_classifier_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
-    """Leave-one-video-out of the tile classifier; reports and plots use the held-out probabilities."""
+    """Leave-one-video-out of the configured model's recipe (its features, C and count settings,
+    retrained per fold); reports and plots use the held-out probabilities."""
     from soarguide.commands.train import print_cv
     from soarguide.evaluation.train import collect, cross_validate
+    counts, features, c, downsample = classifier_recipe(settings)
     with _progress(len(ds.frames), "cv") as bar:
-        table = collect(ds, settings.detector, workers=args.workers or None, progress=bar.update)
-    cv = cross_validate(table)
+        table = collect(ds, counts, downsample, workers=args.workers or None, progress=bar.update)
+    cv = cross_validate(table, c, features=features)
     table.probability = table.score = cv.probability
     threshold = 0.5
     conditions = {name: confusion_at(table, threshold, mask=m) for name, m in condition_masks(table).items() if m.any()}

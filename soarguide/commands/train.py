@@ -12,7 +12,9 @@ from tqdm import tqdm
 from soarguide.evaluation.datasets import DatasetError, LabelGrid, load_tile_dataset
 from soarguide.evaluation.metrics import Confusion
 from soarguide.evaluation.report import metrics_table
-from soarguide.evaluation.train import DEFAULT_C, TrainingUnavailable, collect, cross_validate, train
+from soarguide.detector.tile_features import FEATURE_NAMES
+from soarguide.evaluation.train import (COLOUR_FEATURES, DEFAULT_C, TrainingUnavailable, collect, cross_validate,
+                                        train)
 from soarguide.settings import Settings
 
 
@@ -21,6 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="MODEL.json", help="where to write the model")
     parser.add_argument("--c", type=float, default=DEFAULT_C,
                         help=f"inverse L2 regularisation strength of the logistic regression (default {DEFAULT_C})")
+    parser.add_argument("--with-counts", action="store_true",
+                        help="also use the paper's line and circle counts (the detector then runs Canny + Hough on "
+                             "every frame, about six times the cost; the default model has no counts)")
     parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
     parser.add_argument("--json", action="store_true", help="print the cross-validation summary as JSON")
 
@@ -45,8 +50,9 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         with tqdm(total=len(ds.frames), unit="frame", desc="features", file=sys.stderr,
                   dynamic_ncols=True, leave=False) as bar:
             table = collect(ds, settings.detector, workers=args.workers or None, progress=bar.update)
-        cv = cross_validate(table, args.c)
-        model = train(ds, table, settings.detector, args.dataset, args.c, cv=cv)
+        features = FEATURE_NAMES if args.with_counts else COLOUR_FEATURES
+        cv = cross_validate(table, args.c, features=features)
+        model = train(ds, table, settings.detector, args.dataset, args.c, cv=cv, features=features)
     except DatasetError as exc:
         print(f"soarguide: dataset error: {exc}", file=sys.stderr)
         return 2

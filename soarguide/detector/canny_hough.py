@@ -63,6 +63,7 @@ class FrameResult:
     # ranking.min_evidence means the same for every detector); None: score.
     evidence: np.ndarray | None = None
     score_kind: str = "primitives"   # what ``score`` counts: 'primitives' or 'probability'
+    counts_used: bool = True         # False when no Canny + Hough ran (a colour-only classifier)
 
     def __post_init__(self) -> None:
         if self.evidence is None:

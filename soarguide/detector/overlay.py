@@ -3,8 +3,9 @@
 Grid lines; accepted lines in red and circles in light blue; two numbers in
 the top-left corner of every analysed quadrant (lines above, circles below),
 green/yellow when the quadrant is cumuliform and red/pink when not; excluded
-rows shaded.  For the tile classifier a third number, the probability
-(``p 0.83``), says how sure it is.  Colours are BGR.
+rows shaded.  For the tile classifier the probability (``p 0.83``) follows;
+a colour-only classifier runs no Canny + Hough, so it shows only that.
+Colours are BGR.
 """
 
 from __future__ import annotations
@@ -47,11 +48,13 @@ def draw_overlay(result: FrameResult) -> np.ndarray:
             x = int(c * grid.cell_width) + 4
             y = int(r * grid.cell_height)
             yes = bool(result.cumuliform[r, c])
-            cv2.putText(canvas, f"{result.lines[r, c]:.2f}", (x, y + int(18 * scale / 0.4)),
-                        cv2.FONT_HERSHEY_SIMPLEX, scale, GREEN if yes else RED, 1, cv2.LINE_AA)
-            cv2.putText(canvas, f"{result.circles[r, c]:.2f}", (x, y + int(36 * scale / 0.4)),
-                        cv2.FONT_HERSHEY_SIMPLEX, scale, YELLOW if yes else PINK, 1, cv2.LINE_AA)
+            texts = []
+            if result.counts_used:
+                texts += [(f"{result.lines[r, c]:.2f}", GREEN if yes else RED),
+                          (f"{result.circles[r, c]:.2f}", YELLOW if yes else PINK)]
             if result.score_kind == "probability":
-                cv2.putText(canvas, f"p {result.score[r, c]:.2f}", (x, y + int(54 * scale / 0.4)),
-                            cv2.FONT_HERSHEY_SIMPLEX, scale, GREEN if yes else RED, 1, cv2.LINE_AA)
+                texts.append((f"p {result.score[r, c]:.2f}", GREEN if yes else RED))
+            for k, (text, colour) in enumerate(texts, start=1):
+                cv2.putText(canvas, text, (x, y + int(18 * k * scale / 0.4)),
+                            cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
     return canvas

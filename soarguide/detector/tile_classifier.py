@@ -1,7 +1,8 @@
 """The learned tile classifier: the paper's counts plus cloud-sky boundary features.
 
 One pass per frame: the paper's Canny + Hough pass (with the settings the
-model was trained on) gives colour-tested line and circle counts per tile;
+model was trained on) gives colour-tested line and circle counts per tile
+(skipped for a colour-only model, such as the default one);
 ``tile_features`` adds the cheap colour features; the model's logistic
 regression turns them into P(cumuliform) per tile, which is the ``score``,
 and a tile is cumuliform above the model's probability threshold.  For
@@ -22,10 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from soarguide.detector.canny_hough import FrameResult, find_primitives, prepare_frame
+from soarguide.detector.canny_hough import FrameResult, Primitives, find_primitives, prepare_frame
 from soarguide.detector.tile_features import tile_features
 from soarguide.detector.tile_model import ModelError, TileModel
 from soarguide.settings import ConfigError, DetectorSettings, build
+
+NO_PRIMITIVES = Primitives(np.zeros((0, 4), np.float32), np.zeros((0, 3), np.float32),
+                           np.zeros(0, bool), np.zeros(0, bool))
 
 # Sections of DetectorSettings that shape the count features; the model
 # stores them so a config edit cannot silently change what it was trained on.
@@ -71,7 +75,8 @@ class TileClassifierDetector:
         t0 = time.perf_counter()
         s = self.counts_settings
         bgr, grid, analysed_h = prepare_frame(image, s)
-        prims = find_primitives(bgr, analysed_h, s)
+        # A colour-only model needs no Canny + Hough: about five times faster.
+        prims = find_primitives(bgr, analysed_h, s) if self.model.uses_counts else NO_PRIMITIVES
         excluded = grid.excluded_mask()
         lines = grid.attribute_lines(prims.lines[prims.lines_cloud])
         circles = grid.attribute_circles(prims.circles[prims.circles_cloud])
@@ -89,4 +94,4 @@ class TileClassifierDetector:
                            raw_circles=circles, lines=lines, circles=circles, score=score,
                            cumuliform=cumuliform, excluded=excluded, primitives=prims, image=bgr,
                            elapsed_ms=(time.perf_counter() - t0) * 1000.0, evidence=evidence,
-                           score_kind="probability")
+                           score_kind="probability", counts_used=self.model.uses_counts)

@@ -1,7 +1,9 @@
 """The learned tile classifier's model file: a small, versioned JSON document.
 
-A model is a logistic regression over ``tile_features.FEATURE_NAMES``
-(each feature ``log1p(max(x, 0))``, then standardised).  The file carries
+A model is a logistic regression over a subset of
+``tile_features.FEATURE_NAMES``, in that order (each feature
+``log1p(max(x, 0))``, then standardised).  A model without the ``lines``
+and ``circles`` features lets the detector skip Canny + Hough altogether.  The file carries
 everything needed to judge whether it fits the running code: its format
 version, the exact feature list, the Canny/Hough settings its line and
 circle counts came from, and the data it was trained on with the
@@ -40,7 +42,7 @@ def transform(features: np.ndarray) -> np.ndarray:
 class TileModel:
     """Logistic regression on standardised, log1p-transformed tile features."""
 
-    features: list[str]
+    features: list[str]       # the model's inputs, a subset of FEATURE_NAMES in its order
     mean: np.ndarray          # (F,) of the transformed training features
     scale: np.ndarray         # (F,) their standard deviations (never 0)
     weights: np.ndarray       # (F,) on the standardised features
@@ -51,9 +53,19 @@ class TileModel:
     trained_on: dict[str, Any] = field(default_factory=dict)
     cross_validation: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def columns(self) -> np.ndarray:
+        """Indices of the model's features among FEATURE_NAMES."""
+        return np.array([FEATURE_NAMES.index(name) for name in self.features], dtype=int)
+
+    @property
+    def uses_counts(self) -> bool:
+        """Whether the model needs the paper's line and circle counts (Canny + Hough)."""
+        return "lines" in self.features or "circles" in self.features
+
     def probability(self, features: np.ndarray) -> np.ndarray:
-        """P(cumuliform) for (..., F) raw features, same leading shape."""
-        z = (transform(features) - self.mean) / self.scale
+        """P(cumuliform) for (..., len(FEATURE_NAMES)) raw features, same leading shape."""
+        z = (transform(features[..., self.columns]) - self.mean) / self.scale
         logit = z @ self.weights + self.bias
         return 1.0 / (1.0 + np.exp(-np.clip(logit, -60.0, 60.0)))
 
@@ -107,10 +119,13 @@ def load_model(path: Path) -> TileModel:
     if doc.get("model") != "logistic_regression" or doc.get("transform") != "log1p":
         raise ModelError(f"{path}: unsupported model {doc.get('model')!r} / transform {doc.get('transform')!r}")
     features = doc.get("features")
-    if features != list(FEATURE_NAMES):
-        raise ModelError(f"{path}: its feature list does not match this soarguide's "
-                         f"({len(features) if isinstance(features, list) else 'no'} features against "
-                         f"{len(FEATURE_NAMES)}); retrain with 'soarguide train'")
+    if not isinstance(features, list) or not features:
+        raise ModelError(f"{path}: 'features' must be a non-empty list of feature names")
+    unknown = [f for f in features if f not in FEATURE_NAMES]
+    if unknown or len(set(features)) != len(features) or \
+            features != sorted(features, key=FEATURE_NAMES.index):
+        raise ModelError(f"{path}: its feature list does not match this soarguide's features "
+                         f"({', '.join(map(str, unknown[:3])) or 'order or repeats'}); retrain with 'soarguide train'")
     n = len(features)
     scale = _vector(doc, "scale", n, path)
     if np.any(scale <= 0):

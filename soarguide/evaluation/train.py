@@ -21,7 +21,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import cv2
 import numpy as np
@@ -38,6 +38,7 @@ from soarguide.evaluation.metrics import Confusion
 from soarguide.settings import DetectorSettings
 from soarguide.sources import read_image
 
+COLOUR_FEATURES: tuple[str, ...] = tuple(n for n in FEATURE_NAMES if n not in ("lines", "circles"))
 DEFAULT_C = 0.1   # inverse L2 strength; 0.03 to 1 measured within 0.01 BA of each other (docs/evaluation.md)
 SPLIT_VOTE_WEIGHT = 1.0 / 3.0   # weight of a tile the labellers split on; unanimous tiles weigh 1
 
@@ -137,9 +138,20 @@ def fit(features: np.ndarray, label: np.ndarray, c: float = DEFAULT_C,
     return scaler.mean_.copy(), scale, model.coef_[0].copy(), float(model.intercept_[0])
 
 
-def predict(params: tuple[np.ndarray, np.ndarray, np.ndarray, float], features: np.ndarray) -> np.ndarray:
+def columns_of(names: Sequence[str]) -> np.ndarray:
+    """Indices of ``names`` among FEATURE_NAMES; unknown names are a ValueError naming them."""
+    unknown = [n for n in names if n not in FEATURE_NAMES]
+    if unknown:
+        raise ValueError(f"unknown tile features: {', '.join(unknown)}")
+    return np.array(sorted(FEATURE_NAMES.index(n) for n in names), dtype=int)
+
+
+def predict(params: tuple[np.ndarray, np.ndarray, np.ndarray, float], features: np.ndarray,
+            names: Sequence[str] = FEATURE_NAMES) -> np.ndarray:
+    """P(cumuliform) of (T, len(FEATURE_NAMES)) ``features`` under a model fitted on the ``names`` columns."""
     mean, scale, weights, bias = params
-    return TileModel(list(FEATURE_NAMES), mean, scale, weights, bias).probability(features)
+    ordered = [FEATURE_NAMES[i] for i in columns_of(names)]
+    return TileModel(ordered, mean, scale, weights, bias).probability(features)
 
 
 @dataclass
@@ -155,8 +167,12 @@ class CrossValidation:
                 "videos": {v: c.to_dict() for v, c in self.videos.items()}}
 
 
-def cross_validate(table: TileTable, c: float = DEFAULT_C, threshold: float = 0.5, n_folds: int = 0) -> CrossValidation:
-    """Fit on all videos but one, score that one, for every video (or ``n_folds`` video-grouped folds)."""
+def cross_validate(table: TileTable, c: float = DEFAULT_C, threshold: float = 0.5, n_folds: int = 0,
+                   features: Sequence[str] = FEATURE_NAMES) -> CrossValidation:
+    """Fit on all videos but one, score that one, for every video (or ``n_folds`` video-grouped folds).
+
+    ``features``: the model's inputs (a subset of FEATURE_NAMES).
+    """
     if table.features is None:
         raise ValueError("cross_validate: the table has no features (use collect)")
     if len(set(table.video.tolist())) < 2:
@@ -164,9 +180,10 @@ def cross_validate(table: TileTable, c: float = DEFAULT_C, threshold: float = 0.
     prob = np.zeros(len(table.label))
     videos: dict[str, Confusion] = {}
     weight = agreement_weights(table.votes)
+    cols = columns_of(features)
     for name, test in grouped_folds(table.video, n_folds):
-        params = fit(table.features[~test], table.label[~test], c, weight[~test])
-        prob[test] = predict(params, table.features[test])
+        params = fit(table.features[~test][:, cols], table.label[~test], c, weight[~test])
+        prob[test] = predict(params, table.features[test], features)
         videos[name] = Confusion.from_arrays(table.label[test], prob[test] > threshold)
     return CrossValidation(Confusion.from_arrays(table.label, prob > threshold), videos, prob)
 
@@ -179,13 +196,15 @@ def _file_digest(path: Path) -> str | None:
 
 
 def train(ds: TileDataset, table: TileTable, settings: DetectorSettings, dataset: str, c: float = DEFAULT_C,
-          downsample: int = 4, cv: CrossValidation | None = None) -> TileModel:
+          downsample: int = 4, cv: CrossValidation | None = None,
+          features: Sequence[str] = FEATURE_NAMES) -> TileModel:
     """The model fitted on every labelled tile, with its provenance and held-out figures."""
-    cv = cv or cross_validate(table, c)
-    mean, scale, weights, bias = fit(table.features, table.label, c, agreement_weights(table.votes))
+    cv = cv or cross_validate(table, c, features=features)
+    cols = columns_of(features)
+    mean, scale, weights, bias = fit(table.features[:, cols], table.label, c, agreement_weights(table.votes))
     videos = sorted(set(table.video.tolist()))
     return TileModel(
-        features=list(FEATURE_NAMES), mean=mean, scale=scale, weights=weights, bias=bias, threshold=0.5,
+        features=[FEATURE_NAMES[i] for i in cols], mean=mean, scale=scale, weights=weights, bias=bias, threshold=0.5,
         downsample=downsample, counts_settings=counts_settings_of(settings),
         trained_on={"dataset": dataset, "frames": len(ds.frames), "tiles": int(len(table.label)),
                     "cumuliform_tiles": int(table.label.sum()), "videos": videos,

@@ -49,7 +49,7 @@ def test_frames_without_labels_are_ignored(tmp_path):
 
 
 def test_cached_features_reproduce_the_detector_exactly(tiny):
-    s = load_settings().detector
+    s = load_settings(None, ["detector.method=canny_hough"]).detector   # the cache mirrors the paper's pass
     path = sorted((tiny / "frames").iterdir())[0]
     feat = extract_features(path, s)
     lines, circles = feat.counts(s.colour)

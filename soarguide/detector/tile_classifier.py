@@ -7,8 +7,8 @@ model was trained on) gives colour-tested line and circle counts per tile
 regression turns them into P(cumuliform) per tile, which is the ``score``,
 and a tile is cumuliform above the model's probability threshold.  For
 the sky map the probability is rescaled to primitive-equivalents
-(``evidence``): the model's threshold maps to ``detector.decision.threshold``
-(the paper's 7), so ``ranking.min_evidence`` keeps its meaning.
+(``evidence``): the model's threshold maps to the paper's 7, so
+``ranking.min_evidence`` keeps its meaning.
 
 Each frame is judged on its own (the model was trained on single frames);
 temporal fusion happens in the sky map, whose blend and half-life already
@@ -27,6 +27,13 @@ from soarguide.detector.canny_hough import FrameResult, Primitives, find_primiti
 from soarguide.detector.tile_features import tile_features
 from soarguide.detector.tile_model import ModelError, TileModel
 from soarguide.settings import ConfigError, DetectorSettings, build
+
+# Sky-map evidence of a tile exactly at the probability threshold, in
+# primitives: the paper's count threshold (Table 2-4 method, "> 7"), which is
+# also ranking.min_evidence's default, so the ranking keeps one unit whichever
+# detector runs (and whatever detector.decision.threshold the paper's method
+# is given).
+EVIDENCE_AT_THRESHOLD = 7.0
 
 NO_PRIMITIVES = Primitives(np.zeros((0, 4), np.float32), np.zeros((0, 3), np.float32),
                            np.zeros(0, bool), np.zeros(0, bool))
@@ -87,9 +94,7 @@ class TileClassifierDetector:
         score = np.zeros_like(lines)
         score[:rows] = self.model.probability(feats)
         cumuliform = (score > self.threshold) & ~excluded
-        # Probability rescaled so the classifier's decision boundary sits at
-        # the paper's count threshold: the sky map and ranking keep one unit.
-        evidence = score / self.threshold * self.settings.decision.threshold
+        evidence = score / self.threshold * EVIDENCE_AT_THRESHOLD
         return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=lines,
                            raw_circles=circles, lines=lines, circles=circles, score=score,
                            cumuliform=cumuliform, excluded=excluded, primitives=prims, image=bgr,

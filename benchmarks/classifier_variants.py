@@ -2,8 +2,9 @@
 
     python benchmarks/classifier_variants.py [DATASET]
 
-Prints one line per variant: regularisation C, label weighting, feature
-subset, pooled BA and the worst held-out video.  Needs scikit-learn and
+Prints one line per variant: feature subset, label weighting,
+regularisation C (``nested``: chosen inside every fold, what ``soarguide
+train`` does), pooled BA and the worst held-out video.  Needs scikit-learn and
 the labelled data set (default ../shared/datasets/drone-sky).
 """
 
@@ -18,7 +19,7 @@ from soarguide.detector.tile_features import FEATURE_NAMES
 from soarguide.evaluation.calibrate import grouped_folds
 from soarguide.evaluation.datasets import LabelGrid, load_tile_dataset
 from soarguide.evaluation.metrics import Confusion
-from soarguide.evaluation.train import COLOUR_FEATURES, agreement_weights, collect, fit, predict
+from soarguide.evaluation.train import COLOUR_FEATURES, agreement_weights, collect, cross_validate, fit, predict
 from soarguide.settings import DetectorSettings
 
 DEFAULT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "drone-sky"
@@ -49,12 +50,18 @@ def main() -> int:
     all_features = list(FEATURE_NAMES)
     no_counts = list(COLOUR_FEATURES)
     weights = {"agreement": agreement_weights(table.votes), "unweighted": None}
-    for subset_name, cols in (("all", all_features), ("without_counts", no_counts)):
+    no_subtiles = [n for n in COLOUR_FEATURES if not n.startswith("subtile_")]
+    for subset_name, cols in (("all", all_features), ("without_counts", no_counts),
+                              ("without_counts_or_subtiles", no_subtiles)):
         for weighting, w in weights.items():
-            for c in (0.03, 0.1, 0.3, 1.0):
+            for c in (0.01, 0.02, 0.03, 0.05, 0.1, 0.3):
                 ba, worst, video = held_out(table.features, table.label, table.video, w, c, cols)
                 print(f"features={subset_name} weighting={weighting} C={c:g} ba={ba:.3f} "
                       f"worst_ba={worst:.2f} worst_video={video}")
+        cv = cross_validate(table, None, features=cols)   # C chosen inside every fold (what `train` does)
+        worst = min((c.ba, v) for v, c in cv.videos.items() if c.ba is not None)
+        print(f"features={subset_name} weighting=agreement C=nested ba={cv.pooled.ba:.3f} "
+              f"worst_ba={worst[0]:.2f} worst_video={worst[1]}")
     return 0
 
 

@@ -15,7 +15,8 @@ from soarguide.detector.grid import Grid
 from soarguide.detector.tile_features import BOUNDARY_LEVELS, FEATURE_NAMES, tile_features
 from soarguide.detector.tile_model import ModelError, TileModel, load_model, transform
 from soarguide.evaluation.datasets import LabelGrid, load_tile_dataset
-from soarguide.evaluation.train import COLOUR_FEATURES, agreement_weights, collect, cross_validate, train
+from soarguide.evaluation.train import (C_GRID, COLOUR_FEATURES, DEFAULT_C, agreement_weights, collect,
+                                        cross_validate, select_c, train)
 from soarguide.settings import DetectorSettings, load_settings
 from soarguide.synthetic import sample_scenes
 
@@ -257,11 +258,20 @@ def test_train_refuses_bad_input(tmp_path, capsys):
 
 
 def test_leave_one_video_out_on_the_shared_labels(shared_sky):
-    """The headline figure of docs/evaluation.md, as a regression guard."""
+    """The headline figure of docs/evaluation.md (0.907, worst video 0.79), as a regression guard."""
     ds = load_tile_dataset(shared_sky, LabelGrid(4, 4, 1))
-    cv = cross_validate(collect(ds, DetectorSettings()))
-    assert cv.pooled.ba > 0.87
+    cv = cross_validate(collect(ds, DetectorSettings()), features=COLOUR_FEATURES)
+    assert cv.pooled.ba >= 0.90
     assert min(c.ba for c in cv.videos.values() if c.ba is not None) >= 0.75
+    assert set(cv.fold_c.values()) <= set(C_GRID)
+
+
+def test_select_c_picks_from_the_grid_and_falls_back_on_too_few_videos(tiny_table):
+    _, table = tiny_table
+    w = agreement_weights(table.votes)
+    assert select_c(table.features, table.label, table.video, w) in C_GRID
+    two = table.video != "VID_0002"
+    assert select_c(table.features[two], table.label[two], table.video[two], w[two]) == DEFAULT_C   # too few to nest
 
 
 def test_models_are_found_by_name_or_path(tmp_path, monkeypatch):

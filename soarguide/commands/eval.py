@@ -91,8 +91,9 @@ def run_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
     return 0
 
 
-def classifier_recipe(settings: Settings) -> tuple[Any, list[str], float, int]:
-    """(count settings, features, C, downsample) of the configured model: what --cv retrains per fold."""
+def classifier_recipe(settings: Settings) -> tuple[Any, list[str], float | None, int]:
+    """(count settings, features, C or None for "chosen per fold", downsample) of the configured model:
+    what --cv retrains per fold."""
     from soarguide.detector import ModelError, resolve_model_path
     from soarguide.detector.tile_classifier import with_counts_settings
     from soarguide.detector.tile_features import FEATURE_NAMES
@@ -103,9 +104,11 @@ def classifier_recipe(settings: Settings) -> tuple[Any, list[str], float, int]:
         model = load_model(path)
         counts = with_counts_settings(settings.detector, model.counts_settings, str(path))
     except ModelError as exc:
-        print(f"soarguide: warning: {exc}; cross-validating the full feature set with C={DEFAULT_C}", file=sys.stderr)
-        return settings.detector, list(FEATURE_NAMES), DEFAULT_C, 4
-    return counts, model.features, float(model.trained_on.get("regularisation_c", DEFAULT_C)), model.downsample
+        print(f"soarguide: warning: {exc}; cross-validating the full feature set", file=sys.stderr)
+        return settings.detector, list(FEATURE_NAMES), None, 4
+    fixed = model.trained_on.get("regularisation") == "fixed"
+    c = float(model.trained_on.get("regularisation_c", DEFAULT_C)) if fixed else None
+    return counts, model.features, c, model.downsample
 
 
 def run_classifier_cv(args: argparse.Namespace, settings: Settings, ds) -> int:

@@ -13,7 +13,7 @@ from soarguide.evaluation.datasets import DatasetError, LabelGrid, load_tile_dat
 from soarguide.evaluation.metrics import Confusion
 from soarguide.evaluation.report import metrics_table
 from soarguide.detector.tile_features import FEATURE_NAMES
-from soarguide.evaluation.train import (COLOUR_FEATURES, DEFAULT_C, TrainingUnavailable, collect, cross_validate,
+from soarguide.evaluation.train import (C_GRID, COLOUR_FEATURES, TrainingUnavailable, collect, cross_validate,
                                         train)
 from soarguide.settings import Settings
 
@@ -21,8 +21,10 @@ from soarguide.settings import Settings
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", metavar="DATASET", help="tile-labelled folder (frames/ + labels.csv)")
     parser.add_argument("--out", required=True, metavar="MODEL.json", help="where to write the model")
-    parser.add_argument("--c", type=float, default=DEFAULT_C,
-                        help=f"inverse L2 regularisation strength of the logistic regression (default {DEFAULT_C})")
+    parser.add_argument("--c", type=float, default=None,
+                        help="inverse L2 regularisation strength of the logistic regression (default: chosen by "
+                             "leave-one-video-out among " + ", ".join(f"{c:g}" for c in C_GRID) + ", nested "
+                             "inside every fold of the validation)")
     parser.add_argument("--with-counts", action="store_true",
                         help="also use the paper's line and circle counts (the detector then runs Canny + Hough on "
                              "every frame, about six times the cost; the default model has no counts)")
@@ -38,7 +40,7 @@ def print_cv(cv_summary: dict, pooled: Confusion, videos: dict[str, Confusion]) 
 
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
-    if not args.c > 0:
+    if args.c is not None and not args.c > 0:
         print("soarguide: --c must be positive", file=sys.stderr)
         return 2
     g = settings.detector.grid

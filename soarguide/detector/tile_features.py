@@ -24,6 +24,8 @@ import numpy as np
 
 from soarguide.detector.grid import Grid
 
+SUBTILES = 4   # sub-tiles per tile side for the subtile_max_* features
+
 # (sky nbr threshold, gap to the cloud threshold): a ladder, because how blue
 # a clear sky looks depends on the sun, the haze and the camera.
 BOUNDARY_LEVELS: tuple[tuple[float, float], ...] = tuple(
@@ -37,6 +39,12 @@ FEATURE_NAMES: tuple[str, ...] = (
     "gray_std",               # [gray levels] brightness texture
     "frame_gray",             # [gray levels] mean of the analysed region: exposure context
     "elevation_frac",         # tile centre's height in the analysed region, 0 top .. 1 bottom
+    # The same measures on the most telling of the tile's 4 x 4 sub-tiles:
+    # a cloud edge in one corner of a tile is diluted in the tile's mean.
+    *(f"subtile_max_boundary_pct_sky{sky:.2f}_gap{gap:.2f}" for sky, gap in BOUNDARY_LEVELS),
+    "subtile_max_nbr_gradient",
+    "subtile_max_gray_gradient_rel",
+    "subtile_max_gray_std",
     "lines",                  # the paper's colour-tested line count
     "circles",                # the paper's colour-tested circle count
 )
@@ -120,6 +128,20 @@ def tile_features(roi_bgr: np.ndarray, grid: Grid, lines: np.ndarray, circles: n
     out[..., nb + 3] = np.sqrt(np.maximum(m_gg - m_g * m_g, 0.0))
     out[..., nb + 4] = frame_gray
     out[..., nb + 5] = ((np.arange(rows) + 0.5) / rows)[:, None]
-    out[..., nb + 6] = lines
-    out[..., nb + 7] = circles
+    # Sub-tile bounds share the tile bounds (same rounding), so every
+    # sub-tile lies inside one tile.
+    k = SUBTILES
+    sub_ys = tile_bounds(sh, rows * k, grid.cell_height * sh / h / k)
+    sub_xs = tile_bounds(sw, cols * k, grid.cell_width * sw / w / k)
+    sub = _tile_means(boundaries + [nbr_grad, gray_grad, gray, gray * gray], *_indicators(sub_ys, sub_xs, sh, sw))
+    sub = sub.reshape(rows, k, cols, k, -1)
+    s_g, s_gg = sub[..., nb + 2], sub[..., nb + 3]
+    sub_std = np.sqrt(np.maximum(s_gg - s_g * s_g, 0.0))
+    first = nb + 6
+    out[..., first:first + nb] = 100.0 * sub[..., :nb].max(axis=(1, 3))
+    out[..., first + nb] = sub[..., nb].max(axis=(1, 3))
+    out[..., first + nb + 1] = sub[..., nb + 1].max(axis=(1, 3)) / (frame_gray + 1.0)
+    out[..., first + nb + 2] = sub_std.max(axis=(1, 3))
+    out[..., -2] = lines
+    out[..., -1] = circles
     return out

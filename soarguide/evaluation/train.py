@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import math
 import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -39,7 +40,8 @@ from soarguide.settings import DetectorSettings
 from soarguide.sources import read_image
 
 COLOUR_FEATURES: tuple[str, ...] = tuple(n for n in FEATURE_NAMES if n not in ("lines", "circles"))
-DEFAULT_C = 0.1   # inverse L2 strength; 0.03 to 1 measured within 0.01 BA of each other (docs/evaluation.md)
+DEFAULT_C = 0.03   # inverse L2 strength when not chosen by the data; 0.02 to 0.05 measured alike (docs/evaluation.md)
+C_GRID: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05, 0.1, 0.3)   # what select_c chooses among
 SPLIT_VOTE_WEIGHT = 1.0 / 3.0   # weight of a tile the labellers split on; unanimous tiles weigh 1
 
 
@@ -159,33 +161,74 @@ class CrossValidation:
     pooled: Confusion
     videos: dict[str, Confusion]
     probability: np.ndarray     # (T,) each tile's held-out P(cumuliform)
+    fold_c: dict[str, float]    # the regularisation each fold used (chosen on its training videos when nested)
 
     def summary(self) -> dict[str, Any]:
         worst = min(((c.ba, v) for v, c in self.videos.items() if c.ba is not None), default=(None, None))
         return {"protocol": "leave-one-video-out", "pooled": self.pooled.to_dict(),
                 "worst_video": {"video": worst[1], "ba": None if worst[0] is None else round(worst[0], 4)},
-                "videos": {v: c.to_dict() for v, c in self.videos.items()}}
+                "videos": {v: c.to_dict() for v, c in self.videos.items()},
+                "regularisation_c": self.fold_c}
 
 
-def cross_validate(table: TileTable, c: float = DEFAULT_C, threshold: float = 0.5, n_folds: int = 0,
+def _held_out(features: np.ndarray, label: np.ndarray, video: np.ndarray, weight: np.ndarray,
+              c: float | None, names: Sequence[str], n_folds: int = 0
+              ) -> tuple[np.ndarray, list[tuple[str, np.ndarray]], dict[str, float]]:
+    """Held-out probabilities of every tile, the folds, and each fold's C (None: chosen inside the fold)."""
+    cols = columns_of(names)
+    prob = np.zeros(len(label))
+    folds = grouped_folds(video, n_folds)
+    fold_c: dict[str, float] = {}
+    for name, test in folds:
+        train_ = ~test
+        fold_c[name] = c if c is not None else select_c(features[train_], label[train_], video[train_],
+                                                          weight[train_], names)
+        params = fit(features[train_][:, cols], label[train_], fold_c[name], weight[train_])
+        prob[test] = predict(params, features[test], names)
+    return prob, folds, fold_c
+
+
+def select_c(features: np.ndarray, label: np.ndarray, video: np.ndarray, weight: np.ndarray,
+             names: Sequence[str] = FEATURE_NAMES, grid: Sequence[float] = C_GRID) -> float:
+    """The C of ``grid`` with the best leave-one-video-out BA on these videos (ties: nearest DEFAULT_C).
+
+    Used inside each outer fold, so the held-out video never takes part in
+    choosing its own model's regularisation.  Falls back to DEFAULT_C when
+    the videos are too few to split (fewer than 3, or a split lacks a class).
+    """
+    if len(set(video.tolist())) < 3:
+        return DEFAULT_C
+    scores: dict[float, float] = {}
+    for c in grid:
+        try:
+            prob, _, _ = _held_out(features, label, video, weight, c, names)
+        except DatasetError:
+            return DEFAULT_C
+        ba = Confusion.from_arrays(label, prob > 0.5).ba
+        if ba is not None:
+            scores[c] = ba
+    if not scores:
+        return DEFAULT_C
+    return max(scores, key=lambda c: (round(scores[c], 6), -abs(math.log(c / DEFAULT_C))))
+
+
+def cross_validate(table: TileTable, c: float | None = None, threshold: float = 0.5, n_folds: int = 0,
                    features: Sequence[str] = FEATURE_NAMES) -> CrossValidation:
     """Fit on all videos but one, score that one, for every video (or ``n_folds`` video-grouped folds).
 
+    ``c``: the logistic regression's inverse regularisation; None (the
+    default) chooses it inside each fold by leave-one-video-out on that
+    fold's training videos (nested, so the figure is held out all the way).
     ``features``: the model's inputs (a subset of FEATURE_NAMES).
     """
     if table.features is None:
         raise ValueError("cross_validate: the table has no features (use collect)")
     if len(set(table.video.tolist())) < 2:
         raise DatasetError("leave-one-video-out needs at least two videos")
-    prob = np.zeros(len(table.label))
-    videos: dict[str, Confusion] = {}
     weight = agreement_weights(table.votes)
-    cols = columns_of(features)
-    for name, test in grouped_folds(table.video, n_folds):
-        params = fit(table.features[~test][:, cols], table.label[~test], c, weight[~test])
-        prob[test] = predict(params, table.features[test], features)
-        videos[name] = Confusion.from_arrays(table.label[test], prob[test] > threshold)
-    return CrossValidation(Confusion.from_arrays(table.label, prob > threshold), videos, prob)
+    prob, folds, fold_c = _held_out(table.features, table.label, table.video, weight, c, features, n_folds)
+    videos = {name: Confusion.from_arrays(table.label[test], prob[test] > threshold) for name, test in folds}
+    return CrossValidation(Confusion.from_arrays(table.label, prob > threshold), videos, prob, fold_c)
 
 
 def _file_digest(path: Path) -> str | None:
@@ -195,13 +238,19 @@ def _file_digest(path: Path) -> str | None:
         return None
 
 
-def train(ds: TileDataset, table: TileTable, settings: DetectorSettings, dataset: str, c: float = DEFAULT_C,
+def train(ds: TileDataset, table: TileTable, settings: DetectorSettings, dataset: str, c: float | None = None,
           downsample: int = 4, cv: CrossValidation | None = None,
           features: Sequence[str] = FEATURE_NAMES) -> TileModel:
-    """The model fitted on every labelled tile, with its provenance and held-out figures."""
+    """The model fitted on every labelled tile, with its provenance and held-out figures.
+
+    ``c`` None: chosen by leave-one-video-out over C_GRID on all videos
+    (and, for the held-out figures, inside every fold).
+    """
     cv = cv or cross_validate(table, c, features=features)
     cols = columns_of(features)
-    mean, scale, weights, bias = fit(table.features[:, cols], table.label, c, agreement_weights(table.votes))
+    weight = agreement_weights(table.votes)
+    chosen = c if c is not None else select_c(table.features, table.label, table.video, weight, features)
+    mean, scale, weights, bias = fit(table.features[:, cols], table.label, chosen, weight)
     videos = sorted(set(table.video.tolist()))
     return TileModel(
         features=[FEATURE_NAMES[i] for i in cols], mean=mean, scale=scale, weights=weights, bias=bias, threshold=0.5,
@@ -209,6 +258,9 @@ def train(ds: TileDataset, table: TileTable, settings: DetectorSettings, dataset
         trained_on={"dataset": dataset, "frames": len(ds.frames), "tiles": int(len(table.label)),
                     "cumuliform_tiles": int(table.label.sum()), "videos": videos,
                     "labels_sha256_16": _file_digest(Path(ds.root) / "labels.csv"),
-                    "regularisation_c": c, "split_vote_weight": round(SPLIT_VOTE_WEIGHT, 4),
+                    "regularisation_c": chosen,
+                    "regularisation": "fixed" if c is not None else
+                    f"chosen by leave-one-video-out among {list(C_GRID)}",
+                    "split_vote_weight": round(SPLIT_VOTE_WEIGHT, 4),
                     "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")},
         cross_validation=cv.summary())

@@ -137,7 +137,7 @@ class ClassifierSettings:
 @dataclass(frozen=True)
 class DetectorSettings:
     method: str = param("tile_classifier", "-", "detector plugin: 'tile_classifier' (the default: learned, on "
-                        "cloud-sky boundary and colour features, leave-one-video-out BA 0.889 against 0.741 for "
+                        "cloud-sky boundary and colour features, leave-one-video-out BA 0.907 against 0.741 for "
                         "the paper's; falls back to 'canny_hough' when its model cannot be used) or "
                         "'canny_hough' (the paper's method alone)",
                         choices=("canny_hough", "tile_classifier"))

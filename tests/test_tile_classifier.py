@@ -283,3 +283,9 @@ def test_models_are_found_by_name_or_path(tmp_path, monkeypatch):
     _model().save(tmp_path / "config" / "models" / "mine.json")
     assert resolve_model_path("mine") == Path("config/models/mine.json")
     assert "config/models/nothing.json" in str(resolve_model_path("nothing"))
+
+
+def test_a_tiny_configured_frame_still_gives_finite_probabilities():
+    det = create_detector(load_settings(None, ["detector.frame.width=64"]).detector, smoothing=False)
+    r = det.detect(sample_scenes()["cumulus"])
+    assert r.score.shape == (4, 4) and np.isfinite(r.score).all()

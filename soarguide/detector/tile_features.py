@@ -2,9 +2,10 @@
 
 The paper's primitives miss what makes dark, backlit and evening cumulus
 recognisable: where a cloud's edge meets blue sky.  These features measure
-that boundary and the colour texture around it, on the frame reduced
-``downsample`` times (about 0.5 ms for a 1024 x 432 analysed region), plus
-the paper's own line and circle counts so the classifier can use them.
+that boundary and the colour texture around it, per tile and on its most
+telling sub-tile, on the frame reduced ``downsample`` times (about 1.4 ms
+for a 1024 x 432 analysed region), plus the paper's own line and circle
+counts for a model that wants them.
 
 Colour is judged by the normalised blue-red ratio
 ``nbr = (B - R) / (B + R + 1)`` (Long et al. 2006, the same physics as the
@@ -75,7 +76,7 @@ def _tile_means(maps: list[np.ndarray], row_of: np.ndarray, col_of: np.ndarray) 
     Two indicator-matrix products per map (BLAS): exact for any tile bounds
     and much faster than Python loops or reduceat here.
     """
-    area = row_of.sum(1)[:, None] * col_of.sum(0)[None, :]
+    area = np.maximum(row_of.sum(1)[:, None] * col_of.sum(0)[None, :], 1.0)
     sums = [row_of @ m.astype(np.float32, copy=False) @ col_of for m in maps]
     return np.stack(sums, axis=-1).astype(np.float64) / area[..., None]
 
@@ -99,7 +100,9 @@ def tile_features(roi_bgr: np.ndarray, grid: Grid, lines: np.ndarray, circles: n
     if lines.shape != (rows, cols) or circles.shape != (rows, cols):
         raise ValueError(f"lines, circles: expected ({rows}, {cols}), got {lines.shape} and {circles.shape}")
     h, w = roi_bgr.shape[:2]
-    sw, sh = max(cols, round(w / downsample)), max(rows, round(h / downsample))
+    # At least one reduced pixel per sub-tile, even for a tiny configured frame.
+    sw = max(cols * SUBTILES, round(w / downsample))
+    sh = max(rows * SUBTILES, round(h / downsample))
     small = cv2.resize(roi_bgr, (sw, sh), interpolation=cv2.INTER_AREA)
     f = small.astype(np.float32)
     blue, red = f[..., 0], f[..., 2]

@@ -52,11 +52,11 @@ class TileModel:
     counts_settings: dict[str, Any] = field(default_factory=dict)   # detector sections the counts came from
     trained_on: dict[str, Any] = field(default_factory=dict)
     cross_validation: dict[str, Any] = field(default_factory=dict)
+    columns: np.ndarray = field(init=False, repr=False)   # indices of ``features`` among FEATURE_NAMES
 
-    @property
-    def columns(self) -> np.ndarray:
-        """Indices of the model's features among FEATURE_NAMES."""
-        return np.array([FEATURE_NAMES.index(name) for name in self.features], dtype=int)
+    def __post_init__(self) -> None:
+        # Indices of the model's features among FEATURE_NAMES, once (per-frame hot path).
+        self.columns = np.array([FEATURE_NAMES.index(name) for name in self.features], dtype=int)
 
     @property
     def uses_counts(self) -> bool:

@@ -19,7 +19,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, TypeVar
 
 import cv2
 import numpy as np
@@ -33,6 +33,10 @@ from soarguide.sources import read_image
 
 
 GLARE_GRAY = 250   # [gray level] a pixel this bright is saturated: the sun or its glare
+
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 @dataclass
@@ -65,11 +69,12 @@ class FrameFeatures:
         return lines, circles
 
 
-def extract_features(path: Path, settings: DetectorSettings) -> FrameFeatures:
-    """One frame's cached features (or an ``error`` when it cannot be analysed)."""
+def extract_features(path: Path, settings: DetectorSettings, image: np.ndarray | None = None) -> FrameFeatures:
+    """One frame's cached features (or an ``error`` when it cannot be analysed); ``image``: already read."""
     g = settings.grid
     empty = np.zeros((0, g.rows * g.cols))
-    image = read_image(path)
+    if image is None:
+        image = read_image(path)
     if image is None:
         return FrameFeatures(path.name, Grid(1, 1, g.rows, g.cols), empty, np.zeros((0, 3), np.uint8), empty,
                              np.zeros((0, 3), np.uint8), 0.0, (0, 0), error=f"{path}: cannot be read")
@@ -113,15 +118,19 @@ def _extract(args: tuple[Path, DetectorSettings]) -> FrameFeatures:
     return extract_features(*args)
 
 
-def extract_many(paths: Iterable[Path], settings: DetectorSettings, workers: int | None = None,
-                 progress: Callable[[int], None] | None = None) -> list[FrameFeatures]:
-    """Features for every path, in order, using a process pool across the machine's cores."""
-    paths = list(paths)
+def parallel_map(fn: Callable[[T], R], jobs: Iterable[T], workers: int | None = None,
+                 progress: Callable[[int], None] | None = None) -> list[R]:
+    """``[fn(job) for job in jobs]`` in order, in a process pool across the machine's cores.
+
+    ``fn`` must be a module-level function (it is pickled by name).  Small
+    batches and ``workers == 1`` run in this process.
+    """
+    jobs = list(jobs)
     workers = workers or os.cpu_count() or 1
-    if workers == 1 or len(paths) < 8:
-        out = []
-        for p in paths:
-            out.append(extract_features(p, settings))
+    out: list[R] = []
+    if workers == 1 or len(jobs) < 8:
+        for job in jobs:
+            out.append(fn(job))
             if progress:
                 progress(1)
         return out
@@ -129,9 +138,14 @@ def extract_many(paths: Iterable[Path], settings: DetectorSettings, workers: int
     # locks can deadlock the children (seen here under pytest).
     ctx = multiprocessing.get_context("forkserver")
     with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=ctx) as pool:
-        out = []
-        for feat in pool.map(_extract, [(p, settings) for p in paths], chunksize=4):
-            out.append(feat)
+        for result in pool.map(fn, jobs, chunksize=4):
+            out.append(result)
             if progress:
                 progress(1)
-        return out
+    return out
+
+
+def extract_many(paths: Iterable[Path], settings: DetectorSettings, workers: int | None = None,
+                 progress: Callable[[int], None] | None = None) -> list[FrameFeatures]:
+    """Features for every path, in order, using a process pool across the machine's cores."""
+    return parallel_map(_extract, [(p, settings) for p in paths], workers, progress)

@@ -17,14 +17,10 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import math
-import multiprocessing
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import cv2
 import numpy as np
 
 from soarguide.detector.canny_hough import prepare_frame
@@ -34,7 +30,7 @@ from soarguide.detector.tile_model import TileModel, transform
 from soarguide.evaluation.calibrate import grouped_folds
 from soarguide.evaluation.datasets import DatasetError, TileDataset
 from soarguide.evaluation.evaluate import TileTable, build_table
-from soarguide.evaluation.features import FrameFeatures, extract_features
+from soarguide.evaluation.features import FrameFeatures, extract_features, parallel_map
 from soarguide.evaluation.metrics import Confusion
 from soarguide.settings import DetectorSettings
 from soarguide.sources import read_image
@@ -60,22 +56,18 @@ def _sklearn() -> tuple[Any, Any]:
 
 def frame_tile_arrays(path: Path, settings: DetectorSettings, downsample: int) -> tuple[FrameFeatures, np.ndarray]:
     """One frame's cached primitive features and its (rows, cols, F) tile features (empty on error)."""
-    feat = extract_features(path, settings)
+    image = read_image(path)
+    feat = extract_features(path, settings, image)
     g = settings.grid
     empty = np.zeros((g.rows, g.cols, len(FEATURE_NAMES)))
     if feat.error:
         return feat, empty
-    image = read_image(path)
     bgr, grid, analysed_h = prepare_frame(image, settings)
     lines, circles = feat.counts(settings.colour)
     rows = grid.analysed_rows
     out = empty.copy()
     out[:rows] = tile_features(bgr[:analysed_h], grid, lines[:rows], circles[:rows], downsample)
     return feat, out
-
-
-def _worker_init() -> None:
-    cv2.setNumThreads(1)
 
 
 def _frame_job(args: tuple[Path, DetectorSettings, int]) -> tuple[FrameFeatures, np.ndarray]:
@@ -86,21 +78,7 @@ def collect(ds: TileDataset, settings: DetectorSettings, downsample: int = 4, wo
             progress: Callable[[int], None] | None = None) -> TileTable:
     """The labelled tiles with counts and ``features`` (T, F), frames in a process pool."""
     jobs = [(f.path, settings, downsample) for f in ds.frames]
-    workers = workers or os.cpu_count() or 1
-    results: list[tuple[FrameFeatures, np.ndarray]] = []
-    if workers == 1 or len(jobs) < 8:
-        for job in jobs:
-            results.append(_frame_job(job))
-            if progress:
-                progress(1)
-    else:
-        # forkserver, not fork: see evaluation/features.py.
-        ctx = multiprocessing.get_context("forkserver")
-        with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=ctx) as pool:
-            for result in pool.map(_frame_job, jobs, chunksize=4):
-                results.append(result)
-                if progress:
-                    progress(1)
+    results = parallel_map(_frame_job, jobs, workers, progress)
     return build_table(ds, [r[0] for r in results], settings, tile_arrays=[r[1] for r in results])
 
 

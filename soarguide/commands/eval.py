@@ -96,16 +96,16 @@ def classifier_recipe(settings: Settings) -> tuple[Any, list[str], float | None,
     what --cv retrains per fold."""
     from soarguide.detector import ModelError, resolve_model_path
     from soarguide.detector.tile_classifier import with_counts_settings
-    from soarguide.detector.tile_features import FEATURE_NAMES
     from soarguide.detector.tile_model import load_model
-    from soarguide.evaluation.train import DEFAULT_C
+    from soarguide.evaluation.train import COLOUR_FEATURES, DEFAULT_C
     path = resolve_model_path(settings.detector.classifier.model)
     try:
         model = load_model(path)
         counts = with_counts_settings(settings.detector, model.counts_settings, str(path))
     except ModelError as exc:
-        print(f"soarguide: warning: {exc}; cross-validating the full feature set", file=sys.stderr)
-        return settings.detector, list(FEATURE_NAMES), None, 4
+        print(f"soarguide: warning: {exc}; cross-validating the default recipe ('soarguide train')",
+              file=sys.stderr)
+        return settings.detector, list(COLOUR_FEATURES), None, 4
     fixed = model.trained_on.get("regularisation") == "fixed"
     c = float(model.trained_on.get("regularisation_c", DEFAULT_C)) if fixed else None
     return counts, model.features, c, model.downsample
@@ -145,7 +145,8 @@ def write_report(out: Path, table, threshold: float, summary: dict, overall, sub
 
 
 def classifier_table(args: argparse.Namespace, det: TileClassifierDetector, ds):
-    """The labelled tiles scored by the configured model (fit on its own data: optimistic there)."""
+    """The labelled tiles scored by the configured model (on the data it was trained on, a fit figure,
+    not a held-out one: use --cv video for that)."""
     from soarguide.evaluation.train import collect
     with _progress(len(ds.frames), "eval") as bar:
         table = collect(ds, det.counts_settings, det.model.downsample, args.workers or None, bar.update)

@@ -9,10 +9,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from soarguide.detector.tile_features import FEATURE_NAMES
 from soarguide.evaluation.datasets import DatasetError, LabelGrid, load_tile_dataset
 from soarguide.evaluation.metrics import Confusion
 from soarguide.evaluation.report import metrics_table
-from soarguide.detector.tile_features import FEATURE_NAMES
 from soarguide.evaluation.train import (C_GRID, COLOUR_FEATURES, TrainingUnavailable, collect, cross_validate,
                                         train)
 from soarguide.settings import Settings
@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "inside every fold of the validation)")
     parser.add_argument("--with-counts", action="store_true",
                         help="also use the paper's line and circle counts (the detector then runs Canny + Hough on "
-                             "every frame, about six times the cost; the default model has no counts)")
+                             "every frame, about five times the cost; the default model has no counts)")
     parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
     parser.add_argument("--json", action="store_true", help="print the cross-validation summary as JSON")
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from soarguide.evaluation.datasets import TileDataset
 from soarguide.evaluation.evaluate import TileTable, build_table
-from soarguide.evaluation.features import extract_many
+from soarguide.evaluation.features import FrameFeatures, extract_many
 from soarguide.evaluation.metrics import Confusion
 from soarguide.settings import DetectorSettings, render_toml
 
@@ -117,8 +117,8 @@ class CalibrationResult:
 
 
 def candidates_for(ds: TileDataset, geometry: DetectorSettings, workers: int | None,
-                   progress: Callable[[int], None] | None) -> tuple[list[Candidate], TileTable]:
-    """All colour-test variants of one geometry, from one cached feature pass."""
+                   progress: Callable[[int], None] | None) -> tuple[list[Candidate], TileTable, list[FrameFeatures]]:
+    """All colour-test variants of one geometry, from one cached feature pass (returned too)."""
     features = extract_many([f.path for f in ds.frames], geometry, workers, progress)
     out = []
     table = None
@@ -128,7 +128,7 @@ def candidates_for(ds: TileDataset, geometry: DetectorSettings, workers: int | N
         table = build_table(ds, features, s)
         out.append(Candidate(s, table.weighted_score(s.decision.line_weight, s.decision.circle_weight)))
     assert table is not None
-    return out, table
+    return out, table, features
 
 
 def _select(cands: list[Candidate], label: np.ndarray, train: np.ndarray) -> tuple[Candidate, float, float]:
@@ -183,14 +183,18 @@ def calibrate(ds: TileDataset, start: DetectorSettings, budget: int = 20, seed: 
         geometries = [start] + [g for g in geometries[1:] if frame_cost_ms(ds, g) <= max_cost_ratio * base]
     cands: list[Candidate] = []
     table = None
+    start_features: list[FrameFeatures] = []
     for geo in geometries:
-        c, table = candidates_for(ds, geo, workers, progress)
+        c, table, features = candidates_for(ds, geo, workers, progress)
         cands.extend(c)
+        if geo is start:
+            start_features = features
     assert table is not None
     label = table.label
     folds = grouped_folds(table.video, n_folds)
-    # The start configuration as given (its own colour test and threshold): no tuning.
-    start_table = build_table(ds, extract_many([f.path for f in ds.frames], start, workers), start)
+    # The start configuration as given (its own colour test and threshold): no tuning,
+    # scored from the feature pass its geometry already had.
+    start_table = build_table(ds, start_features, start)
     start_pred = start_table.weighted_score(start.decision.line_weight, start.decision.circle_weight) > start.decision.threshold
     cv_default, cv_best = Confusion(), Confusion()
     fold_default: dict[str, float | None] = {}

@@ -14,12 +14,9 @@ any decision threshold is a comparison.  Workers run in a process pool.
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, TypeVar
+from typing import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -28,15 +25,12 @@ from soarguide.detector.canny_hough import effective_min_channel, find_primitive
 from soarguide.detector.colour import is_cloud_bgr, sample_bgr, sample_points
 from soarguide.detector.frames import FrameError
 from soarguide.detector.grid import Grid
+from soarguide.parallel import parallel_map
 from soarguide.settings import ColourSettings, DetectorSettings
 from soarguide.sources import read_image
 
 
 GLARE_GRAY = 250   # [gray level] a pixel this bright is saturated: the sun or its glare
-
-
-T = TypeVar("T")
-R = TypeVar("R")
 
 
 @dataclass
@@ -110,39 +104,8 @@ def _rescale(bgr: np.ndarray, scale: float) -> np.ndarray:
     return (bgr.astype(np.float32) / max(scale, 1e-6)).astype(np.float32)
 
 
-def _worker_init() -> None:
-    cv2.setNumThreads(1)
-
-
 def _extract(args: tuple[Path, DetectorSettings]) -> FrameFeatures:
     return extract_features(*args)
-
-
-def parallel_map(fn: Callable[[T], R], jobs: Iterable[T], workers: int | None = None,
-                 progress: Callable[[int], None] | None = None) -> list[R]:
-    """``[fn(job) for job in jobs]`` in order, in a process pool across the machine's cores.
-
-    ``fn`` must be a module-level function (it is pickled by name).  Small
-    batches and ``workers == 1`` run in this process.
-    """
-    jobs = list(jobs)
-    workers = workers or os.cpu_count() or 1
-    out: list[R] = []
-    if workers == 1 or len(jobs) < 8:
-        for job in jobs:
-            out.append(fn(job))
-            if progress:
-                progress(1)
-        return out
-    # forkserver, not fork: forking a process whose OpenCV/BLAS threads hold
-    # locks can deadlock the children (seen here under pytest).
-    ctx = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=ctx) as pool:
-        for result in pool.map(fn, jobs, chunksize=4):
-            out.append(result)
-            if progress:
-                progress(1)
-    return out
 
 
 def extract_many(paths: Iterable[Path], settings: DetectorSettings, workers: int | None = None,

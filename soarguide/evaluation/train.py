@@ -30,8 +30,9 @@ from soarguide.detector.tile_model import TileModel, transform
 from soarguide.evaluation.calibrate import grouped_folds
 from soarguide.evaluation.datasets import DatasetError, TileDataset
 from soarguide.evaluation.evaluate import TileTable, build_table
-from soarguide.evaluation.features import FrameFeatures, extract_features, parallel_map
+from soarguide.evaluation.features import FrameFeatures, extract_features
 from soarguide.evaluation.metrics import Confusion
+from soarguide.parallel import parallel_map
 from soarguide.settings import DetectorSettings
 from soarguide.sources import read_image
 

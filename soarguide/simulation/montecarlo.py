@@ -9,14 +9,12 @@ seed whatever the number of workers (each flight has its own seed).
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
+from soarguide.parallel import parallel_map
 from soarguide.simulation.flight import fly
 from soarguide.simulation.scenario import STRATEGIES, Scenario
 from soarguide.simulation.world import random_world
@@ -47,21 +45,8 @@ def _run_flight(args: tuple[Scenario, int, int, tuple[str, ...]]) -> list[Flight
 def run_monte_carlo(sc: Scenario, flights: int, seed: int, strategies: tuple[str, ...] = STRATEGIES,
                     workers: int | None = None, progress: Callable[[int], None] | None = None) -> list[FlightOutcome]:
     jobs = [(sc, seed, i, strategies) for i in range(flights)]
-    workers = workers or os.cpu_count() or 1
-    results: list[FlightOutcome] = []
-    if workers == 1 or flights < 16:
-        for j in jobs:
-            results.extend(_run_flight(j))
-            if progress:
-                progress(1)
-        return results
-    ctx = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        for chunk in pool.map(_run_flight, jobs, chunksize=8):
-            results.extend(chunk)
-            if progress:
-                progress(1)
-    return results
+    chunks = parallel_map(_run_flight, jobs, workers, progress, chunksize=8, min_jobs=16)
+    return [outcome for chunk in chunks for outcome in chunk]
 
 
 def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATEGIES) -> dict[str, dict[str, Any]]:

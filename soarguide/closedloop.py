@@ -22,8 +22,7 @@ from typing import Any
 
 from soarguide.settings import Settings
 from soarguide.simulation.scenario import Scenario, load_scenario
-from soarguide.simulation.world import world_from_scenario
-from soarguide.simvehicle.glider import GliderSim
+from soarguide.simvehicle.server import build_core
 
 DEFAULT_WORLD = Path(__file__).resolve().parents[1] / "config" / "worlds" / "default.toml"
 
@@ -85,11 +84,10 @@ def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port:
 
 def baseline_flight_time(world_file: str | Path, duration_s: float, autopilot: str = "px4") -> float:
     """The same world flown by the same glider physics with no guidance at all."""
-    sc = load_scenario(str(world_file))
-    sim = GliderSim(sc, world_from_scenario(sc), autopilot)
-    while sim.state.t < duration_s and not sim.state.landed:
-        sim.step(0.25)
-    return min(sim.flight_time_s, duration_s)
+    core = build_core(load_scenario(str(world_file)), autopilot)
+    while core.t < duration_s and not core.flight_over:
+        core.step(0.1)
+    return min(core.flight_over_t if core.flight_over_t is not None else core.t, duration_s)
 
 
 def closed_loop_settings(base: Settings, sim: SimProcess, speedup: float, world: Scenario) -> Settings:
@@ -102,8 +100,7 @@ def closed_loop_settings(base: Settings, sim: SimProcess, speedup: float, world:
 
 async def run_app(settings: Settings, duration_s: float | None, web: bool, on_ready=None) -> dict[str, Any]:
     from soarguide.app import App
-    from soarguide.simvehicle.server import silence_mavsdk_logs
-    from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle
+    from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle, silence_mavsdk_logs
 
     silence_mavsdk_logs()
     vehicle = MavsdkVehicle(settings.vehicle.url, settings.vehicle.connect_timeout_s, settings.vehicle.command_retries,

@@ -68,14 +68,33 @@ class SimCamera:
                                        brightness=float(np.clip(0.75 + strength[i] / 80.0, 0.75, 1.0))))
         return out
 
-    def horizon_frac(self, pitch_deg: float) -> float:
-        """Image height fraction of the level horizon for this body pitch."""
-        v = self.model.height / 2.0 + self.model.focal_y_px * math.tan(
-            math.radians(self.model.settings.mount_pitch_deg + pitch_deg))
-        return float(np.clip(v / self.model.height, 0.3, 1.0))
+    def horizon_rows(self, pitch_deg: float, roll_deg: float) -> np.ndarray:
+        """Image row of the true horizon in every column, for this body pitch and roll (shape (width,)).
+
+        Two level rays either side of the nose are rotated into the camera exactly as the clouds are
+        (``project``), so the horizon tilts with roll as well as moving with pitch.
+        """
+        m = self.model
+        half = math.radians(m.settings.hfov_deg / 2.0 + 10.0)
+        level = np.array([[math.cos(-half), math.sin(-half), 0.0], [math.cos(half), math.sin(half), 0.0]])
+        cam = (level @ (_rot_y(pitch_deg) @ _rot_x(roll_deg))) @ m._mount
+        x = np.maximum(cam[:, 0], 1e-6)
+        u = m.width / 2.0 + m.focal_px * cam[:, 1] / x
+        v = m.height / 2.0 + m.focal_y_px * cam[:, 2] / x
+        cols = np.arange(m.width, dtype=np.float64)
+        slope = (v[1] - v[0]) / (u[1] - u[0]) if abs(u[1] - u[0]) > 1e-6 else 0.0
+        return v[0] + slope * (cols - u[0])
 
     def render(self, north_m: float, east_m: float, alt_m: float, heading_deg: float,
                pitch_deg: float = 0.0, roll_deg: float = 0.0, frame_seed: int = 0) -> np.ndarray:
+        """A (height, width, 3) BGR frame: sky and clouds, then the ground painted below the tilted horizon,
+        so no cloud shows below the horizon whatever the bank."""
         sprites = self.project(north_m, east_m, alt_m, heading_deg, pitch_deg, roll_deg)
-        return render_sky(self.model.width, self.model.height, sprites, seed=self.seed * 100003 + frame_seed,
-                          horizon_frac=self.horizon_frac(pitch_deg))
+        rows = self.horizon_rows(pitch_deg, roll_deg)
+        centre = float(np.clip(rows[len(rows) // 2] / self.model.height, 0.05, 1.0))
+        img = render_sky(self.model.width, self.model.height, sprites, seed=self.seed * 100003 + frame_seed,
+                         horizon_frac=centre)
+        ground = img[-1, :, :].astype(np.float32).mean(axis=0) if centre < 1.0 else np.array([60.0, 90.0, 80.0])
+        below = np.arange(self.model.height)[:, None] >= rows[None, :]
+        img[below] = ground.astype(np.uint8)
+        return img

@@ -1,190 +1,115 @@
-"""Flight physics of the simulated glider autopilot.
+"""Flight physics of the simulated glider: the air and the airframe, no autopilot logic.
 
-The model of the flight simulation (paper section 6.2: constant speed and
-sink, thermals with a climb rate up to their top), flown in continuous time
-with turns, so it can stand in for an autopilot over MAVLink:
+- Air: each thermal of the world is an updraft with a Gaussian core
+  (``w = w0 * exp(-(r/R)^2)``), where ``w0`` is the thermal's net climb rate
+  while circling plus the glider's sink, so an aircraft circling near the
+  core climbs at the thermal's stated rate.  The updraft tapers to zero over
+  the top ``THERMAL_TAPER_M`` below the thermal's top: above the top there is
+  no lift at all, so a glider that arrives high simply glides on through.
+- Airframe: constant airspeed and a still-air sink rate that grows with bank
+  as ``sink / cos(bank)^1.5`` (the load factor on a parabolic polar);
+  bank-limited coordinated turns (turn rate ``g tan(bank) / V``) with a
+  finite roll rate; an optional motor that climbs at a fixed rate.
 
-- MISSION: fly toward the mission destination F;
-- HOLD (after DO_REPOSITION): fly to the reposition point and orbit it;
-- MISSION with an uploaded mission: fly its waypoints in order, then F;
-- an ArduSoar-like soaring controller notices a thermal when the aircraft
-  passes within its core radius, circles in it up to its top (or
-  SOAR_ALT_MAX), then carries on.  Profile ``ardupilot``: only in MISSION
-  (AUTO), as real ArduSoar (GUIDED turns it off, which is why soarguide
-  re-aims the mission there).  Profile ``px4``: in every mode (real PX4 has
-  no soaring controller; the simulator stands in for one so that the PX4-style
-  reposition divert can be tested end to end).
-
-Engine-off flight ends at SOAR_ALT_MIN: the glider is then "landed" for the
-purpose of flight time (a real one would start its motor).
+The autopilot (``soarguide.emulator.flight``) decides what to fly and hands
+this module a ``Demand`` each step: a heading, or a circle to fly.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from soarguide.angles import angle_diff
-from soarguide.simulation.scenario import Scenario
 from soarguide.simulation.world import World
 
-TURN_RATE_DPS = 12.0            # standard-rate-ish turn of a sailplane
-THERMAL_CIRCLE_S = 25.0         # one circle in a thermal
-THERMAL_CIRCLE_RADIUS_M = 55.0
-ORBIT_RADIUS_M = 120.0
+G = 9.81
+ROLL_RATE_DPS = 30.0           # roll-in rate of a small sailplane
+THERMAL_TAPER_M = 100.0
+HEADING_GAIN = 0.8             # turn rate per degree of heading error (1/s)
+
+
+@dataclass
+class Demand:
+    """What the autopilot wants this step: a heading, or a circle (centre, radius, direction)."""
+    heading_deg: float | None = None
+    centre: tuple[float, float] | None = None      # (north_m, east_m)
+    radius_m: float = 60.0
+    ccw: bool = False
+    max_bank_deg: float = 45.0
+    motor: bool = False
 
 
 @dataclass
 class GliderState:
-    t: float = 0.0
     north_m: float = 0.0
     east_m: float = 0.0
-    alt_m: float = 185.0          # above the ground at home
+    alt_m: float = 0.0             # above home
     heading_deg: float = 0.0
     roll_deg: float = 0.0
-    pitch_deg: float = -1.5       # glide attitude
-    climb_mps: float = 0.0
+    pitch_deg: float = -1.5
     speed_mps: float = 13.6
-    mode: str = "MISSION"
-    target: tuple[float, float] | None = None
-    thermal: int | None = None
-    thermal_angle: float = 0.0
-    landed: bool = False
-    landed_t: float | None = None
-    thermals_entered: int = 0
-    max_alt_m: float = 0.0
-    motor_on: bool = False
-    motor_s: float = 0.0
-    motor_runs: int = 0
-    events: list[str] = field(default_factory=list)
-    mission: list[tuple[float, float]] = field(default_factory=list)
-    mission_index: int = 0
-    items_completed: int = 0
+    climb_mps: float = 0.0
+    air_mps: float = 0.0           # vertical speed of the air at the aircraft (netto)
 
 
-class GliderSim:
-    def __init__(self, scenario: Scenario, world: World, profile: str = "px4") -> None:
-        if profile not in ("px4", "ardupilot"):
-            raise ValueError(f"unknown autopilot profile {profile!r}")
-        self.profile = profile
-        self.sc = scenario
+def updraft(world: World, north_m: float, east_m: float, alt_m: float, sink_mps: float) -> float:
+    """Vertical air speed (m/s, up positive) at a point."""
+    w = 0.0
+    for th in world.thermals:
+        if alt_m >= th.top_m:
+            continue
+        r2 = (th.y - north_m) ** 2 + (th.x - east_m) ** 2
+        if r2 > 9.0 * th.radius_m ** 2:
+            continue
+        taper = min(1.0, (th.top_m - alt_m) / THERMAL_TAPER_M)
+        w += (th.climb_mps + sink_mps) * math.exp(-r2 / th.radius_m ** 2) * taper
+    return w
+
+
+class GliderPhysics:
+    def __init__(self, world: World, sink_mps: float, motor_climb_mps: float, state: GliderState) -> None:
         self.world = world
-        g = scenario.glider
-        fx, fy = world.finish
-        self.state = GliderState(alt_m=g.start_alt_m, speed_mps=g.speed_mps,
-                                 heading_deg=math.degrees(math.atan2(fx, fy)) % 360.0, max_alt_m=g.start_alt_m)
+        self.sink_mps = sink_mps
+        self.motor_climb_mps = motor_climb_mps
+        self.state = state
 
-    # ------------------------------------------------------------ commands
-    def reposition(self, north_m: float, east_m: float) -> None:
-        self.state.mode = "HOLD"
-        self.state.target = (north_m, east_m)
-        self.state.events.append(f"t={self.state.t:.0f} reposition to {north_m:.0f} N {east_m:.0f} E")
-
-    def set_mission(self, points: list[tuple[float, float]], current: int = 0) -> None:
-        self.state.mission = list(points)
-        self.state.mission_index = max(0, min(current, len(points)))
-        self.state.events.append(f"t={self.state.t:.0f} mission of {len(points)} waypoint(s), current {current}")
-
-    def set_mission_current(self, index: int) -> None:
-        self.state.mission_index = max(0, min(index, len(self.state.mission)))
-
-    def soaring_active(self) -> bool:
-        return self.profile == "px4" or self.state.mode == "MISSION"
-
-    def set_mode(self, mode: str) -> None:
-        if mode == "MISSION":
-            self.state.target = None
-        self.state.mode = mode
-        self.state.events.append(f"t={self.state.t:.0f} mode {mode}")
-
-    # ------------------------------------------------------------- physics
-    def _desired_heading(self) -> float | None:
+    def _circle_heading(self, d: Demand) -> float:
         s = self.state
-        if s.mode == "HOLD" and s.target is not None:
-            tn, te = s.target
-        elif s.mode == "MISSION" and s.mission_index < len(s.mission):
-            tn, te = s.mission[s.mission_index]
-            if math.hypot(tn - s.north_m, te - s.east_m) < ORBIT_RADIUS_M:
-                s.mission_index += 1
-                s.items_completed += 1
-                s.events.append(f"t={s.t:.0f} reached mission item {s.mission_index - 1}")
-                return self._desired_heading()
-        else:
-            te, tn = self.world.finish
-        dn, de = tn - s.north_m, te - s.east_m
-        d = math.hypot(dn, de)
-        if d < ORBIT_RADIUS_M:
-            return None  # arrived: orbit
-        return math.degrees(math.atan2(de, dn)) % 360.0
+        cn, ce = d.centre  # type: ignore[misc]
+        dn, de = s.north_m - cn, s.east_m - ce
+        dist = math.hypot(dn, de)
+        radial = math.degrees(math.atan2(de, dn))            # bearing from the centre to the aircraft
+        if dist > 2.0 * d.radius_m:   # far out: head for the centre
+            return math.degrees(math.atan2(-de, -dn)) % 360.0
+        tangent = radial + (-90.0 if d.ccw else 90.0)
+        # Close the radial error: turn inward (toward radial + 180) when outside, outward when inside.
+        err = max(-1.0, min(1.0, (dist - d.radius_m) / max(d.radius_m, 1.0)))
+        return (tangent + (-90.0 * err if d.ccw else 90.0 * err)) % 360.0
 
-    def step(self, dt: float) -> None:
+    def step(self, dt: float, d: Demand) -> None:
         s = self.state
-        g = self.sc.glider
-        if s.landed:
-            s.t += dt
-            return
-        s.t += dt
-        if s.thermal is not None:
-            th = self.world.thermals[s.thermal]
-            rate = 360.0 / THERMAL_CIRCLE_S
-            s.thermal_angle = (s.thermal_angle + rate * dt) % 360.0
-            a = math.radians(s.thermal_angle)
-            s.north_m = th.y + THERMAL_CIRCLE_RADIUS_M * math.cos(a)
-            s.east_m = th.x + THERMAL_CIRCLE_RADIUS_M * math.sin(a)
-            s.heading_deg = (s.thermal_angle + 90.0) % 360.0
-            s.roll_deg, s.pitch_deg = 28.0, 1.0
-            top = min(th.top_m, g.alt_max_m)
-            s.climb_mps = th.climb_mps
-            s.alt_m = min(top, s.alt_m + th.climb_mps * dt)
-            s.max_alt_m = max(s.max_alt_m, s.alt_m)
-            if s.alt_m >= top - 1e-6:
-                th.used = True
-                s.thermal = None
-                s.events.append(f"t={s.t:.0f} left thermal at {s.alt_m:.0f} m")
-            return
-        want = self._desired_heading()
+        want = self._circle_heading(d) if d.centre is not None else d.heading_deg
+        v = max(s.speed_mps, 1.0)
+        max_rate = math.degrees(G * math.tan(math.radians(d.max_bank_deg)) / v)
         if want is None:
-            turn = TURN_RATE_DPS  # orbit the point
+            rate = 0.0
         else:
-            turn = max(-TURN_RATE_DPS, min(TURN_RATE_DPS, angle_diff(want, s.heading_deg) / max(dt, 1e-3)))
+            rate = max(-max_rate, min(max_rate, HEADING_GAIN * angle_diff(want, s.heading_deg)))
+        if d.centre is not None and want is not None:
+            # On the circle the aircraft holds the bank that flies it.
+            hold = math.degrees(v / max(d.radius_m, 1.0)) * (-1.0 if d.ccw else 1.0)
+            if abs(angle_diff(want, s.heading_deg)) < 20.0:
+                rate = max(-max_rate, min(max_rate, hold + HEADING_GAIN * angle_diff(want, s.heading_deg)))
+        want_roll = math.degrees(math.atan(math.radians(rate) * v / G))
+        s.roll_deg += max(-ROLL_RATE_DPS * dt, min(ROLL_RATE_DPS * dt, want_roll - s.roll_deg))
+        turn = math.degrees(G * math.tan(math.radians(s.roll_deg)) / v)
         s.heading_deg = (s.heading_deg + turn * dt) % 360.0
-        s.roll_deg = max(-35.0, min(35.0, turn * 2.0))
-        s.pitch_deg = -1.5
         h = math.radians(s.heading_deg)
-        s.north_m += s.speed_mps * math.cos(h) * dt
-        s.east_m += s.speed_mps * math.sin(h) * dt
-        if s.motor_on:
-            # ArduSoar stage 2: motor climb to SOAR_ALT_CUTOFF, then glide again.
-            s.climb_mps = g.motor_climb_mps
-            s.alt_m += g.motor_climb_mps * dt
-            s.motor_s += dt
-            if s.alt_m >= g.start_alt_m:
-                s.motor_on = False
-                s.events.append(f"t={s.t:.0f} motor off at {s.alt_m:.0f} m")
-            return
-        s.climb_mps = -g.sink_mps
-        s.alt_m -= g.sink_mps * dt
-        if s.alt_m <= g.alt_min_m and g.motor:
-            s.motor_on = True
-            s.motor_runs += 1
-            s.events.append(f"t={s.t:.0f} SOAR_ALT_MIN: motor on")
-            return
-        if s.alt_m <= g.alt_min_m:
-            s.alt_m = g.alt_min_m
-            s.landed, s.landed_t = True, s.t
-            s.climb_mps = 0.0
-            s.events.append(f"t={s.t:.0f} reached SOAR_ALT_MIN: engine-off flight over")
-            return
-        for i, th in enumerate(self.world.thermals):
-            if self.soaring_active() and not th.used and math.hypot(th.y - s.north_m, th.x - s.east_m) <= th.radius_m:
-                s.thermal = i
-                s.thermals_entered += 1
-                s.thermal_angle = math.degrees(math.atan2(s.east_m - th.x, s.north_m - th.y)) % 360.0
-                s.events.append(f"t={s.t:.0f} entered thermal {i} at {s.alt_m:.0f} m")
-                break
-        s.max_alt_m = max(s.max_alt_m, s.alt_m)
-
-    @property
-    def flight_time_s(self) -> float:
-        s = self.state
-        return s.landed_t if s.landed_t is not None else s.t
+        s.north_m += v * math.cos(h) * dt
+        s.east_m += v * math.sin(h) * dt
+        s.air_mps = updraft(self.world, s.north_m, s.east_m, s.alt_m, self.sink_mps)
+        sink = self.sink_mps / max(math.cos(math.radians(s.roll_deg)), 0.2) ** 1.5
+        s.climb_mps = s.air_mps - sink + (self.motor_climb_mps + sink if d.motor else 0.0)
+        s.alt_m += s.climb_mps * dt
+        s.pitch_deg = math.degrees(math.atan2(s.climb_mps - s.air_mps, v)) if not d.motor else 6.0

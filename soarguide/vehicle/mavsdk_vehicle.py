@@ -36,6 +36,20 @@ from soarguide.pose import Pose, PoseHistory
 log = logging.getLogger("soarguide.vehicle")
 
 
+def silence_mavsdk_logs(level: int = 2) -> None:
+    """Route MAVSDK's C++ log lines below ``level`` (2 = warnings) away from stderr."""
+    try:
+        from mavsdk.logging import log_subscribe
+
+        def handler(lvl, message, _file, _line):
+            if int(lvl) >= level:
+                logging.getLogger("mavsdk").warning(message)
+            return True
+        log_subscribe(handler)
+    except Exception:  # pragma: no cover - logging is cosmetic
+        pass
+
+
 class VehicleError(RuntimeError):
     """The autopilot could not be reached or refused a command."""
 

@@ -1,0 +1,319 @@
+"""The firmware's flight logic without MAVLink: modes, mission execution, ArduSoar, the floor.
+
+``FlightCore.step(dt)`` runs one tick of what the autopilot would do and
+drives ``GliderPhysics``.  Mode changes happen only through ``set_mode``
+(called for DO_SET_MODE / SET_MODE / commands) or by the firmware's own logic,
+each with a STATUSTEXT where the firmware sends one:
+
+- mission end: ArduPlane switches to RTL ("Mission complete, changing mode
+  to RTL", ArduPlane/commands_logic.cpp exit_mission_callback); PX4 stays in
+  MISSION and loiters at the last item (navigator/mission.cpp, "Mission
+  finished, loitering");
+- ArduSoar (ArduPlane/soaring.cpp, mode_thermal.cpp,
+  libraries/AP_Soaring/AP_Soaring.cpp): from AUTO, FBWB or CRUISE only, with
+  SOAR_ENABLE set, throttle suppressed, after SOAR_MIN_CRSE_S of cruise and
+  below SOAR_ALT_MAX, a filtered netto above the expected thermalling sink by
+  SOAR_VSPEED switches to THERMAL ("Soaring: Thermal detected, entering
+  THERMAL"); THERMAL exits to the previous mode above SOAR_ALT_MAX, below
+  SOAR_ALT_MIN, or after SOAR_MIN_THML_S when the lift is weaker than
+  SOAR_VSPEED.  Below SOAR_ALT_MIN the throttle is enabled (when the airframe
+  has a motor) until SOAR_ALT_CUTOFF.  PX4 has no soaring controller.
+
+Simplifications, stated: the thermal-centre estimate (ArduSoar's EKF) is a
+first-order approach of the circle centre to the core (time constant
+``CENTRING_TAU_S``); altitudes of waypoints are stored and reported but a
+glider without motor cannot fly to them, so only their position is tracked.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from soarguide.emulator.mission import (DO_JUMP, NAV_LAND, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF,
+                                        MissionStore)
+from soarguide.emulator.params import ParamTable
+from soarguide.emulator import personality as P
+from soarguide.geo import GeoOrigin
+from soarguide.simvehicle.glider import Demand, GliderPhysics, GliderState
+
+CENTRING_TAU_S = 15.0
+VARIO_TAU_S = 3.0
+SEV_INFO, SEV_NOTICE, SEV_WARNING, SEV_CRITICAL = (mav.MAV_SEVERITY_INFO, mav.MAV_SEVERITY_NOTICE,
+                                                   mav.MAV_SEVERITY_WARNING, mav.MAV_SEVERITY_CRITICAL)
+
+
+@dataclass
+class Thermalling:
+    centre: tuple[float, float]
+    entered_t: float
+    previous_mode: str
+
+
+@dataclass
+class FlightLog:
+    thermals_entered: int = 0
+    max_alt_m: float = 0.0
+    motor_s: float = 0.0
+    motor_runs: int = 0
+    mode_changes: list[tuple[float, str, str]] = field(default_factory=list)   # (t, mode, reason)
+    events: list[str] = field(default_factory=list)
+
+
+class FlightCore:
+    def __init__(self, pers: P.Personality, params: ParamTable, mission: MissionStore, home: GeoOrigin,
+                 state: GliderState, physics: GliderPhysics, has_motor: bool) -> None:
+        self.pers = pers
+        self.params = params
+        self.mission = mission
+        self.home = home
+        self.s = state
+        self.physics = physics
+        self.has_motor = has_motor
+        self.t = 0.0
+        self.mode = pers.start_mode
+        self.armed = True
+        self.in_air = True
+        self.flight_over = False
+        self.flight_over_t: float | None = None
+        self.target: tuple[float, float] | None = None     # GUIDED / Hold / reposition point (north, east)
+        self.target_radius_m: float | None = None
+        self.target_alt_amsl_m: float | None = None
+        self.loiter_centre: tuple[float, float] | None = None
+        self.heading_hold: float | None = None
+        self.thermal: Thermalling | None = None
+        self.motor_on = False
+        self.netto_filtered = 0.0
+        self.cruise_since = 0.0
+        self.mission_finished = False
+        self.statustexts: list[tuple[int, str]] = []       # drained by the MAVLink side
+        self.reached: list[int] = []                       # MISSION_ITEM_REACHED seqs, drained likewise
+        self.log = FlightLog(max_alt_m=state.alt_m)
+
+    # ------------------------------------------------------------------ helpers
+    def text(self, severity: int, message: str) -> None:
+        self.statustexts.append((severity, message[:50]))
+        self.log.events.append(f"t={self.t:.0f} {message}")
+
+    @property
+    def mode_def(self) -> P.Mode:
+        return self.pers.mode(self.mode)
+
+    def soar_param(self, name: str, default: float) -> float:
+        return self.params.get(name) if name in self.params else default
+
+    def soaring_enabled(self) -> bool:
+        return self.pers.soaring and self.soar_param("SOAR_ENABLE", 0) >= 1
+
+    # -------------------------------------------------------------------- modes
+    def set_mode(self, name: str, reason: str) -> bool:
+        """Enter ``name``; False when this personality has no such mode or refuses it."""
+        if name not in {m.name for m in self.pers.modes}:
+            return False
+        if name == "MISSION" and self.pers.name == "px4" and self.mission.count() == 0:
+            # PX4 commander: Mission needs a valid mission (mode requirements); "not available" otherwise.
+            self.text(SEV_CRITICAL, "Switching to Mission is currently not available")
+            return False
+        nav = self.pers.mode(name).nav
+        previous = self.mode
+        self.mode = name
+        if nav in (P.NAV_LOITER_HERE,) or (nav == P.NAV_LOITER_TARGET and reason != "reposition"):
+            self.loiter_centre = (self.s.north_m, self.s.east_m)
+            if reason != "reposition":
+                self.target = None
+        if nav == P.NAV_HEADING:
+            self.heading_hold = self.s.heading_deg
+        if nav != P.NAV_THERMAL:
+            self.thermal = None
+        if nav == P.NAV_MISSION:
+            self.mission_finished = False
+            if self.mission.current < self.mission.first_seq:
+                self.mission.current = self.mission.first_seq
+        if previous != name:
+            self.cruise_since = self.t if nav != P.NAV_THERMAL else self.cruise_since
+            self.log.mode_changes.append((round(self.t, 1), name, reason))
+            self.log.events.append(f"t={self.t:.0f} mode {name} ({reason})")
+        return True
+
+    def reposition(self, north_m: float, east_m: float, alt_amsl_m: float | None, radius_m: float | None) -> None:
+        self.target = (north_m, east_m)
+        self.target_alt_amsl_m = alt_amsl_m
+        self.target_radius_m = radius_m if radius_m and radius_m > 0 else None
+        self.log.events.append(f"t={self.t:.0f} reposition to {north_m:.0f} N {east_m:.0f} E")
+
+    # ------------------------------------------------------------------ mission
+    def _mission_nav(self) -> tuple[float, float] | None | str:
+        """Target of the current mission item; runs DO_JUMPs; None at mission end."""
+        m = self.mission
+        for _ in range(m.count() + 2):   # bounded: a DO_JUMP loop cannot hang the tick
+            item = m.item(m.current)
+            if item is None:
+                return None
+            if item.command == DO_JUMP:
+                target, repeat = int(item.param1), int(item.param2)
+                done = m.jumps_done.get(m.current, 0)
+                if repeat < 0 or done < repeat:      # -1 repeats for ever (AP_Mission / PX4 mission.cpp)
+                    m.jumps_done[m.current] = done + 1
+                    m.current = target
+                else:
+                    m.current += 1
+                continue
+            if not item.is_nav():
+                m.current += 1   # DO_* commands: nothing to fly
+                continue
+            if item.command == NAV_RETURN_TO_LAUNCH:
+                return "rtl"
+            if item.command == NAV_TAKEOFF and self.in_air:
+                self._reach(m.current)
+                m.current += 1
+                continue
+            return self.home.to_local(item.x / 1e7, item.y / 1e7)
+        return None
+
+    def _reach(self, seq: int) -> None:
+        self.reached.append(seq)
+        item = self.mission.item(seq)
+        if self.pers.name == "ardupilot":
+            # ArduPlane/commands_logic.cpp verify_nav_wp: "Reached waypoint #%i dist %um"
+            self.text(SEV_INFO, f"Reached waypoint #{seq} dist 0m")
+        else:
+            self.text(SEV_INFO, f"Reached item {seq}")
+        if item is not None and item.command == NAV_LOITER_UNLIM:
+            return
+
+    def _mission_demand(self) -> Demand:
+        nav = self._mission_nav()
+        if nav == "rtl":
+            return self._rtl_demand()
+        if nav is None:
+            if not self.mission_finished:
+                self.mission_finished = True
+                if self.pers.name == "ardupilot":
+                    self.text(SEV_INFO, "Mission complete, changing mode to RTL")
+                    self.set_mode("RTL", "mission end")
+                    return self._rtl_demand()
+                self.text(SEV_INFO, "Mission finished, loitering")
+                self.loiter_centre = (self.s.north_m, self.s.east_m)
+            return Demand(centre=self.loiter_centre, radius_m=self._loiter_radius())
+        tn, te = nav  # type: ignore[misc]
+        item = self.mission.item(self.mission.current)
+        if item is not None and item.command in (NAV_LOITER_UNLIM, NAV_LAND):
+            return Demand(centre=(tn, te), radius_m=self._loiter_radius())
+        if math.hypot(tn - self.s.north_m, te - self.s.east_m) < self.pers.wp_radius_m:
+            self._reach(self.mission.current)
+            self.mission.current += 1
+            return self._mission_demand()
+        return Demand(heading_deg=math.degrees(math.atan2(te - self.s.east_m, tn - self.s.north_m)) % 360.0)
+
+    def _loiter_radius(self) -> float:
+        name = "WP_LOITER_RAD" if self.pers.name == "ardupilot" else "NAV_LOITER_RAD"
+        return abs(self.soar_param(name, self.pers.loiter_radius_m))
+
+    def _rtl_demand(self) -> Demand:
+        return Demand(centre=(0.0, 0.0), radius_m=self._loiter_radius())
+
+    # ------------------------------------------------------------------ ArduSoar
+    def _thermal_radius(self) -> float:
+        bank = math.radians(self.soar_param("SOAR_THML_BANK", 30.0))
+        return self.s.speed_mps ** 2 / (9.81 * math.tan(bank))
+
+    def _expected_thermal_sink(self) -> float:
+        bank = math.radians(self.soar_param("SOAR_THML_BANK", 30.0))
+        return self.physics.sink_mps / math.cos(bank) ** 1.5
+
+    def _soaring_tick(self, dt: float) -> None:
+        if not self.soaring_enabled():
+            self.motor_on = False if not self.has_motor else self.motor_on
+            return
+        alt = self.s.alt_m
+        alt_min, alt_max = self.soar_param("SOAR_ALT_MIN", 50.0), self.soar_param("SOAR_ALT_MAX", 350.0)
+        cutoff = self.soar_param("SOAR_ALT_CUTOFF", 250.0)
+        if self.mode in ("AUTO", "FBWB", "CRUISE"):
+            # AP_Soaring::suppress_throttle: throttle enabled below SOAR_ALT_MIN, suppressed above the cutoff.
+            if self.motor_on and alt >= cutoff:
+                self.motor_on = False
+                self.text(SEV_INFO, f"Soaring: throttle suppressed above {cutoff:.0f} m")
+            elif not self.motor_on and alt < alt_min and self.has_motor:
+                self.motor_on = True
+                self.log.motor_runs += 1
+                self.text(SEV_INFO, f"Soaring: below SOAR_ALT_MIN, throttle enabled")
+            if (not self.motor_on and self.t - self.cruise_since >= self.soar_param("SOAR_MIN_CRSE_S", 10)
+                    and alt < alt_max
+                    and self.netto_filtered - self._expected_thermal_sink() > self.soar_param("SOAR_VSPEED", 0.7)):
+                h = math.radians(self.s.heading_deg)
+                ahead = self.soar_param("SOAR_DIST_AHEAD", 5.0)
+                centre = (self.s.north_m + ahead * math.cos(h), self.s.east_m + ahead * math.sin(h))
+                previous = self.mode
+                self.text(SEV_INFO, "Soaring: Thermal detected, entering THERMAL")
+                self.set_mode("THERMAL", "soaring: thermal detected")
+                self.thermal = Thermalling(centre, self.t, previous)
+                self.log.thermals_entered += 1
+        elif self.mode == "THERMAL" and self.thermal is not None:
+            th = self.thermal
+            core = self._nearest_core()
+            if core is not None:
+                k = min(1.0, dt / CENTRING_TAU_S)
+                th.centre = (th.centre[0] + k * (core[0] - th.centre[0]), th.centre[1] + k * (core[1] - th.centre[1]))
+            reason = None
+            if alt > alt_max:
+                reason = "Too high"
+            elif alt < alt_min:
+                reason = "Too low"
+            elif (self.t - th.entered_t > self.soar_param("SOAR_MIN_THML_S", 20)
+                  and self.netto_filtered - self._expected_thermal_sink() < self.soar_param("SOAR_VSPEED", 0.7)):
+                reason = "Thermal weak"
+            if reason:
+                # mode_thermal.cpp restore_mode(): back to the mode it came from.
+                self.text(SEV_INFO, f"Soaring: {reason}, restoring {th.previous_mode}")
+                self.set_mode(th.previous_mode, f"soaring: {reason.lower()}")
+
+    def _nearest_core(self) -> tuple[float, float] | None:
+        best, best_d = None, math.inf
+        for t in self.physics.world.thermals:
+            d = math.hypot(t.y - self.s.north_m, t.x - self.s.east_m)
+            if d < 2.0 * t.radius_m and d < best_d:
+                best, best_d = (t.y, t.x), d
+        return best
+
+    # ---------------------------------------------------------------------- tick
+    def demand(self) -> Demand:
+        nav = self.mode_def.nav
+        if nav == P.NAV_MISSION:
+            d = self._mission_demand()
+        elif nav == P.NAV_LOITER_TARGET:
+            centre = self.target or self.loiter_centre or (self.s.north_m, self.s.east_m)
+            d = Demand(centre=centre, radius_m=self.target_radius_m or self._loiter_radius())
+        elif nav == P.NAV_LOITER_HERE:
+            d = Demand(centre=self.loiter_centre or (self.s.north_m, self.s.east_m), radius_m=self._loiter_radius())
+        elif nav == P.NAV_RTL:
+            d = self._rtl_demand()
+        elif nav == P.NAV_THERMAL and self.thermal is not None:
+            d = Demand(centre=self.thermal.centre, radius_m=self._thermal_radius(),
+                       max_bank_deg=self.soar_param("SOAR_THML_BANK", 30.0) + 10.0)
+        else:
+            d = Demand(heading_deg=self.heading_hold if self.heading_hold is not None else self.s.heading_deg)
+        d.motor = self.motor_on
+        return d
+
+    def step(self, dt: float) -> None:
+        self.t += dt
+        if self.flight_over:
+            return
+        self.physics.step(dt, self.demand())
+        a = min(1.0, dt / VARIO_TAU_S)
+        self.netto_filtered += a * (self.s.air_mps - self.netto_filtered)
+        self._soaring_tick(dt)
+        if self.motor_on:
+            self.log.motor_s += dt
+        self.log.max_alt_m = max(self.log.max_alt_m, self.s.alt_m)
+        floor = self.soar_param("SOAR_ALT_MIN", 50.0) if self.pers.soaring else self.params_floor
+        if self.s.alt_m <= floor and not self.motor_on and not (self.has_motor and self.pers.soaring):
+            self.flight_over = True
+            self.flight_over_t = self.t
+            self.in_air = False
+            self.s.climb_mps = self.s.air_mps = 0.0
+            self.text(SEV_WARNING, f"SIM: engine-off flight over at {floor:.0f} m")
+
+    params_floor: float = 50.0   # PX4 has no SOAR_ALT_MIN: the world's floor is set by the caller

@@ -121,6 +121,9 @@ class App:
         self._overlay_executor = ThreadPoolExecutor(1, thread_name_prefix="overlay")
         self._overlay_task: asyncio.Task | None = None
         self._last_overlay = -math.inf
+        if hasattr(vehicle, "on_status_text"):
+            # The autopilot's own messages (thermal entered, mission complete, flight over) go to the events.
+            vehicle.on_status_text = lambda severity, text: self.event("autopilot", f"{severity}: {text}")
         fallback = getattr(self.detector, "fallback_reason", None)
         if fallback:
             self.event("detector_fallback", f"{fallback}; running the paper's Canny + Hough method")

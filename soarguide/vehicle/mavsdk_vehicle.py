@@ -76,6 +76,7 @@ class VehicleState:
     last_update: float = 0.0
     samples_rejected: int = 0
     soar_params: dict[str, float] = field(default_factory=dict)
+    mission_current: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -89,6 +90,8 @@ class MavsdkVehicle:
         self.url = url
         self._divert_method = divert_method
         self._original_mission: list | None = None
+        self._original_current = 1
+        self.on_status_text: Any = None    # callable(severity_name, text), set by the app
         self.connect_timeout_s = connect_timeout_s
         self.command_retries = command_retries
         self.state = VehicleState()
@@ -201,14 +204,41 @@ class MavsdkVehicle:
             async for b in tel.subscribe_battery():
                 s.battery_pct = b.remaining_percent
 
-        for coro in (position, heading, attitude, velocity, hud, mode, armed, in_air, battery):
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+        async def mission_progress() -> None:
+            async for p in MissionRawAsync(self._system).subscribe_mission_progress():
+                s.mission_current = int(p.current)
+
+        async def status_text() -> None:
+            async for t in tel.subscribe_status_text():
+                if self.on_status_text is not None:
+                    self.on_status_text(getattr(t.type, "name", str(t.type)), t.text)
+
+        async def rates() -> None:
+            # Both firmwares stream position at 1 to 5 Hz by default (ArduPilot SRn_POSITION = 1, PX4
+            # normal mode 5 Hz); the pose history matches frames to poses and needs them faster.
+            for setter, hz in ((tel.set_rate_position, 10.0), (tel.set_rate_attitude_euler, 10.0),
+                               (tel.set_rate_fixedwing_metrics, 4.0), (tel.set_rate_in_air, 1.0),
+                               (tel.set_rate_velocity_ned, 10.0)):
+                try:
+                    await asyncio.wait_for(setter(hz), 3.0)
+                except Exception as exc:   # a firmware that refuses keeps its own rates
+                    log.warning("event=set_rate_failed rate=%s error=%r", setter.__name__, exc)
+
+        for coro in (position, heading, attitude, velocity, hud, mode, armed, in_air, battery, mission_progress,
+                     status_text, rates):
             self._tasks.append(asyncio.create_task(coro(), name=f"telemetry-{coro.__name__}"))
 
     async def read_soaring_params(self) -> dict[str, float]:
         from mavsdk.asyncio.plugins.param import ParamAsync
 
         params = ParamAsync(self._system)
-        out = {}
+        out: dict[str, float] = {}
+        if self.state.autopilot not in ("ARDUPILOT", "unknown"):
+            # Only ArduPilot has ArduSoar; asking PX4 for SOAR_* gets no answer and costs retries.
+            self.state.soar_params = out
+            return out
         for name in ("SOAR_ALT_MIN", "SOAR_ALT_MAX", "SOAR_ALT_CUTOFF"):
             try:
                 out[name] = float(await asyncio.wait_for(params.get_param_float(name), 3.0))
@@ -249,7 +279,13 @@ class MavsdkVehicle:
                                    lambda: action.goto_location(lat_deg, lon_deg, alt_amsl_m, float("nan")))
 
     async def reaim_mission(self, lat_deg: float, lon_deg: float, alt_rel_m: float) -> bool:
-        """ArduPilot: a waypoint toward the cloud in front of the saved mission, current, in AUTO."""
+        """ArduPilot: a waypoint toward the cloud inserted before the operator's current item, inside AUTO.
+
+        ArduPilot keeps home as item 0 (AP_Mission), so the divert goes in at the operator's current item
+        (at least 1), DO_JUMP targets at or after it move up by one, and it is made current by its own
+        index (never 0, which ArduPilot maps to 1).  The original mission and current item are kept for
+        ``restore_mission``.
+        """
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
         from mavsdk.plugins.mission_raw import MissionItem
 
@@ -258,36 +294,47 @@ class MavsdkVehicle:
             try:
                 self._original_mission = list(await asyncio.wait_for(mission.download_mission(), 10.0))
             except Exception as exc:
-                log.warning("event=mission_download_failed error=%r (treating it as empty)", exc)
-                self._original_mission = []
+                log.warning("event=mission_download_failed error=%r (not diverting)", exc)
+                return False
+            self._original_current = max(1, self.state.mission_current)
+        original = self._original_mission
+        if not original:
+            log.warning("event=mission_empty (no home item; not diverting)")
+            return False
+        at = min(max(1, self._original_current), len(original))
 
-        def item(seq: int, lat: float, lon: float, alt: float, current: int) -> Any:
-            return MissionItem(seq, 6, 16, current, 1, 0.0, 0.0, 0.0, float("nan"), int(round(lat * 1e7)),
-                               int(round(lon * 1e7)), float(alt), 0)
+        def renumbered(orig: Any, seq: int) -> Any:
+            p1 = orig.param1
+            if orig.command == 177 and int(p1) >= at:   # MAV_CMD_DO_JUMP: target moves with the insert
+                p1 = float(int(p1) + 1)
+            return MissionItem(seq, orig.frame, orig.command, 0, orig.autocontinue, p1, orig.param2,
+                               orig.param3, orig.param4, orig.x, orig.y, orig.z, orig.mission_type)
 
-        items = [item(0, lat_deg, lon_deg, alt_rel_m, 1)]
-        for i, orig in enumerate(self._original_mission, start=1):
-            items.append(MissionItem(i, orig.frame, orig.command, 0, orig.autocontinue, orig.param1, orig.param2,
-                                     orig.param3, orig.param4, orig.x, orig.y, orig.z, orig.mission_type))
+        divert = MissionItem(at, 6, 16, 1, 1, 0.0, 0.0, 0.0, 0.0, int(round(lat_deg * 1e7)),
+                             int(round(lon_deg * 1e7)), float(alt_rel_m), 0)   # frame 6: GLOBAL_RELATIVE_ALT_INT
+        items = [renumbered(o, i) for i, o in enumerate(original[:at])] + [divert] + [
+            renumbered(o, i + 1) for i, o in enumerate(original[at:], start=at)]
 
         async def upload_and_start() -> None:
             await mission.upload_mission(items)
-            await mission.set_current_mission_item(0)
+            await mission.set_current_mission_item(at)
             await mission.start_mission()
         return await self._command("MISSION_REAIM", upload_and_start)
 
     async def restore_mission(self) -> bool:
-        """ArduPilot: put the saved mission back and continue it in AUTO."""
+        """ArduPilot: put the saved mission back, with the operator's current item, and continue in AUTO."""
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 
         mission = MissionRawAsync(self._system)
-        original = self._original_mission or []
+        original = self._original_mission
+        if original is None:
+            return await self._command("MISSION_START", mission.start_mission)
+        current = min(max(1, self._original_current), max(1, len(original) - 1))
 
         async def restore() -> None:
-            if original:
-                await mission.upload_mission(original)
-            else:
-                await mission.clear_mission()
+            await mission.upload_mission(original)
+            if len(original) > 1:
+                await mission.set_current_mission_item(current)
             await mission.start_mission()
         ok = await self._command("MISSION_RESTORE", restore)
         if ok:

@@ -61,12 +61,12 @@ class SimProcess:
 
 def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port: int | None = None,
                       frame_port: int | None = None, ready_timeout: float = 30.0,
-                      autopilot: str = "px4") -> SimProcess:
+                      autopilot: str = "px4", gcs_port: int | None = None) -> SimProcess:
     port = port or free_port(socket.SOCK_DGRAM)
     frame_port = frame_port or free_port()
     cmd = [sys.executable, "-m", "soarguide", "sim-vehicle", "--world", str(world), "--speedup", str(speedup),
            "--port", str(port), "--frame-port", str(frame_port), "--max-sim-s", str(max_sim_s),
-           "--autopilot", autopilot]
+           "--autopilot", autopilot] + (["--gcs-port", str(gcs_port)] if gcs_port else [])
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     deadline = time.monotonic() + ready_timeout
     assert proc.stdout is not None

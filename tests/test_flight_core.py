@@ -1,0 +1,161 @@
+"""The emulator's flight logic without MAVLink: ArduSoar's rules, mission end, thermals, the floor, the camera."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from soarguide.closedloop import DEFAULT_WORLD
+from soarguide.simulation.scenario import load_scenario
+from soarguide.simvehicle.camera import SimCamera
+from soarguide.simvehicle.server import build_core
+
+THERMAL_N, THERMAL_E = 2050.0, 820.0   # the strong thermal of the default world
+
+
+def core(profile: str, **glider):
+    sc = load_scenario(str(DEFAULT_WORLD))
+    if glider:
+        sc = dataclasses.replace(sc, glider=dataclasses.replace(sc.glider, **glider))
+    return build_core(sc, profile)
+
+
+def fly(c, seconds: float, dt: float = 0.1, until=None):
+    end = c.t + seconds
+    while c.t < end and not c.flight_over:
+        c.step(dt)
+        if until is not None and until(c):
+            return True
+    return False
+
+
+def put_over_thermal(c, offset_m: float = 0.0):
+    c.s.north_m, c.s.east_m = THERMAL_N - 400.0 + offset_m, THERMAL_E
+    c.s.heading_deg = 0.0
+    c.heading_hold = 0.0
+
+
+@pytest.mark.parametrize("mode", ["AUTO", "FBWB", "CRUISE"])
+def test_ardusoar_enters_thermal_from_its_three_modes(mode):
+    c = core("ardupilot")
+    assert c.set_mode(mode, "test")
+    put_over_thermal(c)
+    if mode == "AUTO":   # a mission leg straight through the thermal
+        c.mission.items[0] = dataclasses.replace(c.mission.items[0], x=int(round(c.home.to_global(5000, THERMAL_E)[0] * 1e7)),
+                                                 y=int(round(c.home.to_global(5000, THERMAL_E)[1] * 1e7)))
+    c.cruise_since = -100.0
+    assert fly(c, 120, until=lambda c: c.mode == "THERMAL")
+    assert ("Soaring: Thermal detected, entering THERMAL") in c.log.events[-2]
+    alt0 = c.s.alt_m
+    fly(c, 120)
+    assert c.mode == "THERMAL" and c.s.alt_m > alt0 + 80           # centred and climbing
+    dist = math.hypot(c.s.north_m - THERMAL_N, c.s.east_m - THERMAL_E)
+    assert dist < 120
+
+
+@pytest.mark.parametrize("profile,mode", [("ardupilot", "GUIDED"), ("ardupilot", "LOITER"), ("ardupilot", "RTL"),
+                                          ("ardupilot", "MANUAL"), ("px4", "MISSION"), ("px4", "POSCTL")])
+def test_no_automatic_thermalling_elsewhere(profile, mode):
+    c = core(profile)
+    c.set_mode(mode, "test")
+    put_over_thermal(c)
+    if mode in ("GUIDED", "LOITER"):
+        c.reposition(THERMAL_N, THERMAL_E, None, None)
+    c.cruise_since = -100.0
+    fly(c, 200)
+    assert c.log.thermals_entered == 0 and "THERMAL" not in [m for _, m, _ in c.log.mode_changes]
+
+
+def test_soaring_disabled_by_soar_enable():
+    c = core("ardupilot")
+    c.params.set("SOAR_ENABLE", 0)
+    put_over_thermal(c)
+    c.set_mode("CRUISE", "test")
+    fly(c, 120)
+    assert c.log.thermals_entered == 0
+
+
+def test_thermal_exits_at_soar_alt_max_back_to_the_previous_mode():
+    c = core("ardupilot")
+    c.params.set("SOAR_ALT_MAX", 320.0)
+    c.set_mode("CRUISE", "test")
+    put_over_thermal(c)
+    c.cruise_since = -100.0
+    assert fly(c, 120, until=lambda c: c.mode == "THERMAL")
+    assert fly(c, 400, until=lambda c: c.mode != "THERMAL")
+    assert c.mode == "CRUISE" and any("Too high, restoring CRUISE" in e for e in c.log.events)
+    assert 315 < c.s.alt_m < 335
+
+
+def test_a_thermal_entered_above_its_top_is_not_a_teleport():
+    c = core("px4")
+    th = c.physics.world.thermals[0]
+    c.s.alt_m = th.top_m + 200.0
+    c.set_mode("LOITER", "test")
+    c.reposition(THERMAL_N, THERMAL_E, None, None)
+    c.s.north_m, c.s.east_m = THERMAL_N, THERMAL_E + 80
+    alts = []
+    for _ in range(600):
+        c.step(0.1)
+        alts.append(c.s.alt_m)
+    steps = np.diff(alts)
+    assert steps.max() <= 0.0 and steps.min() > -0.1       # no jump: only the glider's own sink (< 1 m/s)
+    assert alts[-1] > th.top_m + 200.0 - 60.0
+
+
+def test_px4_loiter_in_lift_climbs_without_a_soaring_controller():
+    c = core("px4")
+    c.set_mode("LOITER", "test")
+    c.reposition(THERMAL_N, THERMAL_E, None, None)
+    c.s.north_m, c.s.east_m = THERMAL_N - 100, THERMAL_E
+    alt0 = c.s.alt_m
+    fly(c, 200)
+    assert c.s.alt_m > alt0 + 100 and c.mode == "LOITER" and c.log.thermals_entered == 0
+
+
+def test_mission_end_per_firmware():
+    for profile, mode, text in (("ardupilot", "RTL", "Mission complete, changing mode to RTL"),
+                                ("px4", "MISSION", "Mission finished, loitering")):
+        c = core(profile, start_alt_m=5000.0, alt_max_m=6000.0)
+        fly(c, 1200, until=lambda c: c.mission_finished)
+        assert c.mode == mode and any(text in e for e in c.log.events), profile
+
+
+def test_reaching_the_floor_ends_the_flight_with_a_statustext():
+    c = core("ardupilot")
+    c.set_mode("CRUISE", "test")
+    c.s.heading_deg = c.heading_hold = 180.0       # away from every thermal
+    fly(c, 2000)
+    assert c.flight_over and not c.in_air and c.s.alt_m <= 100.5
+    assert any("engine-off flight over" in text for _, text in c.statustexts)
+    t_over, alt_over = c.t, c.s.alt_m
+    fly(c, 50)
+    assert c.s.alt_m == alt_over and c.flight_over_t <= t_over
+
+
+def test_motor_below_soar_alt_min_climbs_to_the_cutoff():
+    c = core("ardupilot", motor=True)
+    c.set_mode("CRUISE", "test")
+    c.s.heading_deg = c.heading_hold = 180.0
+    fly(c, 1500)
+    assert not c.flight_over and c.log.motor_runs >= 1 and c.log.motor_s > 0
+    assert min(alt for alt in [c.s.alt_m]) > 90
+
+
+def test_camera_horizon_follows_roll_and_hides_nothing_below_it():
+    sc = load_scenario(str(DEFAULT_WORLD))
+    c = build_core(sc, "px4")
+    cam = SimCamera(c.physics.world)
+    level = cam.horizon_rows(0.0, 0.0)
+    banked = cam.horizon_rows(0.0, 30.0)
+    assert abs(level[0] - level[-1]) < 1.0
+    assert banked[0] - banked[-1] > 100.0 or banked[-1] - banked[0] > 100.0     # tilted
+    # Looking at the strong thermal's cloud from far away, banked: below the horizon is ground only.
+    img = cam.render(-6000.0, THERMAL_E, 250.0, 0.0, pitch_deg=0.0, roll_deg=35.0, frame_seed=1)
+    rows = cam.horizon_rows(0.0, 35.0)
+    below = np.arange(img.shape[0])[:, None] >= np.ceil(rows)[None, :] + 1
+    ground = img[below].reshape(-1, 3).astype(int)
+    assert ground.size and (ground.max(axis=0) - ground.min(axis=0)).max() == 0
+    above = img[~below].reshape(-1, 3).astype(int)
+    assert (above.max(axis=0) - above.min(axis=0)).max() > 50                    # sky with a cloud

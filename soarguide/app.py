@@ -374,7 +374,9 @@ class App:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
             guidance = self.shared.get("guidance")
-            if guidance is not None and guidance.state.value in ("DIVERTING", "SCANNING") and self.link_ok():
+            # Hand back from every state in which soarguide may have changed what the aircraft does
+            # (a THERMALLING that followed a divert still flies our reposition on PX4).
+            if guidance is not None and guidance.state.value != "IDLE" and self.link_ok():
                 await self.execute(Intent("resume", "shutdown: handing the vehicle back to its mission"))
             self.plugins.broadcast("on_stop", self)
             if runner is not None:

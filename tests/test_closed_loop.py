@@ -1,34 +1,63 @@
-"""End to end: the app against the simulated glider over MAVLink on 127.0.0.1.
+"""End to end: the app against the emulated autopilot over MAVLink on 127.0.0.1, both personalities.
 
-A few simulated minutes at high speed-up: the app connects, receives
-telemetry, detects the rendered clouds, diverts with acknowledged commands
-(PX4-style DO_REPOSITION), the glider enters a thermal and climbs, and its
-flight lasts longer than the unguided baseline in the same world.
+A ground station on the simulator's second link watches what the vehicle did:
+the mode sequence it flew, and the mission on board before and after, item
+by item.  A few simulated minutes at high speed-up: the app connects, detects
+the rendered clouds, diverts (PX4: DO_REPOSITION into Hold; ArduPlane: a
+waypoint inserted in the mission, AUTO kept so ArduSoar can thermal), hands
+back, and its flight outlasts the unguided baseline in the same world.
 """
+
+import asyncio
+import json
+import socket
 
 import pytest
 
-from soarguide.closedloop import DEFAULT_WORLD, fly_sim
+from groundstation import GroundStation, item_tuple
+from soarguide.closedloop import (DEFAULT_WORLD, baseline_flight_time, closed_loop_settings, free_port, run_app,
+                                  start_sim_vehicle)
 from soarguide.settings import load_settings
+from soarguide.simulation.scenario import load_scenario
+
+DURATION_S, SPEEDUP = 450.0, 40.0
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_guided_flight_outlasts_the_baseline(tmp_path, autopilot):
-    """px4: DO_REPOSITION diverts; ardupilot: the mission is re-aimed inside AUTO (ArduSoar stays on)."""
-    settings = load_settings(None, [f"app.recorder_path={str(tmp_path / 'rec.jsonl')!r}"])
-    r = fly_sim(settings, DEFAULT_WORLD, duration_s=450.0, speedup=40.0, autopilot=autopilot)
-    assert r["frames_processed"] > 10
-    assert r["diversions"] >= 1
-    assert r["commands_sent"] >= 1 and r["commands_acked"] == r["commands_sent"]
-    assert r["thermals_entered"] >= 1 and r["max_alt_m"] > 260.0
-    assert r["flight_time_s"] > r["baseline_flight_time_s"]
-    recording = (tmp_path / "rec.jsonl").read_text().splitlines()
-    assert recording[0].startswith('{"type": "start"') and any('"type": "detection"' in l for l in recording)
-    import json
-    times = [json.loads(line)["t"] for line in recording if '"t":' in line]
-    assert max(times) < 450.0 * 1.3  # every record's t is flight time, not some other clock
+def test_guided_flight_on_each_firmware(tmp_path, autopilot):
+    gcs_port = free_port(socket.SOCK_DGRAM)
+    gcs = GroundStation(gcs_port)
+    sim = start_sim_vehicle(DEFAULT_WORLD, SPEEDUP, DURATION_S + 60.0, autopilot=autopilot, gcs_port=gcs_port)
+    try:
+        assert gcs.wait_heartbeat() is not None
+        mission_before = [item_tuple(m) for m in gcs.download_mission()]
+        current_before = gcs.wait("MISSION_CURRENT").seq
+        settings = closed_loop_settings(load_settings(None, [f"app.recorder_path={str(tmp_path / 'rec.jsonl')!r}"]),
+                                        sim, SPEEDUP, load_scenario(str(DEFAULT_WORLD)))
+        snap = asyncio.run(run_app(settings, DURATION_S, web=False))
+        mission_after = [item_tuple(m) for m in gcs.download_mission()]
+        current_after = gcs.request(lambda: None, "MISSION_CURRENT").seq
+        modes = list(gcs.modes)
+    finally:
+        summary = sim.stop()
+        gcs.close()
 
-    if autopilot == "ardupilot":
-        assert any("mission of 1 waypoint" in e for e in r["sim_events"])
+    assert snap["detector"]["frames"] > 10
+    assert snap["guidance"]["diversions"] >= 1
+    v = snap["vehicle"]
+    assert v["autopilot"] == ("PX4" if autopilot == "px4" else "ARDUPILOT")
+    assert v["commands_sent"] >= 1 and v["commands_acked"] == v["commands_sent"]
+    # What the vehicle did, as the ground station saw it.
+    if autopilot == "px4":
+        assert modes[0] == "MISSION" and "LOITER" in modes and modes[-1] == "MISSION"
     else:
-        assert any("reposition to" in e for e in r["sim_events"])
+        assert modes[0] == "AUTO" and "THERMAL" in modes and "GUIDED" not in modes and modes[-1] == "AUTO"
+    assert mission_after == mission_before                # the operator's mission, item by item
+    assert current_after == current_before
+    # And what it gained: it climbed, and outlasted the same glider left alone in the same world.
+    assert summary["max_alt_m"] > 300.0
+    assert min(summary["flight_time_s"], DURATION_S) > baseline_flight_time(DEFAULT_WORLD, DURATION_S, autopilot)
+    recording = (tmp_path / "rec.jsonl").read_text().splitlines()
+    assert recording[0].startswith('{"type": "start"') and any('"type": "detection"' in line for line in recording)
+    times = [json.loads(line)["t"] for line in recording if '"t":' in line]
+    assert max(times) < DURATION_S * 1.3     # every record's t is flight time, not some other clock

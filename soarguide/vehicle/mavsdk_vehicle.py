@@ -322,20 +322,24 @@ class MavsdkVehicle:
         return await self._command("MISSION_REAIM", upload_and_start)
 
     async def restore_mission(self) -> bool:
-        """ArduPilot: put the saved mission back, with the operator's current item, and continue in AUTO."""
+        """ArduPilot: put the saved mission back with the operator's current item; the mode is left alone.
+
+        No mode command is sent: in AUTO the restored mission simply continues, and a THERMAL climb that
+        ArduSoar is flying goes on (ArduSoar returns to AUTO, now on the operator's mission, by itself).
+        MAVSDK's start_mission would send AUTO plus MISSION_START and end that climb.
+        """
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 
-        mission = MissionRawAsync(self._system)
         original = self._original_mission
         if original is None:
-            return await self._command("MISSION_START", mission.start_mission)
+            return True   # nothing was changed
+        mission = MissionRawAsync(self._system)
         current = min(max(1, self._original_current), max(1, len(original) - 1))
 
         async def restore() -> None:
             await mission.upload_mission(original)
             if len(original) > 1:
                 await mission.set_current_mission_item(current)
-            await mission.start_mission()
         ok = await self._command("MISSION_RESTORE", restore)
         if ok:
             self._original_mission = None

@@ -15,6 +15,8 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +27,7 @@ from soarguide.simulation.scenario import Scenario, load_scenario
 from soarguide.simvehicle.server import build_core
 
 DEFAULT_WORLD = Path(__file__).resolve().parents[1] / "config" / "worlds" / "default.toml"
+FLIGHT_OVER_LINGER_S = 5.0   # wall seconds the dashboard shows a finished flight before the demo stops
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -38,18 +41,40 @@ class SimProcess:
     proc: subprocess.Popen
     port: int
     frame_port: int
+    gcs_port: int | None = None
+
+    def __post_init__(self) -> None:
+        self.lines: list[str] = []
+        self._on_flight_over = None
+        self._reader = threading.Thread(target=self._read, daemon=True, name="sim-vehicle-stdout")
+        self._reader.start()
+
+    def _read(self) -> None:
+        """Collect the simulator's JSON lines; announce the end of the engine-off flight as it happens."""
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line)
+            if '"flight_over"' in line and self._on_flight_over is not None:
+                try:
+                    self._on_flight_over(json.loads(line))
+                except ValueError:
+                    pass
+
+    def on_flight_over(self, callback) -> None:
+        self._on_flight_over = callback
 
     def stop(self, timeout: float = 10.0) -> dict[str, Any]:
         """SIGTERM by PID, wait, and return the sim's summary line."""
-        summary: dict[str, Any] = {}
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         try:
-            out, _ = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            out, _ = self.proc.communicate()
-        for line in (out or "").splitlines():
+            self.proc.wait()
+        self._reader.join(timeout=5)
+        summary: dict[str, Any] = {}
+        for line in self.lines:
             try:
                 msg = json.loads(line)
             except ValueError:
@@ -67,17 +92,20 @@ def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port:
     cmd = [sys.executable, "-m", "soarguide", "sim-vehicle", "--world", str(world), "--speedup", str(speedup),
            "--port", str(port), "--frame-port", str(frame_port), "--max-sim-s", str(max_sim_s),
            "--autopilot", autopilot] + (["--gcs-port", str(gcs_port)] if gcs_port else [])
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    err_file = tempfile.TemporaryFile(mode="w+")   # the child's messages, read back if it fails to start
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True)
     deadline = time.monotonic() + ready_timeout
     assert proc.stdout is not None
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise RuntimeError(f"sim-vehicle exited early with code {proc.returncode}")
+            err_file.seek(0)
+            err = [line for line in err_file.read().strip().splitlines() if line.strip()]
+            raise RuntimeError(err[-1] if err else f"sim-vehicle exited early with code {proc.returncode}")
         ready, _, _ = select.select([proc.stdout], [], [], 0.2)
         if ready:
             line = proc.stdout.readline()
             if '"ready"' in line:
-                return SimProcess(proc, port, frame_port)
+                return SimProcess(proc, port, frame_port, gcs_port)
     proc.kill()
     raise RuntimeError("sim-vehicle did not become ready")
 
@@ -131,7 +159,19 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
     try:
         s = closed_loop_settings(settings, sim, speedup, world_sc)
         s = dataclasses.replace(s, guidance=dataclasses.replace(s.guidance, enabled=guidance))
-        snap = asyncio.run(run_app(s, duration_s, web, on_ready))
+
+        def ready(app) -> None:
+            loop = asyncio.get_running_loop()
+
+            def flight_over(msg: dict) -> None:
+                # The simulator's glider reached its floor: say so, keep the dashboard up a moment, stop.
+                text = f"engine-off flight over after {msg.get('flight_time_s', 0):.0f} s; the demo stops"
+                loop.call_soon_threadsafe(app.event, "flight_over", text)
+                loop.call_soon_threadsafe(loop.call_later, FLIGHT_OVER_LINGER_S, app.stop)
+            sim.on_flight_over(flight_over)
+            if on_ready is not None:
+                on_ready(app)
+        snap = asyncio.run(run_app(s, duration_s, web, ready))
     finally:
         summary = sim.stop()
     g = snap.get("guidance") or {}
@@ -146,6 +186,8 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
         "final_state": g.get("state", "n/a"),
         "autopilot": autopilot,
         "landed": summary.get("landed"),
+        "flight_over": summary.get("flight_over"),
+        "mode_changes": summary.get("mode_changes", [])[-12:],
         "frames_processed": snap["detector"]["frames"],
         "dropped_frames": snap["detector"]["dropped_frames"],
         "sim_events": summary.get("events", [])[-12:],

@@ -120,7 +120,10 @@ def test_calibrate_command_writes_a_usable_config(tiny, tmp_path, capsys):
 def test_eval_on_the_shared_labels(shared_sky, capsys):
     assert main(["eval", str(shared_sky), "--json", "--set", "detector.method=canny_hough"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["tiles"] == 1152
+    import csv
+    with open(shared_sky / "labels.csv", newline="") as f:
+        labelled = sum(1 for _ in csv.DictReader(f))
+    assert out["tiles"] == labelled            # every labelled tile scored once (4116 since the labels grew)
     assert 0.6 < out["overall"]["ba"] < 0.9
 
 

@@ -127,19 +127,19 @@ def test_simulate_writes_plan_and_altitude_plots(tmp_path, capsys):
 
 
 def test_sim_glider_motor_climbs_from_the_floor_to_the_cutoff():
+    """sim-vehicle's ArduPlane: below SOAR_ALT_MIN the motor runs to SOAR_ALT_CUTOFF (ArduSoar's stage 2);
+    without a motor the engine-off flight ends at the floor after the paper's glide."""
     import dataclasses
-    from soarguide.simulation.world import world_from_scenario
-    from soarguide.simvehicle.glider import GliderSim
+    from soarguide.simvehicle.server import build_core
     sc = load_scenario("paper-direct")
     sc = dataclasses.replace(sc, glider=dataclasses.replace(sc.glider, motor=True))
-    sim = GliderSim(sc, world_from_scenario(sc))
-    while sim.state.t < 400:
-        sim.step(0.25)
-    s = sim.state
-    assert not s.landed and s.motor_runs == 1
-    assert s.motor_s == pytest.approx(85 / 2.0, abs=1.0)   # 100 m -> 185 m at 2 m/s
+    core = build_core(sc, "ardupilot")
+    while core.t < 400:
+        core.step(0.1)
+    assert not core.flight_over and core.log.motor_runs == 1
+    assert core.log.motor_s == pytest.approx(85 / 2.0, abs=1.5)   # 100 m -> 185 m at 2 m/s
     off = dataclasses.replace(sc, glider=dataclasses.replace(sc.glider, motor=False))
-    sim2 = GliderSim(off, world_from_scenario(off))
-    while sim2.state.t < 400:
-        sim2.step(0.25)
-    assert sim2.state.landed and sim2.flight_time_s == pytest.approx(231.6, abs=0.5)
+    core2 = build_core(off, "ardupilot")
+    while core2.t < 400:
+        core2.step(0.1)
+    assert core2.flight_over and core2.flight_over_t == pytest.approx(231.6, abs=0.5)

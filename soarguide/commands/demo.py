@@ -16,6 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="N",
                         help="stop after N simulated seconds and print the closed-loop summary JSON")
     parser.add_argument("--speedup", type=float, default=10.0, help="simulated seconds per wall second")
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                        help="the emulated autopilot: PX4 fixed-wing or ArduPlane with ArduSoar")
 
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
@@ -26,7 +28,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
 
     try:
         result = fly_sim(settings, args.world, args.duration if args.duration else 1e9, args.speedup, web=True,
-                         on_ready=ready)
+                         on_ready=ready, autopilot=args.autopilot)
     except (VehicleError, RuntimeError, ConfigError, OSError) as exc:
         print(f"soarguide: demo failed: {exc}", file=sys.stderr)
         return 1

@@ -24,6 +24,7 @@ One ``MavsdkVehicle`` per autopilot:
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import math
 import time
@@ -204,11 +205,16 @@ class MavsdkVehicle:
             async for b in tel.subscribe_battery():
                 s.battery_pct = b.remaining_percent
 
-        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 
         async def mission_progress() -> None:
-            async for p in MissionRawAsync(self._system).subscribe_mission_progress():
-                s.mission_current = int(p.current)
+            # MISSION_CURRENT as the autopilot sends it: MissionRaw's progress stream mixes in reached items
+            # and drifts from the firmware's own current item after a mission upload.
+            async for m in MavlinkDirectAsync(self._system).subscribe_message("MISSION_CURRENT"):
+                try:
+                    s.mission_current = int(json.loads(m.fields_json)["seq"])
+                except (ValueError, KeyError, TypeError):
+                    s.samples_rejected += 1
 
         async def status_text() -> None:
             async for t in tel.subscribe_status_text():
@@ -302,6 +308,7 @@ class MavsdkVehicle:
             log.warning("event=mission_empty (no home item; not diverting)")
             return False
         at = min(max(1, self._original_current), len(original))
+        log.info("event=reaim insert_at=%d mission_current=%d items=%d", at, self.state.mission_current, len(original))
 
         def renumbered(orig: Any, seq: int) -> Any:
             p1 = orig.param1

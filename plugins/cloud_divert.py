@@ -35,7 +35,10 @@ class CloudDivert:
         a = ctx.settings.app
         inputs = Inputs(t=ctx.flight_time(), north_m=pose.north_m, east_m=pose.east_m, alt_m=v.alt_rel_m,
                         heading_deg=pose.heading_deg, climb_mps=climb, detection_age_s=ctx.detection_age(),
-                        enabled=ctx.guidance_enabled, scan_requested=ctx.take_scan_request(),
+                        # Guidance proposes diverts only where soarguide may command (armed, in the air, a
+                        # take-over mode, no operator override): soarguide.vehicle.authority.
+                        enabled=ctx.guidance_enabled and ctx.authority.may_divert().ok,
+                        scan_requested=ctx.take_scan_request(),
                         link_ok=ctx.link_ok(), destination=(a.destination_north_m, a.destination_east_m))
         intents = self.machine.tick(inputs)
         # Transitions go to the app's event log (dashboard, structured logs) too.
@@ -44,6 +47,10 @@ class CloudDivert:
             ctx.event("guidance", f"{tr.from_state} -> {tr.to_state}: {tr.reason}")
         self._reported = self.machine.transition_count
         return intents
+
+    def on_command_result(self, ctx, intent, ok: bool) -> None:
+        if self.machine is not None and intent.source == self.name:
+            self.machine.command_result(ctx.flight_time(), intent, ok)
 
 
 PLUGIN = CloudDivert

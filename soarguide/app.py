@@ -40,6 +40,7 @@ from soarguide.plugins import Intent, PluginHost, load_plugins
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
 from soarguide.skymap import Observation, SkyMap
+from soarguide.vehicle.authority import CommandAuthority
 
 log = logging.getLogger("soarguide.app")
 
@@ -115,6 +116,10 @@ class App:
         self.frame_source_ok = False
         self.commands_log: collections.deque = collections.deque(maxlen=100)
         self._command_lock = asyncio.Lock()
+        self._command_task: asyncio.Task | None = None
+        v = settings.vehicle
+        self.authority = CommandAuthority({"px4": v.takeover_modes_px4, "ardupilot": v.takeover_modes_ardupilot},
+                                          v.override_clear_s)
         self._fps_window: collections.deque = collections.deque(maxlen=60)
         self.executor: Executor = (ProcessPoolExecutor(1) if settings.app.executor == "process"
                                    else ThreadPoolExecutor(1, thread_name_prefix="detector"))
@@ -278,12 +283,44 @@ class App:
         finally:
             self._overlay_task = None
 
+    def update_authority(self) -> None:
+        """Feed the vehicle's state to the command authority; act on an operator override at once."""
+        s = self.vehicle.state
+        was = self.authority.override
+        self.authority.update(self.flight_time(), getattr(s, "firmware", "generic"),
+                              getattr(s, "firmware_mode", s.flight_mode), s.armed, s.in_air, time.monotonic())
+        for kind, message in self.authority.events:
+            self.event(kind, message)
+        self.authority.events.clear()
+        if self.authority.override is not None and was is None:
+            guidance = self.shared.get("guidance")
+            if guidance is not None:
+                guidance.abandon(self.flight_time(), f"operator override: {self.authority.override}")
+            if getattr(self.vehicle, "has_mission_edit", False):
+                # The one thing still sent: the operator's own mission back (upload and current item, no mode
+                # or position command), so it is not left with soarguide's waypoint in it.
+                self._start_command(Intent("restore", "operator override: the operator's mission back"))
+
     async def guide(self) -> None:
         period = 0.5
         while not self._stop.is_set():
             await asyncio.sleep(period)
+            self.update_authority()
             for intent in self.plugins.tick(self):
-                await self.execute(intent)
+                self._start_command(intent)
+
+    def _start_command(self, intent: Intent) -> None:
+        """Run a command without blocking the guidance loop; one at a time, the newest waiting intent next."""
+        if self._command_task is not None and not self._command_task.done():
+            self.event("command_busy", f"{intent.kind} ({intent.reason}) not sent: a command is still in flight")
+            self.plugins.broadcast("on_command_result", self, intent, False)
+            return
+        self._command_task = asyncio.create_task(self._run_command(intent), name=f"command-{intent.kind}")
+
+    async def _run_command(self, intent: Intent) -> bool:
+        ok = await self.execute(intent)
+        self.plugins.broadcast("on_command_result", self, intent, ok)
+        return ok
 
     async def execute(self, intent: Intent) -> bool:
         """The one place where intents become vehicle commands."""
@@ -291,18 +328,41 @@ class App:
             if not self.link_ok():
                 self.event("command_skipped", f"{intent.kind}: vehicle link down")
                 return False
+            self.update_authority()   # decide on the vehicle's state now, not at the last tick
             s = self.vehicle.state
+            a = self.authority
             mission_style = getattr(self.vehicle, "divert_method", "reposition") == "mission"
+            permission = a.may_divert() if intent.kind in ("divert", "orbit") else a.may_hand_back()
+            if intent.kind == "restore":
+                permission = type(permission)(True, "restoring the operator's mission")
+            if not permission.ok:
+                self.event("command_refused", f"{intent.kind} ({intent.reason}) not sent: {permission.reason}")
+                return False
+            t = time.monotonic()
             if intent.kind in ("divert", "orbit"):
                 if s.home is None:
                     return False
                 lat, lon = s.home.to_global(intent.north_m, intent.east_m)
+                if a.held_mode is None and a.operator_mode is None:
+                    a.operator_mode = a.mode
                 if mission_style and intent.kind == "divert":
+                    a.expect(("AUTO",), t)
                     ok = await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m)
                 else:
+                    a.expect(("LOITER", "HOLD", "GUIDED"), t)
                     ok = await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
+                    if ok:
+                        a.held_mode = "LOITER" if a.firmware == "px4" else "GUIDED"
             elif intent.kind == "resume":
-                ok = await (self.vehicle.restore_mission() if mission_style else self.vehicle.resume_mission())
+                if mission_style:
+                    ok = await self.vehicle.restore_mission()
+                else:
+                    a.expect((a.operator_mode or "MISSION",), t)
+                    ok = await self.vehicle.resume_mission()
+                if ok:
+                    a.held_mode, a.operator_mode = None, None
+            elif intent.kind == "restore":
+                ok = await self.vehicle.restore_mission()
             else:
                 self.event("intent_unknown", intent.kind)
                 return False
@@ -340,6 +400,9 @@ class App:
             "skymap": self.sky.snapshot(time.monotonic()),
             "guidance": {**(guidance.snapshot() if guidance else {"state": "n/a", "candidates": []}),
                          "enabled": self.guidance_enabled},
+            "authority": {"may_divert": self.authority.may_divert().reason if not self.authority.may_divert().ok
+                          else "yes", "override": self.authority.override, "firmware_mode": self.authority.mode,
+                          "takeover_modes": list(self.authority.allowed())},
             "plugins": {"active": [getattr(p, "name", "?") for p in self.plugins.plugins],
                         "disabled": self.plugins.disabled},
             "commands": list(self.commands_log)[-10:],
@@ -373,7 +436,13 @@ class App:
             for t in tasks:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
+            if self._command_task is not None and not self._command_task.done():
+                try:   # the command in flight finishes before the hand-back is sent
+                    await asyncio.wait_for(asyncio.shield(self._command_task), 20.0)
+                except (asyncio.TimeoutError, Exception):
+                    pass
             guidance = self.shared.get("guidance")
+            self.update_authority()
             # Hand back from every state in which soarguide may have changed what the aircraft does
             # (a THERMALLING that followed a divert still flies our reposition on PX4).
             if guidance is not None and guidance.state.value != "IDLE" and self.link_ok():

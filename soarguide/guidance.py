@@ -209,6 +209,29 @@ class GuidanceMachine:
             self._go(State.IDLE, x.t, "mission handed back")
         return out
 
+    def abandon(self, t: float, reason: str) -> None:
+        """Hands off at once (an operator override): back to IDLE, no intent, nothing handed back."""
+        if self.state != State.IDLE:
+            self._go(State.IDLE, t, reason)
+        self.target, self.target_pos, self._far_point = None, None, None
+        self.ranker.target = None
+
+    def command_result(self, t: float, intent: Intent, ok: bool) -> None:
+        """A command's outcome decides what the machine believes: a divert the autopilot did not take is
+        not flown (the target is set aside like a visited one, so it is not retried at once)."""
+        if intent.kind != "divert":
+            return
+        if ok:
+            if intent.data.get("new_target"):
+                self.diversions += 1
+            return
+        if self.state == State.DIVERTING:
+            pos = (intent.north_m, intent.east_m)
+            self.visited.append(pos)
+            self._go(State.IDLE, t, "divert not accepted by the vehicle: target set aside")
+            self.target, self.target_pos, self._far_point = None, None, None
+            self.ranker.target = None
+
     def _maybe_retarget(self, best: Candidate, x: Inputs, out: list[Intent]) -> None:
         """Switch clouds only for a clearly better one; refine the aim point on the same cloud."""
         assert self.target_pos is not None
@@ -240,9 +263,9 @@ class GuidanceMachine:
             self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")
         else:
             self._record(Transition(x.t, "DIVERTING", "DIVERTING", f"{why}: {best.reason}"))
-        self.diversions += 1
         out.append(Intent("divert", f"{why}: {best.reason}", *self.target_pos,
-                          data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m)}))
+                          data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m),
+                                "new_target": True}))
 
     def snapshot(self) -> dict[str, Any]:
         return {

@@ -45,6 +45,23 @@ class Intent:
     data: dict[str, Any] = field(default_factory=dict)
 
 
+# One voice to the vehicle: vetoes act first (``filter_intent``), then at most one intent per decision, by
+# kind: handing back (the operator's plan) before thermalling or an overview (orbit) before diverting.
+INTENT_PRIORITY = {"resume": 3, "orbit": 2, "divert": 1}
+
+
+def arbitrate(intents: list[Intent], on_event=None) -> list[Intent]:
+    """The one intent of this decision (the highest priority, the first among equals); others dropped, said."""
+    if len(intents) <= 1:
+        return intents
+    winner = max(intents, key=lambda i: INTENT_PRIORITY.get(i.kind, 0))
+    for other in intents:
+        if other is not winner and on_event is not None:
+            on_event("intent_superseded", f"{other.source}: {other.kind} ({other.reason}) gave way to "
+                                          f"{winner.source}: {winner.kind}")
+    return [winner]
+
+
 class MissionPlugin(Protocol):
     name: str
 
@@ -129,4 +146,4 @@ class PluginHost:
                     intent = result if p in self.plugins else intent
             if intent is not None:
                 kept.append(intent)
-        return kept
+        return arbitrate(kept, self._on_event)

@@ -232,6 +232,18 @@ class VehicleSettings:
                                "else reposition), 'mission' or 'reposition'",
                                choices=("auto", "mission", "reposition"))
     max_telemetry_age_s: float = param(3.0, "s", "telemetry older than this counts as a lost link", min=0.1, max=600.0)
+    takeover_modes_px4: tuple[str, ...] = param(("MISSION",), "-",
+                                                "PX4 modes soarguide may divert from (firmware names: MISSION, "
+                                                "LOITER, RTL, POSCTL, ...)")
+    takeover_modes_ardupilot: tuple[str, ...] = param(("AUTO", "CRUISE", "FBWB"), "-",
+                                                      "ArduPlane modes soarguide may divert from (ArduSoar "
+                                                      "thermals only in AUTO, CRUISE and FBWB)")
+    override_clear_s: float = param(30.0, "s", "after an operator override, hands off until the aircraft has been "
+                                    "back in a take-over mode this long (flight time), or re-enabled from the "
+                                    "dashboard", min=0.0, max=36000.0)
+    journal_path: str = param("soarguide-mission-journal.json", "-",
+                              "where the operator's mission is saved before soarguide edits it (restored at the "
+                              "next start if soarguide died mid-divert)")
 
 
 @dataclass(frozen=True)

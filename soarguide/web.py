@@ -82,6 +82,8 @@ async def set_guidance(request: web.Request) -> web.Response:
         raise web.HTTPBadRequest(text='expected {"enabled": true|false}')
     app = request.app[APP_KEY]
     app.guidance_enabled = enabled
+    if enabled:
+        app.authority.reenable()   # a person takes responsibility again after an operator override
     app.event("guidance_" + ("enabled" if enabled else "paused"), "from the dashboard")
     return web.json_response({"enabled": enabled})
 

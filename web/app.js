@@ -45,7 +45,10 @@ function drawSky(s) {
 function render(s) {
   lastState = s;
   const v = s.vehicle, d = s.detector, gd = s.guidance;
-  badge($("vlink"), v.link_ok, "vehicle: " + (v.link_ok ? v.flight_mode : "link down"));
+  const au = s.authority || {};
+  badge($("vlink"), v.link_ok && !au.override,
+    "vehicle: " + (v.link_ok ? (au.firmware_mode || v.flight_mode) : "link down") +
+    (au.override ? " — operator override: hands off (Resume diverting re-enables)" : ""));
   badge($("cam"), d.camera_ok, "camera: " + (d.camera_ok ? "ok" : "down"));
   const method = d.method === "tile_classifier" ? "tile classifier" : "paper's Canny + Hough";
   $("fps").textContent = `${method}${d.fallback_reason ? " (classifier model unusable: fallback)" : ""}, ` +
@@ -59,7 +62,9 @@ function render(s) {
   $("vehicle").innerHTML = rows.map(([k, x]) => `<dt>${k}</dt><dd>${x}</dd>`).join("");
   const tr = gd.transitions && gd.transitions.length ? gd.transitions[gd.transitions.length - 1] : null;
   const tg = gd.target;
-  $("decision").textContent = `${gd.state}${gd.enabled ? "" : " (diverting paused)"}` + (tr ? ` \u2014 ${tr.reason}` : "") +
+  $("decision").textContent = `${gd.state}${gd.enabled ? "" : " (diverting paused)"}` +
+    (au.may_divert && au.may_divert !== "yes" ? ` (not commanding: ${au.may_divert})` : "") +
+    (tr ? ` \u2014 ${tr.reason}` : "") +
     (tg ? ` | target ${fmt(tg.bearing_deg, 0, "\u00b0")}, ${fmt(tg.distance_m / 1000, 2, " km")}` : "");
   const body = $("ranked").querySelector("tbody");
   body.innerHTML = (gd.candidates || []).map((c) =>

@@ -33,6 +33,7 @@ from typing import Any
 
 from soarguide.geo import GeoOrigin
 from soarguide.pose import Pose, PoseHistory
+from soarguide.vehicle.modes import MAV_MODE_FLAG_SAFETY_ARMED, firmware_mode, firmware_name
 
 log = logging.getLogger("soarguide.vehicle")
 
@@ -78,6 +79,8 @@ class VehicleState:
     samples_rejected: int = 0
     soar_params: dict[str, float] = field(default_factory=dict)
     mission_current: int = 0
+    firmware: str = "generic"        # from the heartbeat: px4, ardupilot, generic
+    firmware_mode: str = "UNKNOWN"   # the firmware's own mode name (soarguide.vehicle.modes)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -216,6 +219,19 @@ class MavsdkVehicle:
                 except (ValueError, KeyError, TypeError):
                     s.samples_rejected += 1
 
+        async def heartbeat() -> None:
+            # The autopilot's own heartbeat: firmware, mode in its own words, armed (soarguide.vehicle.modes).
+            async for m in MavlinkDirectAsync(self._system).subscribe_message("HEARTBEAT"):
+                if m.component_id != 1:
+                    continue
+                try:
+                    f = json.loads(m.fields_json)
+                    s.firmware = firmware_name(int(f["autopilot"]))
+                    s.firmware_mode = firmware_mode(int(f["autopilot"]), int(f["custom_mode"]))
+                    s.armed = bool(int(f["base_mode"]) & MAV_MODE_FLAG_SAFETY_ARMED)
+                except (ValueError, KeyError, TypeError):
+                    s.samples_rejected += 1
+
         async def status_text() -> None:
             async for t in tel.subscribe_status_text():
                 if self.on_status_text is not None:
@@ -232,8 +248,8 @@ class MavsdkVehicle:
                 except Exception as exc:   # a firmware that refuses keeps its own rates
                     log.warning("event=set_rate_failed rate=%s error=%r", setter.__name__, exc)
 
-        for coro in (position, heading, attitude, velocity, hud, mode, armed, in_air, battery, mission_progress,
-                     status_text, rates):
+        for coro in (position, heading, attitude, velocity, hud, mode, in_air, battery, mission_progress,
+                     heartbeat, status_text, rates):
             self._tasks.append(asyncio.create_task(coro(), name=f"telemetry-{coro.__name__}"))
 
     async def read_soaring_params(self) -> dict[str, float]:
@@ -252,6 +268,11 @@ class MavsdkVehicle:
                 continue  # not an ArduSoar autopilot, or the parameter is absent
         self.state.soar_params = out
         return out
+
+    @property
+    def has_mission_edit(self) -> bool:
+        """True while the mission on the aircraft carries soarguide's divert waypoint."""
+        return self._original_mission is not None
 
     @property
     def divert_method(self) -> str:

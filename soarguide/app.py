@@ -368,7 +368,8 @@ class App:
                 return False
             self.commands_log.append({"t": round(self.flight_time(), 1), "kind": intent.kind, "ok": ok,
                                       "reason": intent.reason, "source": intent.source})
-            self.event(f"{intent.kind}_{'acked' if ok else 'failed'}", intent.reason)
+            outcome = "" if ok else f" ({getattr(self.vehicle, 'last_outcome', '') or 'not accepted'})"
+            self.event(f"{intent.kind}_{'acked' if ok else 'failed'}", intent.reason + outcome)
             return ok
 
     # ------------------------------------------------------------- state
@@ -419,6 +420,14 @@ class App:
             from soarguide.web import start_web
             runner = await start_web(self)
         await self.vehicle.read_soaring_params()
+        recover = getattr(self.vehicle, "recover_journal", None)
+        if recover is not None:
+            try:
+                done = await recover()
+            except ValueError as exc:   # a damaged journal: said, nothing sent
+                done = str(exc)
+            if done:
+                self.event("mission_journal", done)
         self.plugins.broadcast("on_start", self)
         self.event("started", f"vehicle {self.vehicle.url}, camera {self.settings.app.frame_source}")
         tasks = [asyncio.create_task(c(), name=c.__name__) for c in (self.read_frames, self.detect_frames, self.guide)]

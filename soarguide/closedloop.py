@@ -122,7 +122,9 @@ def closed_loop_settings(base: Settings, sim: SimProcess, speedup: float, world:
     app = dataclasses.replace(base.app, frame_source=f"tcp://127.0.0.1:{sim.frame_port}", time_scale=speedup,
                               destination_north_m=world.finish_north_m, destination_east_m=world.finish_east_m)
     ranking = dataclasses.replace(base.ranking, cloud_base_agl_m=world.cloud_base_agl_m)
-    vehicle = dataclasses.replace(base.vehicle, url=f"udpin://0.0.0.0:{sim.port}")
+    # A simulated flight keeps its own mission journal, never the one of a real aircraft.
+    journal = str(Path(tempfile.gettempdir()) / f"soarguide-sim-journal-{sim.port}.json")
+    vehicle = dataclasses.replace(base.vehicle, url=f"udpin://0.0.0.0:{sim.port}", journal_path=journal)
     return dataclasses.replace(base, app=app, ranking=ranking, vehicle=vehicle)
 
 
@@ -132,7 +134,8 @@ async def run_app(settings: Settings, duration_s: float | None, web: bool, on_re
 
     silence_mavsdk_logs()
     vehicle = MavsdkVehicle(settings.vehicle.url, settings.vehicle.connect_timeout_s, settings.vehicle.command_retries,
-                            settings.vehicle.divert_method, settings.app.time_scale)
+                            settings.vehicle.divert_method, settings.app.time_scale,
+                            journal_path=settings.vehicle.journal_path)
     await vehicle.connect()
     vehicle.start_telemetry()
     app = App(settings, vehicle)

@@ -241,7 +241,7 @@ class VehicleSettings:
     override_clear_s: float = param(30.0, "s", "after an operator override, hands off until the aircraft has been "
                                     "back in a take-over mode this long (flight time), or re-enabled from the "
                                     "dashboard", min=0.0, max=36000.0)
-    journal_path: str = param("soarguide-mission-journal.json", "-",
+    journal_path: str = param("~/.local/state/soarguide/mission-journal.json", "-",
                               "where the operator's mission is saved before soarguide edits it (restored at the "
                               "next start if soarguide died mid-divert)")
 

@@ -132,16 +132,50 @@ def test_no_command_is_sent_while_the_link_is_down(tmp_path):
     assert any(e["kind"] == "command_skipped" for e in app.events)
 
 
-def test_a_refused_command_is_retried_a_bounded_number_of_times_then_given_up():
+def test_a_refused_command_is_not_retried_and_a_busy_one_a_bounded_number_of_times():
+    from mavsdk.plugins.action import ActionError, ActionResult
     v = MavsdkVehicle("udpin://0.0.0.0:1", command_retries=3)
     calls = []
 
-    async def refuse():
-        calls.append(1)
-        raise RuntimeError("COMMAND_DENIED")
+    def failing(result):
+        async def call():
+            calls.append(result)
+            raise ActionError(result, "goto_location")
+        return call
 
-    assert asyncio.run(v._command("DO_REPOSITION", refuse)) is False
-    assert len(calls) == 3 and v.commands_sent == 3 and v.commands_acked == 0 and v.commands_failed == 1
+    assert asyncio.run(v._command("DO_REPOSITION", failing(ActionResult.COMMAND_DENIED))) is False
+    assert len(calls) == 1 and v.commands_sent == 1 and v.commands_failed == 1   # DENIED: final, no retry
+    assert v.last_outcome == "refused: COMMAND_DENIED"
+    calls.clear()
+    assert asyncio.run(v._command("DO_REPOSITION", failing(ActionResult.UNSUPPORTED))) is False
+    assert len(calls) == 1
+    calls.clear()
+    assert asyncio.run(v._command("DO_REPOSITION", failing(ActionResult.BUSY))) is False
+    assert len(calls) == 3 and v.commands_failed == 3 and v.last_outcome == "gave up after 3 attempts"
+
+
+def test_a_timed_out_call_is_not_stacked_under_the_next(monkeypatch):
+    import soarguide.vehicle.mavsdk_vehicle as mv
+    monkeypatch.setattr(mv, "COMMAND_TIMEOUT_S", 0.2)
+    v = MavsdkVehicle("udpin://0.0.0.0:1", command_retries=3)
+    running = []
+
+    async def slow():
+        running.append(1)
+        await asyncio.sleep(0.6)
+        running.pop()
+
+    async def quick():
+        assert not running, "a command started while the previous one was still running"
+        return None
+
+    async def go():
+        first = await v._command("MISSION_REAIM", slow)
+        blocked = await v._command("MISSION_START", quick)     # the slow call is still going: nothing sent
+        await asyncio.sleep(0.6)
+        after = await v._command("MISSION_START", quick)       # it finished: this one goes
+        return first, blocked, after
+    assert asyncio.run(go()) == (False, False, True)
 
 
 def test_telemetry_glitches_are_rejected_and_counted():

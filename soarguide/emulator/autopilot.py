@@ -35,6 +35,8 @@ MSG_IDS = {mav.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS", mav.MAVLINK_MSG_ID_GPS_R
            mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
            mav.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT", mav.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
            mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION", mav.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT"}
+ACTION_MESSAGES = {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_COUNT", "MISSION_SET_CURRENT",
+                   "MISSION_CLEAR_ALL", "MISSION_ITEM_INT", "MISSION_ITEM", "SET_POSITION_TARGET_GLOBAL_INT"}
 SENSORS = (A.MAV_SYS_STATUS_SENSOR_3D_GYRO | A.MAV_SYS_STATUS_SENSOR_3D_ACCEL | A.MAV_SYS_STATUS_SENSOR_3D_MAG
            | A.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | A.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
            | A.MAV_SYS_STATUS_SENSOR_GPS | A.MAV_SYS_STATUS_AHRS)
@@ -49,6 +51,8 @@ class Link:
     last_wall: dict[str, float] = field(default_factory=dict)
     upload: Upload | None = None
     received: int = 0
+    # (monotonic wall time, message type, command) of what changes the vehicle: commands, modes, missions
+    actions: list = field(default_factory=list)
 
 
 class AutopilotEmulator:
@@ -192,6 +196,8 @@ class AutopilotEmulator:
         kind = msg.get_type()
         if kind == "BAD_DATA" or not self._for_us(msg):
             return
+        if kind in ACTION_MESSAGES:
+            link.actions.append((round(time.monotonic(), 3), kind, getattr(msg, "command", None)))
         handler = getattr(self, f"on_{kind.lower()}", None)
         if handler is not None:
             handler(link, msg)

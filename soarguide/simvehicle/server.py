@@ -166,7 +166,8 @@ class SimVehicle:
                 "thermals_entered": c.log.thermals_entered, "max_alt_m": round(c.log.max_alt_m, 1),
                 "motor_s": round(c.log.motor_s, 1), "motor_runs": c.log.motor_runs, "final_mode": c.mode,
                 "mode_changes": c.log.mode_changes[-50:], "commands_received": self.emulator.commands_received,
-                "commands_acked": self.emulator.commands_acked, "events": c.log.events[-50:]}
+                "commands_acked": self.emulator.commands_acked, "events": c.log.events[-50:],
+                "actions": {link.name: link.actions[-500:] for link in self.emulator.links}}
 
     async def run(self) -> None:
         loop = asyncio.get_running_loop()

@@ -27,12 +27,14 @@ import asyncio
 import json
 import logging
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from soarguide.geo import GeoOrigin
 from soarguide.pose import Pose, PoseHistory
+from soarguide.vehicle import journal
 from soarguide.vehicle.modes import MAV_MODE_FLAG_SAFETY_ARMED, firmware_mode, firmware_name
 
 log = logging.getLogger("soarguide.vehicle")
@@ -50,6 +52,11 @@ def silence_mavsdk_logs(level: int = 2) -> None:
         log_subscribe(handler)
     except Exception:  # pragma: no cover - logging is cosmetic
         pass
+
+
+COMMAND_TIMEOUT_S = 8.0
+# Outcomes worth another try; every other refusal (DENIED, UNSUPPORTED, INVALID_ARGUMENT, ...) is final.
+RETRYABLE_RESULTS = {"BUSY", "TIMEOUT", "CONNECTION_ERROR", "NO_SYSTEM", "TEMPORARILY_REJECTED", "UNKNOWN"}
 
 
 class VehicleError(RuntimeError):
@@ -90,8 +97,9 @@ class VehicleState:
 
 class MavsdkVehicle:
     def __init__(self, url: str, connect_timeout_s: float = 10.0, command_retries: int = 3,
-                 divert_method: str = "auto", time_scale: float = 1.0) -> None:
+                 divert_method: str = "auto", time_scale: float = 1.0, journal_path: str | None = None) -> None:
         self.url = url
+        self.journal_path = os.path.expanduser(journal_path) if journal_path else None
         self._divert_method = divert_method
         self._original_mission: list | None = None
         self._original_current = 1
@@ -106,6 +114,8 @@ class MavsdkVehicle:
         self.commands_sent = 0
         self.commands_acked = 0
         self.commands_failed = 0
+        self.last_outcome = ""
+        self._pending: asyncio.Future | None = None
         self._mavsdk: Any = None
         self._system: Any = None
         self._tasks: list[asyncio.Task] = []
@@ -283,18 +293,48 @@ class MavsdkVehicle:
 
     # ----------------------------------------------------------- commands
     async def _command(self, name: str, call) -> bool:
-        """Send with bounded retries; True when acknowledged."""
+        """One command as a transaction; True when the autopilot accepted it.
+
+        - a refusal (DENIED, UNSUPPORTED, INVALID_ARGUMENT, FAILED, ...) is final: no retry;
+        - BUSY / TIMEOUT / a lost link is retried ``command_retries`` times with a growing back-off;
+        - a call that outlives COMMAND_TIMEOUT_S is not cancelled underneath (MAVSDK's C++ side would go on
+          sending): it is left to finish, and no other command is sent until it has.
+        """
+        if self._pending is not None and not self._pending.done():
+            try:
+                await asyncio.wait_for(asyncio.shield(self._pending), COMMAND_TIMEOUT_S)
+            except Exception:
+                self.last_outcome = "busy: the previous command has not finished"
+                log.warning("event=command_blocked command=%s reason=%r", name, self.last_outcome)
+                return False
         for attempt in range(1, self.command_retries + 1):
             self.commands_sent += 1
-            try:
-                await asyncio.wait_for(call(), timeout=5.0)
+            task = asyncio.ensure_future(call())
+            done, _ = await asyncio.wait({task}, timeout=COMMAND_TIMEOUT_S)
+            if not done:
+                self._pending = task
+                task.add_done_callback(lambda t: t.exception() if not t.cancelled() else None)
+                self.last_outcome = f"timed out after {COMMAND_TIMEOUT_S:.0f} s"
+                log.warning("event=command_timeout command=%s attempt=%d", name, attempt)
+                self.commands_failed += 1
+                return False
+            exc = task.exception()
+            if exc is None:
                 self.commands_acked += 1
+                self.last_outcome = "accepted"
                 log.info("event=command_acked command=%s attempt=%d", name, attempt)
                 return True
-            except Exception as exc:  # ActionError (denied, timeout, ...) or our own timeout
-                log.warning("event=command_failed command=%s attempt=%d error=%r", name, attempt, exc)
-                await asyncio.sleep(0.2 * attempt)
+            result = getattr(getattr(exc, "result", None), "name", None) or \
+                getattr(getattr(getattr(exc, "_result", None), "result", None), "name", None) or type(exc).__name__
+            if result not in RETRYABLE_RESULTS:
+                self.commands_failed += 1
+                self.last_outcome = f"refused: {result}"
+                log.warning("event=command_refused command=%s result=%s (not retried)", name, result)
+                return False
+            log.warning("event=command_failed command=%s attempt=%d result=%s", name, attempt, result)
+            await asyncio.sleep(0.5 * attempt)
         self.commands_failed += 1
+        self.last_outcome = f"gave up after {self.command_retries} attempts"
         log.error("event=command_given_up command=%s retries=%d", name, self.command_retries)
         return False
 
@@ -343,6 +383,16 @@ class MavsdkVehicle:
         items = [renumbered(o, i) for i, o in enumerate(original[:at])] + [divert] + [
             renumbered(o, i + 1) for i, o in enumerate(original[at:], start=at)]
 
+        if self.journal_path and journal.read(self.journal_path) is None:
+            # On disk before the first edit: a restart after a crash puts the operator's mission back.
+            journal.write(self.journal_path, journal.Journal(self.url, [journal.item_to_dict(o) for o in original],
+                                                             self._original_current,
+                                                             [journal.item_to_dict(i) for i in items]))
+        elif self.journal_path:
+            j = journal.read(self.journal_path)
+            j.modified = [journal.item_to_dict(i) for i in items]
+            journal.write(self.journal_path, j)
+
         async def upload_and_start() -> None:
             await mission.upload_mission(items)
             await mission.set_current_mission_item(at)
@@ -371,7 +421,37 @@ class MavsdkVehicle:
         ok = await self._command("MISSION_RESTORE", restore)
         if ok:
             self._original_mission = None
+            if self.journal_path:
+                journal.remove(self.journal_path)
         return ok
+
+    async def recover_journal(self) -> str | None:
+        """At start: put back a mission soarguide left edited when it died; what was done, or None."""
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.plugins.mission_raw import MissionItem
+
+        if not self.journal_path:
+            return None
+        j = journal.read(self.journal_path)
+        if j is None:
+            return None
+        mission = MissionRawAsync(self._system)
+        try:
+            on_board = list(await asyncio.wait_for(mission.download_mission(), 10.0))
+        except Exception as exc:
+            return f"a mission journal exists but the mission could not be read ({exc!r}); left as it is"
+        if journal.same_items(on_board, j.original):
+            journal.remove(self.journal_path)
+            return "the operator's mission was already back on the aircraft; journal removed"
+        if not journal.same_items(on_board, j.modified):
+            stale = f"{self.journal_path}.stale"
+            os.replace(self.journal_path, stale)
+            return f"the mission on the aircraft is neither soarguide's edit nor the original: not touched ({stale})"
+        original = [MissionItem(**{**d, "current": 0}) for d in j.original]
+        self._original_mission, self._original_current = original, j.current
+        ok = await self.restore_mission()
+        return ("the operator's mission, left edited by a soarguide that stopped mid-divert, is restored "
+                f"(current item {j.current})" if ok else f"restoring the operator's mission failed: {self.last_outcome}")
 
     async def resume_mission(self) -> bool:
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync

@@ -89,6 +89,11 @@ def _detect_in_process(settings_dict: dict, image: np.ndarray):
     return r
 
 
+# Events a person must see whatever the log level: soarguide yielding or refusing, the operator's mission.
+SAFETY_EVENTS = {"operator_override", "override_cleared", "command_refused", "mission_journal", "flight_over",
+                 "divert_failed", "resume_failed", "restore_failed"}
+
+
 class App:
     """The service; also the context object plugins see."""
 
@@ -174,7 +179,7 @@ class App:
     def event(self, kind: str, message: str) -> None:
         self.events.append({"t": round(self.flight_time(), 1), "wall": round(time.time(), 3), "kind": kind,
                             "message": message})
-        log.info("event=%s message=%r", kind, message)
+        log.log(logging.WARNING if kind in SAFETY_EVENTS else logging.INFO, "event=%s message=%r", kind, message)
 
     # --------------------------------------------------------------- tasks
     async def read_frames(self) -> None:

@@ -130,9 +130,14 @@ def closed_loop_settings(base: Settings, sim: SimProcess, speedup: float, world:
 
 async def run_app(settings: Settings, duration_s: float | None, web: bool, on_ready=None) -> dict[str, Any]:
     from soarguide.app import App
-    from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle, silence_mavsdk_logs
+    from soarguide.vehicle.lock import LinkInUse, acquire as acquire_link_lock
+    from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle, VehicleError, silence_mavsdk_logs
 
     silence_mavsdk_logs()
+    try:
+        link_lock = acquire_link_lock(settings.vehicle.url)
+    except LinkInUse as exc:
+        raise VehicleError(str(exc)) from None
     vehicle = MavsdkVehicle(settings.vehicle.url, settings.vehicle.connect_timeout_s, settings.vehicle.command_retries,
                             settings.vehicle.divert_method, settings.app.time_scale,
                             journal_path=settings.vehicle.journal_path)
@@ -151,6 +156,7 @@ async def run_app(settings: Settings, duration_s: float | None, web: bool, on_re
         snap = await app.run(duration_s, web=web)
     finally:
         await vehicle.close()
+        link_lock.close()
     return snap
 
 

@@ -357,6 +357,12 @@ class MavsdkVehicle:
         from mavsdk.plugins.mission_raw import MissionItem
 
         mission = MissionRawAsync(self._system)
+        if self._original_mission is None and self.journal_path and journal.read(self.journal_path) is not None:
+            # An earlier edit was never undone (see recover_journal): editing on top of it would lose the
+            # operator's mission for good.
+            self.last_outcome = f"refused: an earlier mission edit is not undone ({self.journal_path})"
+            log.warning("event=reaim_refused reason=%r", self.last_outcome)
+            return False
         if self._original_mission is None:
             try:
                 self._original_mission = list(await asyncio.wait_for(mission.download_mission(), 10.0))
@@ -383,15 +389,12 @@ class MavsdkVehicle:
         items = [renumbered(o, i) for i, o in enumerate(original[:at])] + [divert] + [
             renumbered(o, i + 1) for i, o in enumerate(original[at:], start=at)]
 
-        if self.journal_path and journal.read(self.journal_path) is None:
-            # On disk before the first edit: a restart after a crash puts the operator's mission back.
+        if self.journal_path:
+            # On disk before every edit (the original once, the edit as it will be on board): a restart after
+            # a crash puts the operator's mission back.
             journal.write(self.journal_path, journal.Journal(self.url, [journal.item_to_dict(o) for o in original],
                                                              self._original_current,
                                                              [journal.item_to_dict(i) for i in items]))
-        elif self.journal_path:
-            j = journal.read(self.journal_path)
-            j.modified = [journal.item_to_dict(i) for i in items]
-            journal.write(self.journal_path, j)
 
         async def upload_and_start() -> None:
             await mission.upload_mission(items)
@@ -447,7 +450,7 @@ class MavsdkVehicle:
             stale = f"{self.journal_path}.stale"
             os.replace(self.journal_path, stale)
             return f"the mission on the aircraft is neither soarguide's edit nor the original: not touched ({stale})"
-        original = [MissionItem(**{**d, "current": 0}) for d in j.original]
+        original = [MissionItem(**d) for d in j.original]   # as downloaded, its current flag included
         self._original_mission, self._original_current = original, j.current
         ok = await self.restore_mission()
         return ("the operator's mission, left edited by a soarguide that stopped mid-divert, is restored "

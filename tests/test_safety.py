@@ -1,0 +1,237 @@
+"""Safety on each emulated firmware, watched from a ground-station link.
+
+- an operator's RTL mid-divert: no further flight command from soarguide, the aircraft stays in RTL;
+- a 5-item mission with a DO_JUMP: identical item by item after diverts and hand-backs, and the
+  operator's current item restored (on ArduPilot the DO_JUMP is renumbered while the divert waypoint is in);
+- soarguide killed with SIGKILL mid-divert and restarted: the mission is restored, with an event;
+- stopping while THERMALLING on PX4 takes the aircraft out of Hold;
+- a second soarguide on the same link refuses to start.
+"""
+
+import asyncio
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from groundstation import GroundStation, item_tuple, mav
+from soarguide.closedloop import DEFAULT_WORLD, closed_loop_settings, free_port, run_app, start_sim_vehicle
+from soarguide.settings import load_settings
+from soarguide.simulation.scenario import load_scenario
+
+SPEEDUP = 20.0
+# Commands that change how the aircraft flies (anything else, like a REQUEST_MESSAGE, is harmless).
+FLIGHT_COMMANDS = {mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_DO_REPOSITION, mav.MAV_CMD_MISSION_START,
+                   mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_CMD_DO_ORBIT, mav.MAV_CMD_COMPONENT_ARM_DISARM,
+                   mav.MAV_CMD_DO_CHANGE_SPEED, mav.MAV_CMD_NAV_LOITER_UNLIM, mav.MAV_CMD_NAV_WAYPOINT}
+LAT0, LON0 = 473977000, 85456000
+DEG_PER_M_E7 = 1e7 / 111_195.0
+
+
+def operator_mission(home_item: bool) -> list[tuple]:
+    """North toward F: two waypoints, DO_JUMP back to the first once, one more, then loiter at F."""
+    rel, first = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, (1 if home_item else 0)
+    wp = lambda north_m, alt: (rel, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, LAT0 + int(north_m * DEG_PER_M_E7), LON0, alt)
+    items = [wp(4000, 250.0), wp(6000, 240.0), (mav.MAV_FRAME_MISSION, mav.MAV_CMD_DO_JUMP, first, 1, 0, 0, 0, 0, 0.0),
+             wp(8000, 230.0), (rel, mav.MAV_CMD_NAV_LOITER_UNLIM, 0, 0, 80, 0, LAT0 + int(10000 * DEG_PER_M_E7), LON0, 220.0)]
+    return ([(mav.MAV_FRAME_GLOBAL, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, LAT0, LON0, 488.0)] + items) if home_item else items
+
+
+class Flight:
+    """The emulator with a ground station on its second link, the operator's mission uploaded and flying."""
+
+    def __init__(self, autopilot: str, tmp_path, speedup: float = SPEEDUP) -> None:
+        self.autopilot = autopilot
+        self.speedup = speedup
+        gcs_port = free_port(socket.SOCK_DGRAM)
+        self.gcs = GroundStation(gcs_port)
+        self.sim = start_sim_vehicle(DEFAULT_WORLD, speedup, 5000.0, autopilot=autopilot, gcs_port=gcs_port)
+        assert self.gcs.wait_heartbeat() is not None
+        assert self.gcs.upload_mission(operator_mission(autopilot == "ardupilot")) == mav.MAV_MISSION_ACCEPTED
+        assert self.gcs.command_long(mav.MAV_CMD_MISSION_START).result == mav.MAV_RESULT_ACCEPTED
+        self.mission = [item_tuple(m) for m in self.gcs.download_mission()]
+        self.journal = str(tmp_path / "journal.json")
+        self.settings = closed_loop_settings(
+            load_settings(None, [f"app.recorder_path={str(tmp_path / 'rec.jsonl')!r}"]), self.sim, speedup,
+            load_scenario(str(DEFAULT_WORLD)))
+
+    def current(self) -> int:
+        return self.gcs.request(lambda: None, "MISSION_CURRENT").seq
+
+    def app_actions(self, since: float = 0.0) -> list:
+        return [a for a in self.summary["actions"]["app"] if a[0] >= since]
+
+    def close(self) -> None:
+        self.summary = self.sim.stop()
+        self.gcs.close()
+
+
+async def until(cond, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        await asyncio.sleep(0.05)
+    return False
+
+
+def run_with(flight: Flight, script) -> dict:
+    """Run the app in this process with ``script(app)`` alongside; the script stops the app."""
+    def ready(app):
+        asyncio.get_running_loop().create_task(script(app))
+    return asyncio.run(run_app(flight.settings, None, web=False, on_ready=ready))
+
+
+def diverted(app) -> bool:
+    return any(c["kind"] == "divert" and c["ok"] for c in app.commands_log)
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_operator_rtl_mid_divert_stops_every_command_and_keeps_the_mission(tmp_path, autopilot):
+    f = Flight(autopilot, tmp_path)
+    seen: dict = {}
+    try:
+        async def script(app):
+            loop = asyncio.get_running_loop()
+            assert await until(lambda: diverted(app), 60), "no divert"
+            seen["current_before"] = app.vehicle._original_current if autopilot == "ardupilot" else None
+            if autopilot == "ardupilot":
+                during = await loop.run_in_executor(None, f.gcs.download_mission)
+                seen["during"] = [item_tuple(m) for m in during]
+            await asyncio.sleep(1.0)
+            seen["t_rtl"] = time.monotonic()
+            ack = await loop.run_in_executor(None, f.gcs.set_mode, "RTL")
+            seen["rtl_ack"] = ack.result
+            await asyncio.sleep(6.0)                   # two simulated minutes of RTL with soarguide running
+            seen["events"] = [e["kind"] for e in app.events]
+            app.stop()
+        run_with(f, script)
+        mission_after = [item_tuple(m) for m in f.gcs.download_mission()]
+        current_after = f.current()
+        modes = list(f.gcs.modes)
+    finally:
+        f.close()
+    assert seen["rtl_ack"] == mav.MAV_RESULT_ACCEPTED
+    assert "operator_override" in seen["events"]
+    flight_commands = [a for a in f.app_actions(seen["t_rtl"] + 0.3)
+                       if a[1] == "SET_MODE" or (a[1] in ("COMMAND_LONG", "COMMAND_INT") and a[2] in FLIGHT_COMMANDS)]
+    assert flight_commands == [], f"soarguide commanded after the operator's RTL: {flight_commands}"
+    assert modes[-1] == "RTL"                           # nobody took the aircraft out of RTL, shutdown included
+    assert mission_after == f.mission                    # the operator's mission, item by item
+    if autopilot == "ardupilot":
+        during = seen["during"]
+        assert len(during) == len(f.mission) + 1         # the divert waypoint was in...
+        jump = next(m for m in during if m[2] == mav.MAV_CMD_DO_JUMP)
+        target = during[int(jump[4])]
+        assert (target[8], target[9]) == (f.mission[1][8], f.mission[1][9])   # ...and the DO_JUMP still hit WP1
+        assert current_after == seen["current_before"]   # the operator's current item, restored
+
+
+def test_denied_divert_is_not_retried_and_not_flown(tmp_path):
+    """A divert the vehicle refuses: one attempt, and guidance does not go on as if it had diverted."""
+    from fakes import FakeVehicle
+    from soarguide.app import App
+    from soarguide.guidance import State
+    from soarguide.plugins import Intent
+
+    async def go():
+        app = App(load_settings(None, ["app.plugins=['cloud_divert']"]), FakeVehicle(accept=False))
+        app.plugins.broadcast("on_start", app)
+        machine = app.shared["guidance"]
+        machine.state = State.DIVERTING           # as cloud_divert is when it has just proposed this target
+        machine.target_pos = (1500.0, 300.0)
+        intent = Intent("divert", "test target", 1500.0, 300.0, source="cloud_divert", data={"new_target": True})
+        ok = await app._run_command(intent)
+        for _ in range(4):                        # later ticks: nothing more is sent for it
+            for i in app.plugins.tick(app):
+                await app._run_command(i)
+        return app, machine, ok
+    app, machine, ok = asyncio.run(go())
+    assert ok is False and len(app.vehicle.commands) == 1    # one attempt
+    assert machine.state == State.IDLE and machine.diversions == 0
+    assert (1500.0, 300.0) in machine.visited                # set aside, not retried at once
+    assert any(e["kind"] == "divert_failed" for e in app.events)
+
+
+def test_stop_while_thermalling_on_px4_leaves_hold(tmp_path):
+    f = Flight("px4", tmp_path)
+    seen: dict = {}
+    try:
+        async def script(app):
+            ok = await until(lambda: app.shared.get("guidance") is not None and
+                             app.shared["guidance"].state.value == "THERMALLING", 90)
+            seen["thermalling"] = ok
+            seen["mode_then"] = f.gcs.modes[-1]
+            app.stop()
+        run_with(f, script)
+        time.sleep(1.0)
+        modes = list(f.gcs.modes)
+    finally:
+        f.close()
+    assert seen["thermalling"], "guidance never reached THERMALLING"
+    assert seen["mode_then"] == "LOITER"
+    assert modes[-1] == "MISSION"
+
+
+def _soarguide_run(f: Flight, tmp_path, log_name: str) -> subprocess.Popen:
+    s = f.settings
+    cmd = [sys.executable, "-m", "soarguide", "run", "--no-web", "--log-level", "info",
+           "--set", f"vehicle.url='{s.vehicle.url}'", "--set", f"app.frame_source='{s.app.frame_source}'",
+           "--set", f"app.time_scale={f.speedup}", "--set", f"vehicle.journal_path='{f.journal}'",
+           "--set", f"app.destination_north_m={s.app.destination_north_m}",
+           "--set", f"ranking.cloud_base_agl_m={s.ranking.cloud_base_agl_m}",
+           "--set", f"app.recorder_path='{tmp_path / (log_name + '.jsonl')}'"]
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(tmp_path / log_name, "w"), text=True)
+
+
+def test_sigkill_mid_divert_then_restart_restores_the_mission(tmp_path):
+    f = Flight("ardupilot", tmp_path, speedup=5.0)   # slow enough that the glide outlasts two app starts
+    try:
+        first = _soarguide_run(f, tmp_path, "first.log")
+        deadline = time.monotonic() + 60
+        edited = None
+        while time.monotonic() < deadline and first.poll() is None:
+            count = f.gcs.request(lambda: f.gcs.conn.mav.mission_request_list_send(1, 1, 0), "MISSION_COUNT")
+            if count is not None and count.count == len(f.mission) + 1:
+                edited = count.count
+                break
+            time.sleep(0.3)
+        assert edited, "soarguide never edited the mission"
+        os.kill(first.pid, signal.SIGKILL)
+        first.wait()
+        assert os.path.exists(f.journal)                                  # on disk before the first edit
+        assert len(f.gcs.download_mission()) == len(f.mission) + 1        # the aircraft still carries the edit
+
+        second = _soarguide_run(f, tmp_path, "second.log")
+        deadline = time.monotonic() + 30
+        restored = False
+        while time.monotonic() < deadline and not restored:
+            time.sleep(0.5)
+            restored = [item_tuple(m) for m in f.gcs.download_mission()] == f.mission
+        second.send_signal(signal.SIGTERM)
+        second.wait(timeout=30)
+        log = (tmp_path / "second.log").read_text()
+    finally:
+        f.close()
+    assert restored
+    assert "event=mission_journal" in log and "restored" in log
+    assert not os.path.exists(f.journal)
+
+
+def test_a_second_soarguide_on_the_same_link_refuses(tmp_path):
+    from soarguide.vehicle.lock import LinkInUse, acquire
+    url = f"udpin://0.0.0.0:{free_port(socket.SOCK_DGRAM)}"
+    held = acquire(url)
+    try:
+        with pytest.raises(LinkInUse, match="already using the vehicle link"):
+            acquire(url)
+        out = subprocess.run([sys.executable, "-m", "soarguide", "run", "--no-web", "--set", f"vehicle.url='{url}'"],
+                             capture_output=True, text=True, timeout=60)
+    finally:
+        held.close()
+    assert out.returncode == 1 and "already using the vehicle link" in out.stderr
+    acquire(url).close()   # released with its holder

@@ -72,11 +72,14 @@ def test_dashboard_in_headless_chromium(demo):
         assert page.evaluate("document.querySelector('#frame').naturalWidth") == 1024
         page.wait_for_function(f"document.querySelector('#vehicle').textContent !== {json.dumps(first_alt)}",
                                timeout=20000)
-        # The sky map drew something besides its background.
+        # The sky map drew evidence cells (their fill has blue 60 and red from 80), not only its rings and
+        # labels (which alone draw about 4000 pixels of other colours).
+        page.wait_for_timeout(1500)
         drawn = page.evaluate("""() => { const c = document.querySelector('#sky');
             const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
-            let n = 0; for (let i = 3; i < d.length; i += 4) if (d[i] > 0) n++; return n; }""")
-        assert drawn > 500
+            let n = 0; for (let i = 0; i < d.length; i += 4)
+              if (d[i + 3] > 0 && Math.abs(d[i + 2] - 60) <= 3 && d[i] >= 80) n++; return n; }""")
+        assert drawn > 200
         # A control click without a token is refused.
         page.click("#pause")
         page.wait_for_function("document.querySelector('#control-msg').textContent.includes('refused (401')",

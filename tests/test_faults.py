@@ -262,20 +262,31 @@ def test_a_full_disk_stops_the_recording_not_the_app(tmp_path, caplog):
     assert "recorder_stopped" in caplog.text
 
 
-def test_sigterm_hands_back_and_exits_0_with_a_summary(tmp_path):
-    """The demo, stopped by SIGTERM, exits 0 and prints its summary."""
+def test_sigterm_mid_divert_hands_back_and_exits_0_with_a_summary(tmp_path):
+    """The demo, stopped by SIGTERM while diverting, hands the vehicle back to its mission and exits 0."""
+    import urllib.request
     from soarguide.closedloop import free_port
+    port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "soarguide", "demo", "--speedup", "20", "--set",
-                             f"web.port={free_port()}", "--set", f"app.recorder_path='{tmp_path / 'r.jsonl'}'"],
+                             f"web.port={port}", "--set", f"app.recorder_path='{tmp_path / 'r.jsonl'}'"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=tmp_path)
     line = proc.stdout.readline()
     assert "dashboard at" in line
-    time.sleep(3)
+    deadline, state = time.monotonic() + 30, None
+    while time.monotonic() < deadline and state != "DIVERTING":
+        time.sleep(0.2)
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/state", timeout=2) as r:
+                state = json.loads(r.read())["guidance"]["state"]
+        except OSError:
+            continue
+    assert state == "DIVERTING", "the demo never diverted"
     proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=30)
+    out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0
     summary = json.loads(out.strip().splitlines()[-1])
-    assert summary["commands_acked"] == summary["commands_sent"]
+    assert summary["commands_sent"] >= 2 and summary["commands_acked"] == summary["commands_sent"]
+    assert summary["mode_changes"][-1][1] == "MISSION"    # the vehicle flies its mission again
     assert (tmp_path / "r.jsonl").read_text().rstrip().endswith('}')
     assert os.path.getsize(tmp_path / "r.jsonl") > 0
 

@@ -92,8 +92,14 @@ def test_scan_request_orbits_until_coverage():
     m = machine(sky_with_cloud(score=0.0), scan_timeout_s=30.0)
     out = m.tick(inputs(0.0, scan_requested=True))
     assert m.state == State.SCANNING and out[0].kind == "orbit"
-    out = m.tick(inputs(40.0))
-    assert m.state == State.RESUMING and "overview" in out[0].reason
+    assert m.tick(inputs(5.0)) == [] and m.state == State.SCANNING     # part of the circle seen: orbit on
+    m.sky.coverage = lambda: 0.95                                         # the overview has seen 95 %
+    out = m.tick(inputs(10.0))
+    assert m.state == State.RESUMING and "95% of 360 deg seen" in m.transitions[-1].reason   # before the timeout
+    t = machine(sky_with_cloud(score=0.0), scan_timeout_s=30.0)
+    t.tick(inputs(0.0, scan_requested=True))
+    out = t.tick(inputs(40.0))
+    assert t.state == State.RESUMING and "overview" in out[0].reason      # and the timeout ends one too
 
 
 class Boom:
@@ -140,7 +146,7 @@ def test_shipped_plugins_load_by_name_and_the_geofence_vetoes():
     assert guard.filter_intent(ctx, Intent("resume", "home")) is not None
     assert guard.filter_intent(ctx, Intent("divert", "near", 1000.0, 500.0)) is not None
     assert ctx.seen == ["geofence_veto"]
-    assert math.isfinite(guard.vetoed)
+    assert guard.vetoed == 1
 
 
 def test_replay_keeps_everything_before_a_cut_off_last_line(tmp_path, capsys):

@@ -235,3 +235,30 @@ def test_a_second_soarguide_on_the_same_link_refuses(tmp_path):
         held.close()
     assert out.returncode == 1 and "already using the vehicle link" in out.stderr
     acquire(url).close()   # released with its holder
+
+
+def test_the_frame_of_reference_is_the_autopilots_home(tmp_path):
+    """Connected while the glider is already 1 km out: home is HOME_POSITION, not the first position heard."""
+    from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle
+    for autopilot in ("px4", "ardupilot"):
+        sim = start_sim_vehicle(DEFAULT_WORLD, 20.0, 5000.0, autopilot=autopilot)
+        cam = socket.create_connection(("127.0.0.1", sim.frame_port))   # releases the glider
+        try:
+            time.sleep(4.0)                                             # 80 s of flight, about 1 km north
+
+            async def go():
+                v = MavsdkVehicle(f"udpin://0.0.0.0:{sim.port}")
+                await v.connect()
+                v.start_telemetry()
+                ok = await until(lambda: v.state.home is not None and v.poses.latest is not None, 15)
+                state, pose = v.state, v.poses.latest
+                await v.close()
+                return ok, state, pose
+            ok, state, pose = asyncio.run(go())
+        finally:
+            cam.close()
+            sim.stop()
+        assert ok, autopilot
+        assert (state.home.lat_deg, state.home.lon_deg) == pytest.approx((47.3977, 8.5456), abs=1e-6), autopilot
+        assert state.home_source == "autopilot HOME_POSITION"
+        assert pose.north_m > 800.0, autopilot                          # positions are relative to that home

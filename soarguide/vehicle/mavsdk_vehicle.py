@@ -55,6 +55,8 @@ def silence_mavsdk_logs(level: int = 2) -> None:
 
 
 COMMAND_TIMEOUT_S = 8.0
+HOME_WAIT_S = 10.0        # wall seconds to wait for HOME_POSITION before falling back to the first position
+SOAR_REREAD_S = 30.0      # wall seconds between reads of SOAR_* on ArduPilot
 # Outcomes worth another try; every other refusal (DENIED, UNSUPPORTED, INVALID_ARGUMENT, ...) is final.
 RETRYABLE_RESULTS = {"BUSY", "TIMEOUT", "CONNECTION_ERROR", "NO_SYSTEM", "TEMPORARILY_REJECTED", "UNKNOWN"}
 
@@ -86,6 +88,8 @@ class VehicleState:
     samples_rejected: int = 0
     soar_params: dict[str, float] = field(default_factory=dict)
     mission_current: int = 0
+    vario_mps: float = math.nan      # VFR_HUD climb: barometric (PX4) or ArduSoar's netto (ArduPlane)
+    home_source: str = ""
     firmware: str = "generic"        # from the heartbeat: px4, ardupilot, generic
     firmware_mode: str = "UNKNOWN"   # the firmware's own mode name (soarguide.vehicle.modes)
 
@@ -115,6 +119,7 @@ class MavsdkVehicle:
         self.commands_acked = 0
         self.commands_failed = 0
         self.last_outcome = ""
+        self._first_position_t = 0.0
         self._pending: asyncio.Future | None = None
         self._mavsdk: Any = None
         self._system: Any = None
@@ -158,7 +163,14 @@ class MavsdkVehicle:
     def _add_pose(self) -> None:
         s = self.state
         if s.home is None and math.isfinite(s.lat_deg):
+            # The frame of reference is the autopilot's home (HOME_POSITION, which MAVSDK requests).  Only an
+            # autopilot that never sends one gets the first position heard as home, said in the log.
+            self._first_position_t = self._first_position_t or time.monotonic()
+            if time.monotonic() - self._first_position_t < HOME_WAIT_S:
+                return
             s.home = GeoOrigin(s.lat_deg, s.lon_deg, s.alt_amsl_m - (s.alt_rel_m if math.isfinite(s.alt_rel_m) else 0))
+            s.home_source = "first position heard (the autopilot sent no HOME_POSITION)"
+            log.warning("event=home_fallback %s", s.home_source)
         if s.home is None or not math.isfinite(s.heading_deg):
             return
         north, east = s.home.to_local(s.lat_deg, s.lon_deg)
@@ -197,10 +209,33 @@ class MavsdkVehicle:
         async def velocity() -> None:
             async for v in tel.subscribe_velocity_ned():
                 s.velocity_ned = (v.north_m_s, v.east_m_s, v.down_m_s)
+                # Lift detection uses the aircraft's own climb (GLOBAL_POSITION_INT vz), the same on both
+                # firmwares: VFR_HUD's climb is barometric on PX4 but ArduSoar's netto variometer on
+                # ArduPlane while soaring (GCS_MAVLINK_Plane::vfr_hud_climbrate).
+                if math.isfinite(v.down_m_s):
+                    s.climb_mps = -v.down_m_s
 
         async def hud() -> None:
             async for m in tel.subscribe_fixedwing_metrics():
-                s.climb_mps, s.airspeed_mps = m.climb_rate_m_s, m.airspeed_m_s
+                s.vario_mps, s.airspeed_mps = m.climb_rate_m_s, m.airspeed_m_s
+
+        async def home() -> None:
+            async for h in tel.subscribe_home():
+                if not (math.isfinite(h.latitude_deg) and math.isfinite(h.longitude_deg)
+                        and math.isfinite(h.absolute_altitude_m)):
+                    continue
+                new = GeoOrigin(h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)
+                if s.home != new:
+                    if s.home is not None:
+                        log.warning("event=home_changed from=%s to=%s", s.home, new)
+                    s.home, s.home_source = new, "autopilot HOME_POSITION"
+
+        async def soaring_params() -> None:
+            # SOAR_* may be changed in flight from a ground station: read them again now and then.
+            while True:
+                await asyncio.sleep(SOAR_REREAD_S)
+                if s.firmware == "ardupilot":
+                    await self.read_soaring_params()
 
         async def mode() -> None:
             async for m in tel.subscribe_flight_mode():
@@ -252,14 +287,17 @@ class MavsdkVehicle:
             # normal mode 5 Hz); the pose history matches frames to poses and needs them faster.
             for setter, hz in ((tel.set_rate_position, 10.0), (tel.set_rate_attitude_euler, 10.0),
                                (tel.set_rate_fixedwing_metrics, 4.0), (tel.set_rate_in_air, 1.0),
-                               (tel.set_rate_velocity_ned, 10.0)):
+                               (tel.set_rate_velocity_ned, 10.0),
+                               # ArduPilot sends HOME_POSITION only on request; a slow stream also shows a
+                               # home that changes in flight.
+                               (tel.set_rate_home, 0.5)):
                 try:
                     await asyncio.wait_for(setter(hz), 3.0)
                 except Exception as exc:   # a firmware that refuses keeps its own rates
                     log.warning("event=set_rate_failed rate=%s error=%r", setter.__name__, exc)
 
-        for coro in (position, heading, attitude, velocity, hud, mode, in_air, battery, mission_progress,
-                     heartbeat, status_text, rates):
+        for coro in (position, heading, attitude, velocity, hud, home, mode, in_air, battery, mission_progress,
+                     heartbeat, status_text, rates, soaring_params):
             self._tasks.append(asyncio.create_task(coro(), name=f"telemetry-{coro.__name__}"))
 
     async def read_soaring_params(self) -> dict[str, float]:

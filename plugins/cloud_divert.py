@@ -37,7 +37,7 @@ class CloudDivert:
                         heading_deg=pose.heading_deg, climb_mps=climb, detection_age_s=ctx.detection_age(),
                         # Guidance proposes diverts only where soarguide may command (armed, in the air, a
                         # take-over mode, no operator override): soarguide.vehicle.authority.
-                        enabled=ctx.guidance_enabled and ctx.authority.may_divert().ok,
+                        enabled=ctx.guidance_enabled and ctx.may_divert().ok,
                         scan_requested=ctx.take_scan_request(),
                         link_ok=ctx.link_ok(), destination=(a.destination_north_m, a.destination_east_m))
         intents = self.machine.tick(inputs)

@@ -36,7 +36,7 @@ from soarguide.camera import CameraModel
 from soarguide.detector import FrameError, create_detector
 from soarguide.detector.overlay import draw_overlay
 from soarguide.framelink import FrameLinkError, LinkFrame, read_frame
-from soarguide.plugins import Intent, PluginHost, load_plugins
+from soarguide.plugins import Intent, PluginContext, PluginHost, load_plugins
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
 from soarguide.skymap import Observation, SkyMap
@@ -105,6 +105,7 @@ class App:
         self.sky = SkyMap(settings.skymap, self.camera)
         self.slot = FrameSlot()
         self.plugins = PluginHost(load_plugins(settings.app.plugins), on_event=self.event)
+        self.plugin_ctx = PluginContext(self)   # plugins see this, never the app or the vehicle
         self.shared: dict[str, Any] = {}
         self.events: collections.deque = collections.deque(maxlen=200)
         self.guidance_enabled = settings.guidance.enabled
@@ -275,7 +276,7 @@ class App:
                 # encode off the event loop and off the detector's thread.
                 self._last_overlay = done
                 self._overlay_task = asyncio.create_task(self._encode_overlay(result))
-            self.plugins.broadcast("on_detection", self, {
+            self.plugins.broadcast("on_detection", self.plugin_ctx, {
                 "t": round(self.flight_time(), 2), "seq": frame.seq, "placed": placed,
                 "cumuliform": [[q["row"], q["col"]] for q in self.last_quadrants if q["cumuliform"]],
                 "score": np.round(result.score, 2).tolist()})
@@ -311,20 +312,20 @@ class App:
         while not self._stop.is_set():
             await asyncio.sleep(period)
             self.update_authority()
-            for intent in self.plugins.tick(self):
+            for intent in self.plugins.tick(self.plugin_ctx):
                 self._start_command(intent)
 
     def _start_command(self, intent: Intent) -> None:
         """Run a command without blocking the guidance loop; one at a time, the newest waiting intent next."""
         if self._command_task is not None and not self._command_task.done():
             self.event("command_busy", f"{intent.kind} ({intent.reason}) not sent: a command is still in flight")
-            self.plugins.broadcast("on_command_result", self, intent, False)
+            self.plugins.broadcast("on_command_result", self.plugin_ctx, intent, False)
             return
         self._command_task = asyncio.create_task(self._run_command(intent), name=f"command-{intent.kind}")
 
     async def _run_command(self, intent: Intent) -> bool:
         ok = await self.execute(intent)
-        self.plugins.broadcast("on_command_result", self, intent, ok)
+        self.plugins.broadcast("on_command_result", self.plugin_ctx, intent, ok)
         return ok
 
     async def execute(self, intent: Intent) -> bool:
@@ -433,7 +434,7 @@ class App:
                 done = str(exc)
             if done:
                 self.event("mission_journal", done)
-        self.plugins.broadcast("on_start", self)
+        self.plugins.broadcast("on_start", self.plugin_ctx)
         self.event("started", f"vehicle {self.vehicle.url}, camera {self.settings.app.frame_source}")
         tasks = [asyncio.create_task(c(), name=c.__name__) for c in (self.read_frames, self.detect_frames, self.guide)]
         try:
@@ -461,7 +462,7 @@ class App:
             # (a THERMALLING that followed a divert still flies our reposition on PX4).
             if guidance is not None and guidance.state.value != "IDLE" and self.link_ok():
                 await self.execute(Intent("resume", "shutdown: handing the vehicle back to its mission"))
-            self.plugins.broadcast("on_stop", self)
+            self.plugins.broadcast("on_stop", self.plugin_ctx)
             if runner is not None:
                 await runner.cleanup()
             self.executor.shutdown(wait=False, cancel_futures=True)

@@ -21,6 +21,7 @@ entry-point group, so a third party can ship one in its own package.
 
 from __future__ import annotations
 
+import copy
 import importlib.util
 import logging
 from dataclasses import dataclass, field
@@ -60,6 +61,63 @@ def arbitrate(intents: list[Intent], on_event=None) -> list[Intent]:
             on_event("intent_superseded", f"{other.source}: {other.kind} ({other.reason}) gave way to "
                                           f"{winner.source}: {winner.kind}")
     return [winner]
+
+
+class PluginContext:
+    """What a plugin sees: the vehicle's state (a copy), the sky map, the settings, notes shared between
+    plugins, and a way to say things.  Not the vehicle and not the app's internals: a plugin returns intents
+    and the app alone turns them into commands."""
+
+    def __init__(self, app: Any) -> None:
+        self._app = app
+
+    @property
+    def settings(self) -> Any:
+        return self._app.settings
+
+    @property
+    def vehicle_state(self) -> Any:
+        return copy.copy(self._app.vehicle.state)
+
+    @property
+    def sky(self) -> Any:
+        return self._app.sky
+
+    @property
+    def shared(self) -> dict[str, Any]:
+        return self._app.shared
+
+    @property
+    def guidance_enabled(self) -> bool:
+        return self._app.guidance_enabled
+
+    def may_divert(self) -> Any:
+        """Whether soarguide may command the aircraft now, with the reason (soarguide.vehicle.authority)."""
+        return self._app.authority.may_divert()
+
+    def latest_pose(self) -> Any:
+        return self._app.latest_pose()
+
+    def flight_time(self) -> float:
+        return self._app.flight_time()
+
+    def detection_age(self) -> float:
+        return self._app.detection_age()
+
+    def link_ok(self) -> bool:
+        return self._app.link_ok()
+
+    def take_scan_request(self) -> bool:
+        return self._app.take_scan_request()
+
+    def ranking_settings(self) -> Any:
+        return self._app.ranking_settings()
+
+    def settings_dict(self) -> dict:
+        return self._app.settings_dict()
+
+    def event(self, kind: str, message: str) -> None:
+        self._app.event(kind, message)
 
 
 class MissionPlugin(Protocol):

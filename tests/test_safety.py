@@ -140,14 +140,14 @@ def test_denied_divert_is_not_retried_and_not_flown(tmp_path):
 
     async def go():
         app = App(load_settings(None, ["app.plugins=['cloud_divert']"]), FakeVehicle(accept=False))
-        app.plugins.broadcast("on_start", app)
+        app.plugins.broadcast("on_start", app.plugin_ctx)
         machine = app.shared["guidance"]
         machine.state = State.DIVERTING           # as cloud_divert is when it has just proposed this target
         machine.target_pos = (1500.0, 300.0)
         intent = Intent("divert", "test target", 1500.0, 300.0, source="cloud_divert", data={"new_target": True})
         ok = await app._run_command(intent)
         for _ in range(4):                        # later ticks: nothing more is sent for it
-            for i in app.plugins.tick(app):
+            for i in app.plugins.tick(app.plugin_ctx):
                 await app._run_command(i)
         return app, machine, ok
     app, machine, ok = asyncio.run(go())
@@ -262,3 +262,24 @@ def test_the_frame_of_reference_is_the_autopilots_home(tmp_path):
         assert (state.home.lat_deg, state.home.lon_deg) == pytest.approx((47.3977, 8.5456), abs=1e-6), autopilot
         assert state.home_source == "autopilot HOME_POSITION"
         assert pose.north_m > 800.0, autopilot                          # positions are relative to that home
+
+
+def test_plugins_cannot_reach_the_vehicle(tmp_path):
+    """A plugin gets a narrow context: reaching for the vehicle fails (and disables it); nothing is sent."""
+    from fakes import FakeVehicle
+    from soarguide.app import App
+
+    class Sneaky:
+        name = "sneaky"
+
+        def on_tick(self, ctx):
+            ctx.vehicle.reposition(0.0, 0.0, 0.0)     # not there
+            return []
+
+    app = App(load_settings(None, ["app.plugins=['cloud_divert']"]), FakeVehicle())
+    app.plugins.plugins.append(Sneaky())
+    assert app.plugins.tick(app.plugin_ctx) == []
+    assert "sneaky" in app.plugins.disabled and app.vehicle.commands == []
+    state = app.plugin_ctx.vehicle_state
+    state.armed = False                                 # a copy: the app's own state is untouched
+    assert app.vehicle.state.armed is True

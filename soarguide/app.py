@@ -326,6 +326,9 @@ class App:
     async def _run_command(self, intent: Intent) -> bool:
         ok = await self.execute(intent)
         self.plugins.broadcast("on_command_result", self.plugin_ctx, intent, ok)
+        if not ok and intent.kind == "divert" and getattr(self.vehicle, "has_mission_edit", False):
+            # A re-aim that did not take leaves no edit behind.
+            await self.execute(Intent("restore", "the divert did not take: the operator's mission back"))
         return ok
 
     async def execute(self, intent: Intent) -> bool:
@@ -462,6 +465,8 @@ class App:
             # (a THERMALLING that followed a divert still flies our reposition on PX4).
             if guidance is not None and guidance.state.value != "IDLE" and self.link_ok():
                 await self.execute(Intent("resume", "shutdown: handing the vehicle back to its mission"))
+            if getattr(self.vehicle, "has_mission_edit", False) and self.link_ok():
+                await self.execute(Intent("restore", "shutdown: the operator's mission back"))
             self.plugins.broadcast("on_stop", self.plugin_ctx)
             if runner is not None:
                 await runner.cleanup()

@@ -55,6 +55,7 @@ def silence_mavsdk_logs(level: int = 2) -> None:
 
 
 COMMAND_TIMEOUT_S = 8.0
+EFFECT_TIMEOUT_S = 5.0    # wall seconds for an accepted command's effect to show in the telemetry
 HOME_WAIT_S = 10.0        # wall seconds to wait for HOME_POSITION before falling back to the first position
 SOAR_REREAD_S = 30.0      # wall seconds between reads of SOAR_* on ArduPilot
 # Outcomes worth another try; every other refusal (DENIED, UNSUPPORTED, INVALID_ARGUMENT, ...) is final.
@@ -376,12 +377,26 @@ class MavsdkVehicle:
         log.error("event=command_given_up command=%s retries=%d", name, self.command_retries)
         return False
 
+    async def _effect(self, name: str, seen, what: str) -> bool:
+        """After an accepted command, wait (EFFECT_TIMEOUT_S) for its effect in the telemetry."""
+        deadline = time.monotonic() + EFFECT_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if seen():
+                return True
+            await asyncio.sleep(0.05)
+        self.last_outcome = f"accepted, but {what} (mode {self.state.firmware_mode}, item {self.state.mission_current})"
+        log.warning("event=command_without_effect command=%s %s", name, self.last_outcome)
+        return False
+
     async def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> bool:
         from mavsdk.asyncio.plugins.action import ActionAsync
 
         action = ActionAsync(self._system)
-        return await self._command("DO_REPOSITION",
-                                   lambda: action.goto_location(lat_deg, lon_deg, alt_amsl_m, float("nan")))
+        ok = await self._command("DO_REPOSITION",
+                                 lambda: action.goto_location(lat_deg, lon_deg, alt_amsl_m, float("nan")))
+        # Accepted is not done: the heartbeat must show the mode the reposition puts the aircraft in.
+        return ok and await self._effect("DO_REPOSITION", lambda: self.state.firmware_mode in ("LOITER", "GUIDED"),
+                                         "the vehicle did not switch to its reposition mode")
 
     async def reaim_mission(self, lat_deg: float, lon_deg: float, alt_rel_m: float) -> bool:
         """ArduPilot: a waypoint toward the cloud inserted before the operator's current item, inside AUTO.
@@ -438,7 +453,9 @@ class MavsdkVehicle:
             await mission.upload_mission(items)
             await mission.set_current_mission_item(at)
             await mission.start_mission()
-        return await self._command("MISSION_REAIM", upload_and_start)
+        ok = await self._command("MISSION_REAIM", upload_and_start)
+        return ok and await self._effect("MISSION_REAIM", lambda: self.state.mission_current == at,
+                                         f"the vehicle did not make item {at} current")
 
     async def restore_mission(self) -> bool:
         """ArduPilot: put the saved mission back with the operator's current item; the mode is left alone.

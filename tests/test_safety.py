@@ -98,7 +98,9 @@ def test_operator_rtl_mid_divert_stops_every_command_and_keeps_the_mission(tmp_p
         async def script(app):
             loop = asyncio.get_running_loop()
             assert await until(lambda: diverted(app), 60), "no divert"
-            seen["current_before"] = app.vehicle._original_current if autopilot == "ardupilot" else None
+            with f.gcs._lock:   # the operator's current item when soarguide diverted
+                px4_current = f.gcs.messages["MISSION_CURRENT"][-1][1].seq
+            seen["current_before"] = app.vehicle._original_current if autopilot == "ardupilot" else px4_current
             if autopilot == "ardupilot":
                 during = await loop.run_in_executor(None, f.gcs.download_mission)
                 seen["during"] = [item_tuple(m) for m in during]
@@ -128,7 +130,7 @@ def test_operator_rtl_mid_divert_stops_every_command_and_keeps_the_mission(tmp_p
         jump = next(m for m in during if m[2] == mav.MAV_CMD_DO_JUMP)
         target = during[int(jump[4])]
         assert (target[8], target[9]) == (f.mission[1][8], f.mission[1][9])   # ...and the DO_JUMP still hit WP1
-        assert current_after == seen["current_before"]   # the operator's current item, restored
+    assert current_after == seen["current_before"]       # the operator's current item
 
 
 def test_denied_divert_is_not_retried_and_not_flown(tmp_path):

@@ -293,6 +293,7 @@ class App:
         """Feed the vehicle's state to the command authority; act on an operator override at once."""
         s = self.vehicle.state
         was = self.authority.override
+        self.authority.soaring_off = s.soar_params.get("SOAR_ENABLE", 1.0) < 1.0
         self.authority.update(self.flight_time(), getattr(s, "firmware", "generic"),
                               getattr(s, "firmware_mode", s.flight_mode), s.armed, s.in_air, time.monotonic())
         for kind, message in self.authority.events:

@@ -285,3 +285,32 @@ def test_plugins_cannot_reach_the_vehicle(tmp_path):
     state = app.plugin_ctx.vehicle_state
     state.armed = False                                 # a copy: the app's own state is untouched
     assert app.vehicle.state.armed is True
+
+
+def test_soar_enable_is_read_and_followed(tmp_path):
+    """ArduPlane with SOAR_ENABLE = 0 (set from the ground station): soarguide reads it and does not divert."""
+    gcs_port = free_port(socket.SOCK_DGRAM)
+    gcs = GroundStation(gcs_port)
+    sim = start_sim_vehicle(DEFAULT_WORLD, SPEEDUP, 5000.0, autopilot="ardupilot", gcs_port=gcs_port)
+    try:
+        assert gcs.wait_heartbeat() is not None
+        echo = gcs.request(lambda: gcs.conn.mav.param_set_send(1, 1, b"SOAR_ENABLE", 0, mav.MAV_PARAM_TYPE_INT8),
+                           "PARAM_VALUE", lambda m: m.param_id == "SOAR_ENABLE")
+        assert echo.param_value == 0.0
+        settings = closed_loop_settings(load_settings(None, [f"app.recorder_path={str(tmp_path / 'r.jsonl')!r}"]),
+                                        sim, SPEEDUP, load_scenario(str(DEFAULT_WORLD)))
+        seen = {}
+
+        async def script(app):
+            await asyncio.sleep(4.0)                  # 80 s of flight with the cloud in view
+            seen["soar"] = dict(app.vehicle.state.soar_params)
+            seen["why"] = app.authority.may_divert().reason
+            app.stop()
+        snap = asyncio.run(run_app(settings, None, web=False,
+                                   on_ready=lambda app: asyncio.get_running_loop().create_task(script(app))))
+    finally:
+        summary = sim.stop()
+        gcs.close()
+    assert seen["soar"]["SOAR_ENABLE"] == 0.0
+    assert "SOAR_ENABLE is 0" in seen["why"]
+    assert snap["vehicle"]["commands_sent"] == 0 and summary["mode_changes"] == []

@@ -45,6 +45,7 @@ class CommandAuthority:
     _in_air: bool = False
     _allowed_since: float | None = None
     _thermal_from: str | None = None
+    soaring_off: bool = False             # ArduPilot with SOAR_ENABLE = 0: nobody would thermal at the cloud
 
     def allowed(self) -> tuple[str, ...]:
         return self.takeover_modes.get(self.firmware, ())
@@ -103,6 +104,8 @@ class CommandAuthority:
             return Permission(False, "not armed")
         if not self._in_air:
             return Permission(False, "not in the air")
+        if self.firmware == "ardupilot" and self.soaring_off:
+            return Permission(False, "SOAR_ENABLE is 0: ArduSoar would not thermal at the cloud")
         if self.mode in self.allowed() or (self.held_mode is not None and self.mode == self.held_mode):
             return Permission(True, f"in {self.mode}")
         return Permission(False, f"{self.mode} is not a mode soarguide takes over from "

@@ -315,6 +315,11 @@ class MavsdkVehicle:
                 out[name] = float(await asyncio.wait_for(params.get_param_float(name), 3.0))
             except Exception:
                 continue  # not an ArduSoar autopilot, or the parameter is absent
+        if out:
+            try:   # an AP_Int8: ask for it as an integer (a float read answers WRONG_TYPE)
+                out["SOAR_ENABLE"] = float(await asyncio.wait_for(params.get_param_int("SOAR_ENABLE"), 3.0))
+            except Exception:
+                pass
         self.state.soar_params = out
         return out
 

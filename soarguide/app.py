@@ -104,7 +104,7 @@ class App:
         self.camera = CameraModel(settings.camera)
         self.sky = SkyMap(settings.skymap, self.camera)
         self.slot = FrameSlot()
-        self.plugins = PluginHost(load_plugins(settings.app.plugins), on_event=self.event)
+        self.plugins = PluginHost(load_plugins(settings.app.plugins, settings.app.plugin_dirs), on_event=self.event)
         self.plugin_ctx = PluginContext(self)   # plugins see this, never the app or the vehicle
         self.shared: dict[str, Any] = {}
         self.events: collections.deque = collections.deque(maxlen=200)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import json
+import math
 import select
 import signal
 import socket
@@ -22,12 +23,29 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from soarguide.settings import Settings
+from soarguide.settings import ConfigError, Settings
 from soarguide.simulation.scenario import Scenario, load_scenario
 from soarguide.simvehicle.server import build_core
 
 DEFAULT_WORLD = Path(__file__).resolve().parents[1] / "config" / "worlds" / "default.toml"
 FLIGHT_OVER_LINGER_S = 5.0   # wall seconds the dashboard shows a finished flight before the demo stops
+
+
+def check_run_arguments(world: str | Path, duration_s: float | None, speedup: float) -> str | None:
+    """What is wrong with a closed-loop run's arguments, in one line naming the option; None when fine."""
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        return f"--duration must be a positive number of simulated seconds, got {duration_s:g}"
+    if not (math.isfinite(speedup) and 0.1 <= speedup <= 200):
+        return f"--speedup must be between 0.1 and 200 simulated seconds per wall second, got {speedup:g}"
+    path = Path(world)
+    if not path.is_file():
+        worlds = ", ".join(sorted(str(p) for p in DEFAULT_WORLD.parent.glob("*.toml")))
+        return f"--world {world}: no such world file (worlds: {worlds})"
+    try:
+        load_scenario(str(path))
+    except ConfigError as exc:
+        return f"--world {world}: {exc}"
+    return None
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:

@@ -14,9 +14,11 @@ Hooks (all optional):
   plugin's intent (a geofence);
 - ``on_stop(ctx)``: at shutdown (flush files).
 
-Plugins are found by name in the top-level ``plugins/`` folder (a module
-``plugins/NAME.py`` defining ``PLUGIN``) or in the ``soarguide.plugins``
-entry-point group, so a third party can ship one in its own package.
+Plugins are found by name in the shipped ``plugins/`` folder (a module
+``plugins/NAME.py`` defining ``PLUGIN``), in folders named in
+``app.plugin_dirs``, or in the ``soarguide.plugins`` entry-point group, so
+a third party can ship one in its own package.  Never in the current
+working directory.
 """
 
 from __future__ import annotations
@@ -31,7 +33,9 @@ from typing import Any, Protocol
 
 log = logging.getLogger("soarguide.plugins")
 
-PLUGIN_DIRS = [Path(__file__).resolve().parents[1] / "plugins", Path.cwd() / "plugins"]
+# The shipped plugins only: never the current working directory, so that starting soarguide from a folder
+# that happens to hold a plugins/ directory runs nobody's code.  More folders come from ``app.plugin_dirs``.
+PLUGIN_DIRS = [Path(__file__).resolve().parents[1] / "plugins"]
 
 
 @dataclass
@@ -128,8 +132,8 @@ class PluginError(RuntimeError):
     pass
 
 
-def _from_folder(name: str) -> Any | None:
-    for d in PLUGIN_DIRS:
+def _from_folder(name: str, dirs: list[Path]) -> Any | None:
+    for d in dirs:
         path = d / f"{name}.py"
         if path.is_file():
             spec = importlib.util.spec_from_file_location(f"soarguide_plugin_{name}", path)
@@ -150,13 +154,15 @@ def _from_entry_points(name: str) -> Any | None:
     return None
 
 
-def load_plugins(names: tuple[str, ...] | list[str]) -> list[Any]:
-    """Instantiate the plugins named in ``app.plugins``; unknown names are an error."""
+def load_plugins(names: tuple[str, ...] | list[str], extra_dirs: tuple[str, ...] | list[str] = ()) -> list[Any]:
+    """Instantiate the plugins named in ``app.plugins`` from the shipped folder, the folders named in
+    ``app.plugin_dirs`` and the ``soarguide.plugins`` entry points; unknown names are an error."""
+    dirs = PLUGIN_DIRS + [Path(d).expanduser() for d in extra_dirs]
     out = []
     for name in names:
-        cls = _from_folder(name) or _from_entry_points(name)
+        cls = _from_folder(name, dirs) or _from_entry_points(name)
         if cls is None:
-            raise PluginError(f"app.plugins: no plugin named {name!r} in {', '.join(map(str, PLUGIN_DIRS))} "
+            raise PluginError(f"app.plugins: no plugin named {name!r} in {', '.join(map(str, dirs))} "
                               "or the soarguide.plugins entry points")
         out.append(cls())
     return out

@@ -270,6 +270,8 @@ class AppSettings:
     executor: str = param("thread", "-", "where the detector runs: 'thread' or 'process' pool", choices=("thread", "process"))
     plugins: tuple[str, ...] = param(("cloud_divert", "geofence_guard", "flight_recorder"), "-",
                                      "mission plugins to load, by name (plugins/ folder or entry points)")
+    plugin_dirs: tuple[str, ...] = param((), "-", "more folders to load plugins from (never the current working "
+                                         "directory unless named here)")
     recorder_path: str = param("soarguide-flight.jsonl", "-", "flight recorder output (JSON lines)")
     geofence_radius_m: float = param(20000.0, "m", "geofence: no target farther than this from the origin", min=100.0, max=1e7)
     destination_north_m: float = param(10000.0, "m", "mission destination north of the origin, for the ranking bias", min=-1e7, max=1e7)
@@ -331,6 +333,8 @@ def _coerce(key: str, tp: Any, value: Any, meta: Mapping[str, Any]) -> Any:
         if not math.isfinite(value):
             raise ConfigError(f"{key}: must be finite, got {value!r}")
     elif tp is str:
+        if key == "app.frame_source" and isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+            value = str(value)   # a camera index as written on the command line: --set app.frame_source=0
         if not isinstance(value, str):
             raise ConfigError(f"{key}: expected a string, got {value!r}")
     lo, hi = meta.get("min"), meta.get("max")

@@ -160,6 +160,14 @@ def test_replay_keeps_everything_before_a_cut_off_last_line(tmp_path, capsys):
     assert "rec.jsonl:4: not a complete JSON record" in out.err
 
 
+def test_replay_of_a_file_that_is_not_a_recording_is_one_error(tmp_path, capsys):
+    from soarguide.cli import main
+    from conftest import REPO
+    assert main(["replay", str(REPO / "README.md")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not a soarguide flight recording" in err[0]
+
+
 class LoiterCtx:
     def __init__(self):
         from fakes import FakeVehicle
@@ -196,3 +204,15 @@ def test_thermal_loiter_circles_recentres_and_leaves_at_the_limit():
     recentres = [k for k in kinds if k[0] == "orbit"][1:]
     assert recentres and all(k[2] > 0 for k in recentres)   # toward the strong side (north > 0)
     assert kinds[-1][0] == "resume" and s.alt_rel_m >= 1000.0
+
+
+def test_plugins_are_not_loaded_from_the_working_directory(tmp_path, monkeypatch):
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "evil.py").write_text("raise SystemExit('ran code from the working directory')\n"
+                                                   "PLUGIN = object\n")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(PluginError, match="no plugin named 'evil'"):
+        load_plugins(["evil"])
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "hello.py").write_text("class Hello:\n    name = 'hello'\nPLUGIN = Hello\n")
+    assert [p.name for p in load_plugins(["hello"], [str(tmp_path / "mine")])] == ["hello"]   # when named

@@ -77,3 +77,12 @@ def test_override_syntax_errors():
         parse_override("detector.canny.lower")
     with pytest.raises(ConfigError, match="unknown key"):
         load_settings(None, ["detector.nothing=1"])
+
+
+def test_a_camera_index_is_accepted_as_written():
+    from soarguide.settings import load_settings
+    assert load_settings(None, ["app.frame_source=0"]).app.frame_source == "0"
+    with pytest.raises(ConfigError, match="app.frame_source: expected a string"):
+        load_settings(None, ["app.frame_source=-1"])
+    with pytest.raises(ConfigError, match="vehicle.url: expected a string"):
+        load_settings(None, ["vehicle.url=0"])

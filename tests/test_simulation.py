@@ -143,3 +143,16 @@ def test_sim_glider_motor_climbs_from_the_floor_to_the_cutoff():
     while core2.t < 400:
         core2.step(0.1)
     assert core2.flight_over and core2.flight_over_t == pytest.approx(231.6, abs=0.5)
+
+
+@pytest.mark.parametrize("command", ["fly-sim", "demo"])
+@pytest.mark.parametrize("argv, message", [
+    (["--duration", "-5"], "--duration must be a positive number"),
+    (["--speedup", "0"], "--speedup must be between 0.1 and 200"),
+    (["--world", "nope.toml"], "--world nope.toml: no such world file (worlds: "),
+])
+def test_closed_loop_commands_refuse_bad_arguments_up_front(capsys, command, argv, message):
+    from soarguide.cli import main
+    assert main([command, *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from soarguide.closedloop import DEFAULT_WORLD, fly_sim
+from soarguide.closedloop import DEFAULT_WORLD, check_run_arguments, fly_sim
 from soarguide.settings import ConfigError, Settings
 from soarguide.vehicle.mavsdk_vehicle import VehicleError
 
@@ -21,6 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
+    problem = check_run_arguments(args.world, args.duration, args.speedup)
+    if problem:
+        print(f"soarguide: {problem}", file=sys.stderr)
+        return 2
     url = f"http://{settings.web.host}:{settings.web.port}/"
 
     def ready(app) -> None:

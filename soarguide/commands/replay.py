@@ -2,7 +2,8 @@
 
 Prints a summary (or, with ``--json``, every record as one JSON array).  A
 last line cut short by a killed process is reported and skipped: everything
-before it is kept.
+before it is kept.  A file that is not a recording (it does not open with a
+``start`` record) is one error line and exit code 2.
 """
 
 from __future__ import annotations
@@ -44,6 +45,12 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         records, problems = read_recording(args.file)
     except OSError as exc:
         print(f"soarguide: cannot read {args.file}: {exc.strerror}", file=sys.stderr)
+        return 2
+    if not records or records[0].get("type") != "start":
+        # A flight recording opens with its "start" record (plugins/flight_recorder.py); anything else is
+        # some other file: one line, exit 2, rather than a line per unreadable line.
+        print(f"soarguide: {args.file} is not a soarguide flight recording (it does not begin with a "
+              f"start record)", file=sys.stderr)
         return 2
     for p in problems:
         print(f"soarguide: {p}", file=sys.stderr)

@@ -17,8 +17,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
-    print(f"soarguide: vehicle {settings.vehicle.url}, camera {settings.app.frame_source}, "
-          f"dashboard http://{settings.web.host}:{settings.web.port}/", file=sys.stderr, flush=True)
+    dashboard = "no dashboard" if args.no_web else f"dashboard http://{settings.web.host}:{settings.web.port}/"
+    print(f"soarguide: vehicle {settings.vehicle.url}, camera {settings.app.frame_source}, {dashboard}",
+          file=sys.stderr, flush=True)
     try:
         asyncio.run(run_app(settings, None, web=not args.no_web))
     except (VehicleError, PluginError, OSError) as exc:

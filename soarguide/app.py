@@ -430,6 +430,10 @@ class App:
             from soarguide.web import start_web
             runner = await start_web(self)
         await self.vehicle.read_soaring_params()
+        if hasattr(self.vehicle, "read_fence"):
+            fence = await self.vehicle.read_fence()
+            if fence is not None:
+                self.event("geofence", f"the autopilot's circular fence: {fence:.0f} m around home")
         recover = getattr(self.vehicle, "recover_journal", None)
         if recover is not None:
             try:

@@ -201,7 +201,8 @@ class PluginHost:
                 intent.source = intent.source or getattr(p, "name", "?")
                 intents.append(intent)
         kept = []
-        for intent in intents:
+        for proposed in intents:
+            intent = proposed
             for p in list(self.plugins):
                 if intent is None:
                     break
@@ -210,4 +211,10 @@ class PluginHost:
                     intent = result if p in self.plugins else intent
             if intent is not None:
                 kept.append(intent)
-        return arbitrate(kept, self._on_event)
+            else:   # vetoed: its plugin learns it was not carried out, as for a refused command
+                self.broadcast("on_command_result", ctx, proposed, False)
+        chosen = arbitrate(kept, self._on_event)
+        for intent in kept:
+            if intent not in chosen:
+                self.broadcast("on_command_result", ctx, intent, False)
+        return chosen

@@ -135,6 +135,9 @@ def test_shipped_plugins_load_by_name_and_the_geofence_vetoes():
         class settings:
             class app:
                 geofence_radius_m = 20000.0
+
+        class vehicle_state:
+            fence_radius_m = None      # the autopilot has no fence of its own
         seen = []
 
         def event(self, kind, msg):
@@ -147,6 +150,9 @@ def test_shipped_plugins_load_by_name_and_the_geofence_vetoes():
     assert guard.filter_intent(ctx, Intent("divert", "near", 1000.0, 500.0)) is not None
     assert ctx.seen == ["geofence_veto"]
     assert guard.vetoed == 1
+    ctx.vehicle_state.fence_radius_m = 800.0     # the autopilot's own, smaller fence wins
+    assert guard.filter_intent(ctx, Intent("divert", "near", 1000.0, 500.0)) is None
+    assert guard.vetoed == 2
 
 
 def test_replay_keeps_everything_before_a_cut_off_last_line(tmp_path, capsys):

@@ -53,7 +53,7 @@ def test_mavproxy_sees_the_firmware(tmp_path, autopilot):
         # ['RTL']: required argument is not a float", its set_mode_px4 call); the mode change on PX4 is
         # covered by test_emulator with pymavlink.
         assert "ERROR in command ['RTL']" in out or f"Mode {mode}" in out
-    expected_params = 28 if autopilot == "ardupilot" else 13
+    expected_params = 31 if autopilot == "ardupilot" else 15
     assert f"Received {expected_params} parameters" in out
     parm = (tmp_path / "mav.parm").read_text()
     if autopilot == "ardupilot":

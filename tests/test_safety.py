@@ -314,3 +314,37 @@ def test_soar_enable_is_read_and_followed(tmp_path):
     assert seen["soar"]["SOAR_ENABLE"] == 0.0
     assert "SOAR_ENABLE is 0" in seen["why"]
     assert snap["vehicle"]["commands_sent"] == 0 and summary["mode_changes"] == []
+
+
+@pytest.mark.parametrize("autopilot, params", [
+    ("ardupilot", [(b"FENCE_ENABLE", 1, mav.MAV_PARAM_TYPE_INT8), (b"FENCE_RADIUS", 1000.0, mav.MAV_PARAM_TYPE_REAL32)]),
+    ("px4", [(b"GF_MAX_HOR_DIST", 1000.0, mav.MAV_PARAM_TYPE_REAL32)]),
+])
+def test_the_autopilots_own_fence_bounds_the_diverts(tmp_path, autopilot, params):
+    """A 1 km fence set on the autopilot: the 2.2 km cloud is vetoed, nothing is commanded."""
+    gcs_port = free_port(socket.SOCK_DGRAM)
+    gcs = GroundStation(gcs_port)
+    sim = start_sim_vehicle(DEFAULT_WORLD, SPEEDUP, 5000.0, autopilot=autopilot, gcs_port=gcs_port)
+    try:
+        assert gcs.wait_heartbeat() is not None
+        for name, value, ptype in params:
+            assert gcs.request(lambda: gcs.conn.mav.param_set_send(1, 1, name, value, ptype), "PARAM_VALUE",
+                               lambda m, n=name: m.param_id == n.decode()) is not None
+        settings = closed_loop_settings(load_settings(None, [f"app.recorder_path={str(tmp_path / 'r.jsonl')!r}"]),
+                                        sim, SPEEDUP, load_scenario(str(DEFAULT_WORLD)))
+        seen = {}
+
+        async def script(app):
+            await asyncio.sleep(4.0)
+            seen["events"] = [(e["kind"], e["message"]) for e in app.events]
+            seen["fence"] = app.vehicle.state.fence_radius_m
+            app.stop()
+        snap = asyncio.run(run_app(settings, None, web=False,
+                                   on_ready=lambda app: asyncio.get_running_loop().create_task(script(app))))
+    finally:
+        sim.stop()
+        gcs.close()
+    assert seen["fence"] == pytest.approx(1000.0)
+    vetoes = [m for k, m in seen["events"] if k == "geofence_veto"]
+    assert vetoes and "autopilot's 1000 m fence" in vetoes[0]
+    assert snap["vehicle"]["commands_sent"] == 0

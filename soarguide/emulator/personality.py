@@ -120,6 +120,8 @@ def ardupilot_params(alt_min: float, alt_max: float, alt_cutoff: float, enable: 
         Param("SOAR_THML_FLAP", 0, INT8),
         Param("WP_RADIUS", 90, INT16), Param("WP_LOITER_RAD", 60, INT16), Param("RTL_RADIUS", 0, INT16),
         Param("AIRSPEED_CRUISE", 13.6), Param("ROLL_LIMIT_DEG", 45.0), Param("SYSID_THISMAV", 1, INT16),
+        # libraries/AC_Fence/AC_Fence.cpp var_info: off by default; altitude, circle and polygon; 300 m circle.
+        Param("FENCE_ENABLE", 0, INT8), Param("FENCE_TYPE", 7, INT8), Param("FENCE_RADIUS", 300.0),
         Param("SIM_SPEEDUP", 1.0),
     ]
 
@@ -132,6 +134,7 @@ def px4_params() -> list[Param]:
         Param("FW_AIRSPD_MIN", 10.0), Param("FW_AIRSPD_MAX", 20.0), Param("FW_R_LIM", 50.0),
         Param("RTL_RETURN_ALT", 60.0), Param("MIS_TAKEOFF_ALT", 2.5), Param("MAV_SYS_ID", 1, INT32),
         Param("MAV_TYPE", 1, INT32), Param("SYS_AUTOSTART", 1040, INT32), Param("COM_RC_IN_MODE", 0, INT32),
+        Param("GF_MAX_HOR_DIST", 0.0), Param("GF_ACTION", 2, INT32),   # geofence params.c: no limit; Hold
         Param("SIM_SPEEDUP", 1.0),
     ]
 

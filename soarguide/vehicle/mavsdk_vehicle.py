@@ -89,6 +89,7 @@ class VehicleState:
     samples_rejected: int = 0
     soar_params: dict[str, float] = field(default_factory=dict)
     mission_current: int = 0
+    fence_radius_m: float | None = None   # the autopilot's own circular fence, when enabled
     vario_mps: float = math.nan      # VFR_HUD climb: barometric (PX4) or ArduSoar's netto (ArduPlane)
     home_source: str = ""
     firmware: str = "generic"        # from the heartbeat: px4, ardupilot, generic
@@ -237,6 +238,7 @@ class MavsdkVehicle:
                 await asyncio.sleep(SOAR_REREAD_S)
                 if s.firmware == "ardupilot":
                     await self.read_soaring_params()
+                await self.read_fence()
 
         async def mode() -> None:
             async for m in tel.subscribe_flight_mode():
@@ -300,6 +302,31 @@ class MavsdkVehicle:
         for coro in (position, heading, attitude, velocity, hud, home, mode, in_air, battery, mission_progress,
                      heartbeat, status_text, rates, soaring_params):
             self._tasks.append(asyncio.create_task(coro(), name=f"telemetry-{coro.__name__}"))
+
+    async def read_fence(self) -> float | None:
+        """The autopilot's circular fence radius around home, when it has one enabled (else None).
+
+        ArduPilot (libraries/AC_Fence): FENCE_ENABLE, FENCE_TYPE bit 1 (circle), FENCE_RADIUS; PX4
+        (geofence module): GF_MAX_HOR_DIST, 0 meaning none."""
+        from mavsdk.asyncio.plugins.param import ParamAsync
+
+        params = ParamAsync(self._system)
+        radius: float | None = None
+        firmware = self.state.firmware if self.state.firmware != "generic" else \
+            {"PX4": "px4", "ARDUPILOT": "ardupilot"}.get(self.state.autopilot, "generic")
+        try:
+            if firmware == "ardupilot":
+                enabled = await asyncio.wait_for(params.get_param_int("FENCE_ENABLE"), 3.0)
+                kinds = await asyncio.wait_for(params.get_param_int("FENCE_TYPE"), 3.0)
+                if enabled and kinds & 2:
+                    radius = float(await asyncio.wait_for(params.get_param_float("FENCE_RADIUS"), 3.0))
+            elif firmware == "px4":
+                r = float(await asyncio.wait_for(params.get_param_float("GF_MAX_HOR_DIST"), 3.0))
+                radius = r if r > 0 else None
+        except Exception as exc:   # no fence parameters: the configured fence applies
+            log.warning("event=fence_unread error=%r (the configured fence applies)", exc)
+        self.state.fence_radius_m = radius
+        return radius
 
     async def read_soaring_params(self) -> dict[str, float]:
         from mavsdk.asyncio.plugins.param import ParamAsync

@@ -108,6 +108,16 @@ class GroundStation:
         self.conn.mav.mission_ack_send(1, 1, mav.MAV_MISSION_ACCEPTED, 0)
         return items
 
+    def download_mission_retrying(self, attempts: int = 3) -> list:
+        """A download that starts again when the mission changes under it (a GCS does the same)."""
+        for n in range(attempts):
+            try:
+                return self.download_mission()
+            except AssertionError:
+                if n == attempts - 1:
+                    raise
+        return []
+
     def upload_mission(self, items: list[tuple], timeout: float = 5.0) -> int:
         """``items``: (frame, command, p1, p2, p3, p4, x, y, z) each; returns the MISSION_ACK type."""
         t = time.monotonic()

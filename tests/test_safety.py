@@ -102,7 +102,7 @@ def test_operator_rtl_mid_divert_stops_every_command_and_keeps_the_mission(tmp_p
                 px4_current = f.gcs.messages["MISSION_CURRENT"][-1][1].seq
             seen["current_before"] = app.vehicle._original_current if autopilot == "ardupilot" else px4_current
             if autopilot == "ardupilot":
-                during = await loop.run_in_executor(None, f.gcs.download_mission)
+                during = await loop.run_in_executor(None, f.gcs.download_mission_retrying)
                 seen["during"] = [item_tuple(m) for m in during]
             await asyncio.sleep(1.0)
             seen["t_rtl"] = time.monotonic()
@@ -179,14 +179,14 @@ def test_stop_while_thermalling_on_px4_leaves_hold(tmp_path):
     assert modes[-1] == "MISSION"
 
 
-def _soarguide_run(f: Flight, tmp_path, log_name: str) -> subprocess.Popen:
+def _soarguide_run(f: Flight, tmp_path, log_name: str, *extra: str) -> subprocess.Popen:
     s = f.settings
     cmd = [sys.executable, "-m", "soarguide", "run", "--no-web", "--log-level", "info",
            "--set", f"vehicle.url='{s.vehicle.url}'", "--set", f"app.frame_source='{s.app.frame_source}'",
            "--set", f"app.time_scale={f.speedup}", "--set", f"vehicle.journal_path='{f.journal}'",
            "--set", f"app.destination_north_m={s.app.destination_north_m}",
            "--set", f"ranking.cloud_base_agl_m={s.ranking.cloud_base_agl_m}",
-           "--set", f"app.recorder_path='{tmp_path / (log_name + '.jsonl')}'"]
+           "--set", f"app.recorder_path='{tmp_path / (log_name + '.jsonl')}'", *extra]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(tmp_path / log_name, "w"), text=True)
 
 
@@ -208,12 +208,16 @@ def test_sigkill_mid_divert_then_restart_restores_the_mission(tmp_path):
         assert os.path.exists(f.journal)                                  # on disk before the first edit
         assert len(f.gcs.download_mission()) == len(f.mission) + 1        # the aircraft still carries the edit
 
-        second = _soarguide_run(f, tmp_path, "second.log")
+        # Restarted watching only, so that nothing edits the mission again while it is compared.
+        second = _soarguide_run(f, tmp_path, "second.log", "--set", "guidance.enabled=false")
         deadline = time.monotonic() + 30
         restored = False
         while time.monotonic() < deadline and not restored:
             time.sleep(0.5)
-            restored = [item_tuple(m) for m in f.gcs.download_mission()] == f.mission
+            try:
+                restored = [item_tuple(m) for m in f.gcs.download_mission()] == f.mission
+            except AssertionError:   # the mission changed under this download (the restore): read it again
+                continue
         second.send_signal(signal.SIGTERM)
         second.wait(timeout=30)
         log = (tmp_path / "second.log").read_text()

@@ -40,7 +40,7 @@ from soarguide.plugins import Intent, PluginContext, PluginHost, load_plugins
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
 from soarguide.skymap import Observation, SkyMap
-from soarguide.vehicle.authority import CommandAuthority
+from soarguide.vehicle.authority import CommandAuthority, Permission
 
 log = logging.getLogger("soarguide.app")
 
@@ -342,9 +342,10 @@ class App:
             s = self.vehicle.state
             a = self.authority
             mission_style = getattr(self.vehicle, "divert_method", "reposition") == "mission"
-            permission = a.may_divert() if intent.kind in ("divert", "orbit") else a.may_hand_back()
-            if intent.kind == "restore":
-                permission = type(permission)(True, "restoring the operator's mission")
+            if intent.kind == "restore":   # the operator's own mission back: never withheld
+                permission = Permission(True, "restoring the operator's mission")
+            else:
+                permission = a.may_divert() if intent.kind in ("divert", "orbit") else a.may_hand_back()
             if not permission.ok:
                 self.event("command_refused", f"{intent.kind} ({intent.reason}) not sent: {permission.reason}")
                 return False

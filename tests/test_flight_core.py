@@ -138,9 +138,13 @@ def test_motor_below_soar_alt_min_climbs_to_the_cutoff():
     c = core("ardupilot", motor=True)
     c.set_mode("CRUISE", "test")
     c.s.heading_deg = c.heading_hold = 180.0
-    fly(c, 1500)
+    lowest = c.s.alt_m
+    for _ in range(15000):
+        c.step(0.1)
+        lowest = min(lowest, c.s.alt_m)
     assert not c.flight_over and c.log.motor_runs >= 1 and c.log.motor_s > 0
-    assert min(alt for alt in [c.s.alt_m]) > 90
+    assert 95 < lowest < 100.5                          # caught at SOAR_ALT_MIN (100 m), not below
+    assert any("throttle suppressed above 250 m" in e for e in c.log.events)   # and climbed to the cutoff
 
 
 def test_camera_horizon_follows_roll_and_hides_nothing_below_it():

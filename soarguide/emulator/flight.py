@@ -64,7 +64,8 @@ class FlightLog:
 
 class FlightCore:
     def __init__(self, pers: P.Personality, params: ParamTable, mission: MissionStore, home: GeoOrigin,
-                 state: GliderState, physics: GliderPhysics, has_motor: bool) -> None:
+                 state: GliderState, physics: GliderPhysics, has_motor: bool, floor_m: float = 50.0) -> None:
+        """``floor_m``: where the engine-off flight ends without ArduSoar's SOAR_ALT_MIN (PX4)."""
         self.pers = pers
         self.params = params
         self.mission = mission
@@ -72,6 +73,7 @@ class FlightCore:
         self.s = state
         self.physics = physics
         self.has_motor = has_motor
+        self.floor_m = floor_m
         self.t = 0.0
         self.mode = pers.start_mode
         self.armed = True
@@ -174,14 +176,11 @@ class FlightCore:
 
     def _reach(self, seq: int) -> None:
         self.reached.append(seq)
-        item = self.mission.item(seq)
         if self.pers.name == "ardupilot":
             # ArduPlane/commands_logic.cpp verify_nav_wp: "Reached waypoint #%i dist %um"
             self.text(SEV_INFO, f"Reached waypoint #{seq} dist 0m")
         else:
             self.text(SEV_INFO, f"Reached item {seq}")
-        if item is not None and item.command == NAV_LOITER_UNLIM:
-            return
 
     def _mission_demand(self) -> Demand:
         nav = self._mission_nav()
@@ -225,7 +224,6 @@ class FlightCore:
 
     def _soaring_tick(self, dt: float) -> None:
         if not self.soaring_enabled():
-            self.motor_on = False if not self.has_motor else self.motor_on
             return
         alt = self.s.alt_m
         alt_min, alt_max = self.soar_param("SOAR_ALT_MIN", 50.0), self.soar_param("SOAR_ALT_MAX", 350.0)
@@ -238,7 +236,7 @@ class FlightCore:
             elif not self.motor_on and alt < alt_min and self.has_motor:
                 self.motor_on = True
                 self.log.motor_runs += 1
-                self.text(SEV_INFO, f"Soaring: below SOAR_ALT_MIN, throttle enabled")
+                self.text(SEV_INFO, "Soaring: below SOAR_ALT_MIN, throttle enabled")
             if (not self.motor_on and self.t - self.cruise_since >= self.soar_param("SOAR_MIN_CRSE_S", 10)
                     and alt < alt_max
                     and self.netto_filtered - self._expected_thermal_sink() > self.soar_param("SOAR_VSPEED", 0.7)):
@@ -308,7 +306,7 @@ class FlightCore:
         if self.motor_on:
             self.log.motor_s += dt
         self.log.max_alt_m = max(self.log.max_alt_m, self.s.alt_m)
-        floor = self.soar_param("SOAR_ALT_MIN", 50.0) if self.pers.soaring else self.params_floor
+        floor = self.soar_param("SOAR_ALT_MIN", 50.0) if self.pers.soaring else self.floor_m
         if self.s.alt_m <= floor and not self.motor_on and not (self.has_motor and self.pers.soaring):
             self.flight_over = True
             self.flight_over_t = self.t
@@ -316,4 +314,3 @@ class FlightCore:
             self.s.climb_mps = self.s.air_mps = 0.0
             self.text(SEV_WARNING, f"SIM: engine-off flight over at {floor:.0f} m")
 
-    params_floor: float = 50.0   # PX4 has no SOAR_ALT_MIN: the world's floor is set by the caller

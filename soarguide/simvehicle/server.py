@@ -84,9 +84,7 @@ def build_core(scenario: Scenario, profile: str, home: GeoOrigin = DEFAULT_HOME)
     state = GliderState(alt_m=g.start_alt_m, speed_mps=g.speed_mps,
                         heading_deg=math.degrees(math.atan2(fx, fy)) % 360.0)
     physics = GliderPhysics(world, g.sink_mps, g.motor_climb_mps, state)
-    core = FlightCore(pers, params, mission, home, state, physics, has_motor=g.motor)
-    core.params_floor = g.alt_min_m
-    return core
+    return FlightCore(pers, params, mission, home, state, physics, has_motor=g.motor, floor_m=g.alt_min_m)
 
 
 class SimVehicle:

@@ -157,7 +157,8 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
         elif not reachable:
             reason = f"{dist:.0f} m away (up to {max(dist, far):.0f} m), beyond the {reach:.0f} m glide range"
         else:
-            reason = f"evidence {evidence:.1f} at {elev:.1f} deg, {dist:.0f} m of {reach:.0f} m range"
+            reason = (f"evidence {evidence:.1f} primitive-equivalents at {elev:.1f} deg elevation, {dist:.0f} m away, "
+                      f"{reach:.0f} m glide range")
         cand = Candidate(bearing, elev, dist, known, reachable, evidence, score, reason,
                          distance_far_m=max(dist, far) if far_known else dist)
         if exclude is not None and exclude(cand):

@@ -73,6 +73,10 @@ async def _json_body(request: web.Request) -> dict:
     return body
 
 
+async def favicon(request: web.Request) -> web.Response:
+    return web.FileResponse(WEB_DIR / "favicon.svg", headers={"Content-Type": "image/svg+xml"})
+
+
 async def set_guidance(request: web.Request) -> web.Response:
     if not _authorised(request):
         raise web.HTTPUnauthorized(text="missing or wrong bearer token", headers={"WWW-Authenticate": "Bearer"})
@@ -123,6 +127,7 @@ def create_web_app(app: Any) -> web.Application:
     wa[APP_KEY] = app
     wa.router.add_get("/", index)
     wa.router.add_get("/api/state", state)
+    wa.router.add_get("/favicon.ico", favicon)
     wa.router.add_get("/api/frame.jpg", frame)
     wa.router.add_get("/ws", websocket)
     wa.router.add_post("/api/guidance", set_guidance)

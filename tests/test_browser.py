@@ -54,11 +54,14 @@ def demo(tmp_path):
 @pytest.mark.skipif(CHROMIUM is None, reason="Debian chromium is not installed (apt-get install -y chromium)")
 def test_dashboard_in_headless_chromium(demo):
     playwright = pytest.importorskip("playwright.sync_api")
-    url, proc = demo
+    link, proc = demo
+    url = link.split("#", 1)[0]              # the bare address, without the demo's control token
+    assert "#token=" in link                 # the demo prints a link that carries one
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         page = browser.new_page(viewport={"width": 1100, "height": 1400})
         page.goto(url)
+        assert page.request.get(url + "favicon.ico").status == 200
         # State arrives over the WebSocket and fills the vehicle panel.
         page.wait_for_function("document.querySelector('#link').textContent.includes('live')", timeout=20000)
         page.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
@@ -80,9 +83,15 @@ def test_dashboard_in_headless_chromium(demo):
             let n = 0; for (let i = 0; i < d.length; i += 4)
               if (d[i + 3] > 0 && Math.abs(d[i + 2] - 60) <= 3 && d[i] >= 80) n++; return n; }""")
         assert drawn > 200
-        # A control click without a token is refused.
+        assert "altitude above home" in page.inner_text("#vehicle") and "airspeed" in page.inner_text("#vehicle")
+        # A control click without a token is refused; from the demo's own link it works.
         page.click("#pause")
         page.wait_for_function("document.querySelector('#control-msg').textContent.includes('refused (401')",
+                               timeout=10000)
+        page.goto(link)
+        page.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
+        page.click("#resume")
+        page.wait_for_function("document.querySelector('#control-msg').textContent.includes('/api/guidance: done')",
                                timeout=10000)
         out = REPO / "artifacts"
         out.mkdir(exist_ok=True)
@@ -93,6 +102,8 @@ def test_dashboard_in_headless_chromium(demo):
         phone.goto(url)
         phone.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
         assert phone.evaluate("document.documentElement.scrollWidth") <= 392
+        phone.wait_for_function("document.querySelectorAll('#ranked tbody tr').length > 0", timeout=20000)
+        assert phone.is_visible("#ranked tbody tr td:nth-child(6)")   # the why of each heading, on a phone too
         phone.screenshot(path=str(out / "dashboard-phone.png"), full_page=True)
         browser.close()
     proc.send_signal(signal.SIGINT)

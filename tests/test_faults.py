@@ -302,3 +302,16 @@ def test_an_unusable_classifier_model_falls_back_and_says_so(tmp_path):
     assert state["method"] == "canny_hough" and str(bad) in state["fallback_reason"]
     detect_through_app(app, [sample_scenes()["cumulus"]])   # and it still sees clouds
     assert app.frames_processed == 1 and app.last_quadrants
+
+
+def test_demo_with_its_port_taken_says_which_setting_to_change(tmp_path):
+    import socket as _socket
+    from soarguide.closedloop import free_port
+    port = free_port()
+    with _socket.socket() as s:
+        s.bind(("127.0.0.1", port))
+        s.listen()
+        out = subprocess.run([sys.executable, "-m", "soarguide", "demo", "--set", f"web.port={port}"],
+                             capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert out.returncode == 2
+    assert out.stdout == "" and "--set web.port" in out.stderr and len(out.stderr.strip().splitlines()) == 1

@@ -55,8 +55,10 @@ function render(s) {
     `${fmt(d.fps, 1)} fps, latency ${fmt(d.latency_ms_p50, 0)} ms, dropped ${d.dropped_frames}`;
   $("fps").title = d.fallback_reason || "";
   $("coverage").textContent = `coverage ${fmt(100 * s.skymap.coverage, 0)} %`;
-  const rows = [["mode", v.flight_mode], ["stage", v.soaring_stage], ["altitude", fmt(v.alt_rel_m, 0, " m")],
-    ["climb", fmt(v.climb_mps, 2, " m/s")], ["heading", fmt(v.heading_deg, 0, "\u00b0")],
+  const rows = [["mode", au.firmware_mode || v.flight_mode], ["stage", v.soaring_stage],
+    ["altitude above home", fmt(v.alt_rel_m, 0, " m")], ["climb", fmt(v.climb_mps, 2, " m/s")],
+    ["airspeed", fmt(v.airspeed_mps, 1, " m/s")], ["in the air", v.in_air ? "yes" : "no"],
+    ["heading", fmt(v.heading_deg, 0, "\u00b0")],
     ["position", v.lat_deg === null ? "-" : `${fmt(v.lat_deg, 5)}, ${fmt(v.lon_deg, 5)}`],
     ["flight time", fmt(s.time.flight_s, 0, " s")], ["commands", `${v.commands_acked}/${v.commands_sent} acked`]];
   $("vehicle").innerHTML = rows.map(([k, x]) => `<dt>${k}</dt><dd>${x}</dd>`).join("");
@@ -94,4 +96,11 @@ async function control(path, body) {
 $("pause").onclick = () => control("/api/guidance", { enabled: false });
 $("resume").onclick = () => control("/api/guidance", { enabled: true });
 $("scan").onclick = () => control("/api/scan");
+// A demo link carries its control token in the fragment (#token=...), which never reaches the server logs.
+function tokenFromLink() {
+  const fromLink = new URLSearchParams(location.hash.slice(1)).get("token");
+  if (fromLink) { $("token").value = fromLink; $("control-msg").textContent = "Control token from the link."; }
+}
+tokenFromLink();
+window.addEventListener("hashchange", tokenFromLink);
 connect();

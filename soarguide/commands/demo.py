@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
+import secrets
+import socket
 import sys
 
 from soarguide.closedloop import DEFAULT_WORLD, check_run_arguments, fly_sim
@@ -20,15 +24,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the emulated autopilot: PX4 fixed-wing or ArduPlane with ArduSoar")
 
 
+def port_problem(host: str, port: int) -> str | None:
+    """Why the dashboard cannot listen on host:port (checked before anything starts), or None."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            return f"the dashboard cannot listen on {host}:{port} ({exc.strerror}); choose another with --set web.port=N"
+    return None
+
+
 def run(args: argparse.Namespace, settings: Settings) -> int:
-    problem = check_run_arguments(args.world, args.duration, args.speedup)
+    problem = check_run_arguments(args.world, args.duration, args.speedup) or \
+        port_problem(settings.web.host, settings.web.port)
     if problem:
         print(f"soarguide: {problem}", file=sys.stderr)
         return 2
-    url = f"http://{settings.web.host}:{settings.web.port}/"
+    # The demo's controls work from its own link: a token made for this run travels in the URL's fragment
+    # (the browser never sends it to a server log); a configured token is used as it is and not printed.
+    configured = settings.web.token or os.environ.get("SOARGUIDE_TOKEN", "")
+    token = configured or secrets.token_urlsafe(12)
+    settings = dataclasses.replace(settings, web=dataclasses.replace(settings.web, token=token))
+    url = f"http://{settings.web.host}:{settings.web.port}/" + ("" if configured else f"#token={token}")
 
     def ready(app) -> None:
-        print(f"soarguide demo: dashboard at {url} (Ctrl-C to stop)", flush=True)
+        print(f"soarguide demo: dashboard at {url} (Ctrl-C to stop)"
+              + ("" if configured else "; the link carries a control token made for this demo"), flush=True)
 
     try:
         result = fly_sim(settings, args.world, args.duration if args.duration else 1e9, args.speedup, web=True,

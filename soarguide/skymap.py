@@ -197,7 +197,11 @@ class SkyMap:
     def snapshot(self, t: float | None = None) -> dict[str, Any]:
         """A JSON-serialisable picture of the map for the dashboard and the recorder."""
         now = self.time if t is None else t
-        age = np.where(np.isfinite(self.last_seen), now - self.last_seen, -1.0)
+        # Only cells ever seen have an age (-1 otherwise); subtracting from the others would warn on inf - inf.
+        age = np.full(self.last_seen.shape, -1.0)
+        seen = np.isfinite(self.last_seen)
+        if np.isfinite(now):
+            age[seen] = now - self.last_seen[seen]
         return {
             "t": None if not np.isfinite(self.time) else round(float(self.time), 3),
             "azimuth_bin_deg": self.bin_deg,

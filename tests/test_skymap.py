@@ -162,3 +162,15 @@ def test_destination_bias_prefers_clouds_on_the_way():
     s = RankingSettings(cloud_base_agl_m=1000.0)
     best = rank(sky, AircraftState(alt_m=400.0, destination_bearing_deg=180.0), s)[0]
     assert 160 < best.bearing_deg < 180
+
+
+def test_snapshot_of_an_empty_map_warns_nothing():
+    import warnings
+    from soarguide.camera import CameraModel
+    from soarguide.settings import CameraSettings, SkyMapSettings
+    from soarguide.skymap import SkyMap
+    sky = SkyMap(SkyMapSettings(), CameraModel(CameraSettings()))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # a RuntimeWarning would fail here
+        snap = sky.snapshot()
+    assert snap["t"] is None and all(a == -1.0 for row in snap["age_s"] for a in row)

@@ -91,6 +91,7 @@ def _detect_in_process(settings_dict: dict, image: np.ndarray):
 
 # Events a person must see whatever the log level: soarguide yielding or refusing, the operator's mission.
 SAFETY_EVENTS = {"operator_override", "override_cleared", "command_refused", "mission_journal", "flight_over",
+                 "control_disabled",
                  "divert_failed", "resume_failed", "restore_failed"}
 
 

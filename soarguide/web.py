@@ -36,10 +36,26 @@ def _token(app: Any) -> str:
     return app.settings.web.token or os.environ.get("SOARGUIDE_TOKEN", "")
 
 
+# Tokens that are shipped as placeholders: never accepted for control, whatever the configuration says.
+PLACEHOLDER_TOKENS = {"change-me", "changeme", "token", "secret", "password"}
+MIN_TOKEN_LENGTH = 12
+
+
+def token_problem(token: str) -> str | None:
+    """Why a configured control token must not be used (the dashboard stays read-only), or None."""
+    if not token:
+        return None   # no token: read-only by design
+    if token.lower() in PLACEHOLDER_TOKENS:
+        return f"the control token is the placeholder {token!r}"
+    if len(token) < MIN_TOKEN_LENGTH:
+        return f"the control token is shorter than {MIN_TOKEN_LENGTH} characters"
+    return None
+
+
 def _authorised(request: web.Request) -> bool:
     expected = _token(request.app[APP_KEY])
     given = request.headers.get("Authorization", "")
-    if not expected or not given.startswith("Bearer "):
+    if not expected or token_problem(expected) or not given.startswith("Bearer "):
         return False
     return hmac.compare_digest(given[len("Bearer "):].encode(), expected.encode())
 
@@ -142,4 +158,7 @@ async def start_web(app: Any) -> web.AppRunner:
     site = web.TCPSite(runner, app.settings.web.host, app.settings.web.port)
     await site.start()
     log.info("event=dashboard_listening url=http://%s:%d/", app.settings.web.host, app.settings.web.port)
+    problem = token_problem(_token(app))
+    if problem:
+        app.event("control_disabled", f"{problem}: the dashboard is read-only until a real token is set")
     return runner

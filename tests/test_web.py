@@ -53,12 +53,12 @@ def test_controls_need_the_right_token(monkeypatch):
     monkeypatch.delenv("SOARGUIDE_TOKEN", raising=False)
 
     async def go():
-        app, c = await _client(token="s3cret")
+        app, c = await _client(token="s3cret-token-123")
         try:
             assert (await c.post("/api/guidance", json={"enabled": False})).status == 401
             wrong = {"Authorization": "Bearer nope"}
             assert (await c.post("/api/guidance", json={"enabled": False}, headers=wrong)).status == 401
-            ok = {"Authorization": "Bearer s3cret"}
+            ok = {"Authorization": "Bearer s3cret-token-123"}
             r = await c.post("/api/guidance", json={"enabled": False}, headers=ok)
             assert r.status == 200 and app.guidance_enabled is False
             assert (await c.post("/api/guidance", data="{not json", headers=ok)).status == 400
@@ -113,3 +113,29 @@ def test_websocket_pushes_state_and_shrugs_off_garbage():
         finally:
             await c.close()
     run(go())
+
+
+@pytest.mark.parametrize("token", ["change-me", "short"])
+def test_a_placeholder_or_short_token_never_gives_control(monkeypatch, token):
+    monkeypatch.delenv("SOARGUIDE_TOKEN", raising=False)
+
+    async def go():
+        app, c = await _client(token=token)
+        try:
+            r = await c.post("/api/guidance", json={"enabled": False}, headers={"Authorization": f"Bearer {token}"})
+            return r.status, app.guidance_enabled
+        finally:
+            await c.close()
+    assert run(go()) == (401, True)
+
+
+def test_the_service_unit_refuses_a_missing_or_placeholder_token(tmp_path):
+    """The ExecStartPre check of deploy/soarguide.service, run as systemd would (with $$ unescaped)."""
+    import re
+    import subprocess
+    from conftest import REPO
+    unit = (REPO / "deploy" / "soarguide.service").read_text()
+    check = re.search(r"^ExecStartPre=/bin/sh -c '(.*)'$", unit, re.M).group(1).replace("$$", "$")
+    for token, ok in (("", False), ("change-me", False), ("short", False), ("a-real-token-4f9c2", True)):
+        r = subprocess.run(["/bin/sh", "-c", check], env={"SOARGUIDE_TOKEN": token}, capture_output=True)
+        assert (r.returncode == 0) is ok, token

@@ -1,9 +1,11 @@
 """flight_recorder: telemetry, detections, map snapshots and decisions to disk.
 
 JSON lines, append-only, flushed at least once a second (a killed process
-loses at most the last second).  A write error (a full disk) stops the
-recording with a log line; the app flies on.  ``soarguide replay FILE``
-reads a recording back.
+loses at most the last second).  One file per session, named by its start
+time in ``app.recordings_dir`` (or exactly ``app.recorder_path`` when set).
+A write error (a full disk) stops the recording with a log line; the app
+flies on.  ``soarguide replay [FILE]`` reads a recording back (the newest
+without FILE).
 """
 
 from __future__ import annotations
@@ -12,8 +14,20 @@ import json
 import logging
 import os
 import time
+from pathlib import Path
 
 log = logging.getLogger("soarguide.recorder")
+
+
+def session_path(folder: Path) -> Path:
+    """A new file for this session in ``folder``: flight-YYYYMMDD-HHMMSS.jsonl (local time), never an old one."""
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = time.strftime("flight-%Y%m%d-%H%M%S")
+    path, n = folder / f"{stem}.jsonl", 1
+    while path.exists():
+        n += 1
+        path = folder / f"{stem}-{n}.jsonl"
+    return path
 
 
 class FlightRecorder:
@@ -44,16 +58,17 @@ class FlightRecorder:
             log.error("event=recorder_stopped path=%s error=%r", self._fh.name, exc)
 
     def on_start(self, ctx) -> None:
-        path = ctx.settings.app.recorder_path
-        if not path:
-            return
+        a = ctx.settings.app
         try:
+            path = Path(a.recorder_path) if a.recorder_path else session_path(Path(a.recordings_dir).expanduser())
             self._fh = open(path, "a", buffering=1 << 16)
         except OSError as exc:
             self.failed = True
-            log.error("event=recorder_not_started path=%s error=%r", path, exc)
+            log.error("event=recorder_not_started path=%s error=%r", a.recorder_path or a.recordings_dir, exc)
             return
-        self._write({"type": "start", "wall": time.time(), "settings": ctx.settings_dict()})
+        self.path = path
+        ctx.event("recording", f"flight recorded to {path}")
+        self._write({"type": "start", "wall": time.time(), "session": path.stem, "settings": ctx.settings_dict()})
 
     def on_detection(self, ctx, record) -> None:
         self._write({"type": "detection", **record})

@@ -272,7 +272,10 @@ class AppSettings:
                                      "mission plugins to load, by name (plugins/ folder or entry points)")
     plugin_dirs: tuple[str, ...] = param((), "-", "more folders to load plugins from (never the current working "
                                          "directory unless named here)")
-    recorder_path: str = param("soarguide-flight.jsonl", "-", "flight recorder output (JSON lines)")
+    recorder_path: str = param("", "-", "flight recorder output file (JSON lines); empty: a new file per session "
+                               "in app.recordings_dir, named by its start time")
+    recordings_dir: str = param("recordings", "-", "folder of the per-session flight recordings "
+                                "(soarguide replay reads the newest)")
     geofence_radius_m: float = param(20000.0, "m", "geofence: no target farther than this from the origin", min=100.0, max=1e7)
     destination_north_m: float = param(10000.0, "m", "mission destination north of the origin, for the ranking bias", min=-1e7, max=1e7)
     destination_east_m: float = param(0.0, "m", "mission destination east of the origin", min=-1e7, max=1e7)

@@ -222,3 +222,32 @@ def test_plugins_are_not_loaded_from_the_working_directory(tmp_path, monkeypatch
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "hello.py").write_text("class Hello:\n    name = 'hello'\nPLUGIN = Hello\n")
     assert [p.name for p in load_plugins(["hello"], [str(tmp_path / "mine")])] == ["hello"]   # when named
+
+
+def test_each_session_records_to_its_own_file_and_replay_reads_the_newest(tmp_path, capsys, monkeypatch):
+    import time as _time
+    from fakes import FakeVehicle
+    from soarguide.app import App
+    from soarguide.cli import main
+    from soarguide.settings import load_settings
+    folder = tmp_path / "recs"
+    paths = []
+    for n in range(2):
+        app = App(load_settings(None, ["app.plugins=['flight_recorder']", f"app.recordings_dir='{folder}'"]),
+                  FakeVehicle())
+        app.plugins.broadcast("on_start", app.plugin_ctx)
+        app.plugins.tick(app.plugin_ctx)
+        app.plugins.broadcast("on_stop", app.plugin_ctx)
+        paths.append(app.plugins.plugins[0].path)
+        _time.sleep(0.05)
+    assert paths[0] != paths[1] and all(p.parent == folder and p.name.startswith("flight-") for p in paths)
+    assert all(p.read_text().count('"type": "start"') == 1 for p in paths)      # one session per file
+    assert main(["replay", "--set", f"app.recordings_dir='{folder}'"]) == 0
+    err = capsys.readouterr().err
+    assert f"reading session {paths[1].stem} from {paths[1]}" in err
+    assert main(["replay", str(tmp_path / "empty")]) == 2
+    legacy = tmp_path / "old.jsonl"             # an old file that several sessions appended to
+    legacy.write_text('{"type": "start"}\n{"type": "vehicle", "t": 1}\n{"type": "start"}\n{"type": "vehicle", "t": 2}\n')
+    assert main(["replay", str(legacy)]) == 0
+    out = capsys.readouterr()
+    assert "2 records" in out.out and "the last of 2 sessions" in out.err

@@ -12,12 +12,15 @@ import argparse
 import collections
 import json
 import sys
+from pathlib import Path
 
 from soarguide.settings import Settings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", metavar="FILE", help="a flight recording (JSON lines)")
+    parser.add_argument("file", metavar="FILE", nargs="?", default=None,
+                        help="a flight recording (JSON lines) or a folder of them; default: the newest in "
+                             "app.recordings_dir")
     parser.add_argument("--json", action="store_true", help="print the records as a JSON array")
 
 
@@ -40,7 +43,26 @@ def read_recording(path: str) -> tuple[list[dict], list[str]]:
     return records, problems
 
 
+def newest_recording(folder: Path) -> Path | None:
+    files = [p for p in folder.glob("*.jsonl") if p.is_file()]
+    return max(files, key=lambda p: p.stat().st_mtime) if files else None
+
+
+def last_session(records: list[dict]) -> tuple[list[dict], int]:
+    """The records of the file's last session (files written before one-file-per-session appended them)."""
+    starts = [i for i, r in enumerate(records) if r.get("type") == "start"]
+    return (records[starts[-1]:] if starts else records), len(starts)
+
+
 def run(args: argparse.Namespace, settings: Settings) -> int:
+    target = Path(args.file) if args.file else Path(settings.app.recordings_dir).expanduser()
+    if target.is_dir():
+        newest = newest_recording(target)
+        if newest is None:
+            print(f"soarguide: no flight recordings (*.jsonl) in {target}", file=sys.stderr)
+            return 2
+        target = newest
+    args.file = str(target)
     try:
         records, problems = read_recording(args.file)
     except OSError as exc:
@@ -54,6 +76,10 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         return 2
     for p in problems:
         print(f"soarguide: {p}", file=sys.stderr)
+    records, sessions = last_session(records)
+    session = records[0].get("session") or Path(args.file).stem
+    note = f" (the last of {sessions} sessions in this file)" if sessions > 1 else ""
+    print(f"soarguide: reading session {session} from {args.file}{note}", file=sys.stderr)
     if args.json:
         print(json.dumps(records))
         return 0

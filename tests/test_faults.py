@@ -211,7 +211,9 @@ class Ctx:
     class settings:
         class app:
             recorder_path = {path!r}
+            recordings_dir = ""
     def settings_dict(self): return {{}}
+    def event(self, kind, message): pass
     def flight_time(self): return time.monotonic() - T0
     class vehicle_state:
         @staticmethod

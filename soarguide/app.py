@@ -96,7 +96,7 @@ SAFETY_EVENTS = {"operator_override", "override_cleared", "command_refused", "mi
 
 
 class App:
-    """The service; also the context object plugins see."""
+    """The service.  Plugins see it only through ``PluginContext``."""
 
     def __init__(self, settings: Settings, vehicle: Any) -> None:
         self.settings = settings
@@ -124,6 +124,7 @@ class App:
         self.commands_log: collections.deque = collections.deque(maxlen=100)
         self._command_lock = asyncio.Lock()
         self._command_task: asyncio.Task | None = None
+        self._queued_restore: Intent | None = None   # a restore asked for while another command was in flight
         v = settings.vehicle
         self.authority = CommandAuthority({"px4": v.takeover_modes_px4, "ardupilot": v.takeover_modes_ardupilot},
                                           v.override_clear_s)
@@ -318,8 +319,12 @@ class App:
                 self._start_command(intent)
 
     def _start_command(self, intent: Intent) -> None:
-        """Run a command without blocking the guidance loop; one at a time, the newest waiting intent next."""
+        """Run a command without blocking the guidance loop, one at a time.  While one is in flight a new
+        intent is dropped (and its plugin told), except a restore of the operator's mission, which waits."""
         if self._command_task is not None and not self._command_task.done():
+            if intent.kind == "restore":
+                self._queued_restore = intent
+                return
             self.event("command_busy", f"{intent.kind} ({intent.reason}) not sent: a command is still in flight")
             self.plugins.broadcast("on_command_result", self.plugin_ctx, intent, False)
             return
@@ -331,6 +336,9 @@ class App:
         if not ok and intent.kind == "divert" and getattr(self.vehicle, "has_mission_edit", False):
             # A re-aim that did not take leaves no edit behind.
             await self.execute(Intent("restore", "the divert did not take: the operator's mission back"))
+        queued, self._queued_restore = self._queued_restore, None
+        if queued is not None and getattr(self.vehicle, "has_mission_edit", False):
+            await self.execute(queued)
         return ok
 
     async def execute(self, intent: Intent) -> bool:
@@ -392,6 +400,7 @@ class App:
         return (len(w) - 1) / (w[-1] - w[0])
 
     def snapshot(self) -> dict[str, Any]:
+        may = self.authority.may_divert()
         guidance = self.shared.get("guidance")
         pose = self.latest_pose()
         lat = sorted(self.latencies_ms)
@@ -413,8 +422,8 @@ class App:
             "skymap": self.sky.snapshot(time.monotonic()),
             "guidance": {**(guidance.snapshot() if guidance else {"state": "n/a", "candidates": []}),
                          "enabled": self.guidance_enabled},
-            "authority": {"may_divert": self.authority.may_divert().reason if not self.authority.may_divert().ok
-                          else "yes", "override": self.authority.override, "firmware_mode": self.authority.mode,
+            "authority": {"may_divert": "yes" if may.ok else may.reason, "override": self.authority.override,
+                          "firmware_mode": self.authority.mode,
                           "takeover_modes": list(self.authority.allowed())},
             "plugins": {"active": [getattr(p, "name", "?") for p in self.plugins.plugins],
                         "disabled": self.plugins.disabled},
@@ -464,7 +473,7 @@ class App:
             if self._command_task is not None and not self._command_task.done():
                 try:   # the command in flight finishes before the hand-back is sent
                     await asyncio.wait_for(asyncio.shield(self._command_task), 20.0)
-                except (asyncio.TimeoutError, Exception):
+                except Exception:   # timed out or failed: the hand-back below is sent all the same
                     pass
             guidance = self.shared.get("guidance")
             self.update_authority()

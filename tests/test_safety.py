@@ -352,3 +352,32 @@ def test_the_autopilots_own_fence_bounds_the_diverts(tmp_path, autopilot, params
     vetoes = [m for k, m in seen["events"] if k == "geofence_veto"]
     assert vetoes and "autopilot's 1000 m fence" in vetoes[0]
     assert snap["vehicle"]["commands_sent"] == 0
+
+
+def test_a_restore_asked_for_during_another_command_waits_and_is_sent():
+    """An override noticed while a command is in flight: the operator's mission is restored right after it."""
+    from fakes import FakeVehicle
+    from soarguide.app import App
+    from soarguide.plugins import Intent
+
+    class Edited(FakeVehicle):
+        has_mission_edit = True
+
+        async def resume_mission(self):
+            await asyncio.sleep(0.3)                    # a slow command in flight
+            return await super().resume_mission()
+
+        async def restore_mission(self):
+            self.commands.append(("restore",))
+            self.has_mission_edit = False
+            return True
+
+    async def go():
+        app = App(load_settings(None, ["app.plugins=['cloud_divert']"]), Edited())
+        app._start_command(Intent("resume", "slow"))
+        await asyncio.sleep(0.05)
+        app._start_command(Intent("restore", "operator override: the operator's mission back"))
+        await app._command_task
+        return app
+    app = asyncio.run(go())
+    assert [c[0] for c in app.vehicle.commands] == ["resume", "restore"]

@@ -384,6 +384,7 @@ class MavsdkVehicle:
             done, _ = await asyncio.wait({task}, timeout=COMMAND_TIMEOUT_S)
             if not done:
                 self._pending = task
+                # Its outcome is read by nobody now; retrieving it keeps asyncio from warning about it.
                 task.add_done_callback(lambda t: t.exception() if not t.cancelled() else None)
                 self.last_outcome = f"timed out after {COMMAND_TIMEOUT_S:.0f} s"
                 log.warning("event=command_timeout command=%s attempt=%d", name, attempt)

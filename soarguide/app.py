@@ -93,6 +93,8 @@ def _detect_in_process(settings_dict: dict, image: np.ndarray):
 SAFETY_EVENTS = {"operator_override", "override_cleared", "command_refused", "mission_journal", "flight_over",
                  "control_disabled",
                  "divert_failed", "resume_failed", "restore_failed"}
+# Not about control, but an operator must see them without raising the log level.
+WARNING_EVENTS = SAFETY_EVENTS | {"camera_unavailable", "camera_lost", "time_scale"}
 
 
 class App:
@@ -182,13 +184,14 @@ class App:
     def event(self, kind: str, message: str) -> None:
         self.events.append({"t": round(self.flight_time(), 1), "wall": round(time.time(), 3), "kind": kind,
                             "message": message})
-        log.log(logging.WARNING if kind in SAFETY_EVENTS else logging.INFO, "event=%s message=%r", kind, message)
+        log.log(logging.WARNING if kind in WARNING_EVENTS else logging.INFO, "event=%s message=%r", kind, message)
 
     # --------------------------------------------------------------- tasks
     async def read_frames(self) -> None:
         """Connect to the frame source, reconnect with back-off, keep the newest frame."""
         src = self.settings.app.frame_source
         backoff = 0.5
+        camera_failure_said = False
         while not self._stop.is_set():
             try:
                 if src.startswith("tcp://"):
@@ -205,8 +208,13 @@ class App:
                 else:
                     await self._read_cv2(src)
             except (OSError, asyncio.IncompleteReadError, FrameLinkError, ValueError) as exc:
+                # One line per outage; the retries (up to every 10 s) go on quietly.
                 if self.frame_source_ok:
-                    self.event("camera_lost", f"{src}: {exc!r}")
+                    self.event("camera_lost", f"{src}: {exc}; reconnecting")
+                elif not camera_failure_said:
+                    self.event("camera_unavailable", f"camera {src!r}: {exc}; no detections until it opens "
+                               "(retrying; set app.frame_source to a camera index, URL, video file or folder:PATH)")
+                camera_failure_said = True
                 self.frame_source_ok = False
             if self._stop.is_set():
                 break
@@ -229,9 +237,11 @@ class App:
                     self.slot.put(LinkFrame(time.monotonic(), i, img, {}))
                 await asyncio.sleep(1.0 / self.settings.app.folder_fps)
             raise ValueError(f"{src}: replay finished")
+        # OpenCV's own backend warnings (one per backend tried) would bury soarguide's one line about it.
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
         cap = await loop.run_in_executor(None, cv2.VideoCapture, int(src) if src.isdigit() else src)
         if not cap.isOpened():
-            raise ValueError(f"{src}: cannot be opened by cv2.VideoCapture")
+            raise ValueError("no such camera or stream (OpenCV cannot open it)")
         self.frame_source_ok = True
         seq = 0
         try:

@@ -146,6 +146,26 @@ def closed_loop_settings(base: Settings, sim: SimProcess, speedup: float, world:
     return dataclasses.replace(base, app=app, ranking=ranking, vehicle=vehicle)
 
 
+def agree_time_scale(settings: Settings, sim_speedup: float | None) -> tuple[Settings, str | None]:
+    """Settings whose ``app.time_scale`` matches the simulator's SIM_SPEEDUP, and a note saying so.
+
+    Flight-second timeouts (commit, search, override clearing) are wall seconds times ``app.time_scale``,
+    so they are only right when it equals the simulator's speed-up.  A real aircraft publishes no
+    SIM_SPEEDUP: the configured value stands.  The default 1.0 gives way to the simulator's figure; any
+    other configured value that disagrees is refused (raises ``ConfigError``, exit 2) rather than guessed at.
+    """
+    configured = settings.app.time_scale
+    if sim_speedup is None or math.isclose(configured, sim_speedup, rel_tol=1e-6):
+        return settings, None
+    if not math.isclose(configured, 1.0):
+        raise ConfigError(f"the simulator runs {sim_speedup:g}x the wall clock (its SIM_SPEEDUP) but "
+                           f"app.time_scale is {configured:g}: leave app.time_scale unset, or set it to "
+                           f"{sim_speedup:g} (--set app.time_scale={sim_speedup:g})")
+    note = (f"the simulator runs {sim_speedup:g}x the wall clock (its SIM_SPEEDUP): flight times and "
+            f"timeouts use app.time_scale = {sim_speedup:g}")
+    return dataclasses.replace(settings, app=dataclasses.replace(settings.app, time_scale=sim_speedup)), note
+
+
 async def run_app(settings: Settings, duration_s: float | None, web: bool, on_ready=None) -> dict[str, Any]:
     from soarguide.app import App
     from soarguide.vehicle.lock import LinkInUse, acquire as acquire_link_lock
@@ -160,8 +180,17 @@ async def run_app(settings: Settings, duration_s: float | None, web: bool, on_re
                             settings.vehicle.divert_method, settings.app.time_scale,
                             journal_path=settings.vehicle.journal_path)
     await vehicle.connect()
+    try:
+        settings, time_note = agree_time_scale(settings, await vehicle.read_sim_speedup())
+    except ConfigError:
+        await vehicle.close()
+        link_lock.close()
+        raise
+    vehicle.set_time_scale(settings.app.time_scale)
     vehicle.start_telemetry()
     app = App(settings, vehicle)
+    if time_note:
+        app.event("time_scale", time_note)
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:

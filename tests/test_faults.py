@@ -317,3 +317,22 @@ def test_demo_with_its_port_taken_says_which_setting_to_change(tmp_path):
                              capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert out.returncode == 2
     assert out.stdout == "" and "--set web.port" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("source", ["9", "/nonexistent/camera.mp4"])
+def test_a_missing_camera_is_one_soarguide_line(tmp_path, capfd, source):
+    """No camera at index 9 / no such file: one camera_unavailable event, retried quietly, no OpenCV noise."""
+    async def go():
+        app = make_app(tmp_path, f"app.frame_source='{source}'")
+        task = asyncio.create_task(app.read_frames())
+        await asyncio.sleep(2.0)          # the first try and at least two retries (0.5 s, 1 s back-off)
+        app.stop()
+        await asyncio.gather(task, return_exceptions=True)
+        return app
+
+    app = asyncio.run(go())
+    unavailable = [e for e in app.events if e["kind"] == "camera_unavailable"]
+    assert len(unavailable) == 1 and source in unavailable[0]["message"]
+    assert not app.frame_source_ok
+    err = capfd.readouterr().err
+    assert "WARN:" not in err and "ERROR:" not in err and "global " not in err, err

@@ -40,18 +40,52 @@ from soarguide.vehicle.modes import MAV_MODE_FLAG_SAFETY_ARMED, firmware_mode, f
 log = logging.getLogger("soarguide.vehicle")
 
 
+LOG_REPEAT_S = 60.0   # a MAVSDK log line repeated within this many seconds is counted, not printed again
+
+
 def silence_mavsdk_logs(level: int = 2) -> None:
-    """Route MAVSDK's C++ log lines below ``level`` (2 = warnings) away from stderr."""
+    """Route MAVSDK's C++ log lines at ``level`` (2 = warnings) and above to the ``mavsdk`` logger, once each.
+
+    MAVSDK repeats its connection warnings (``Connect error: Connection refused``, ``Sending message
+    failed``) every second while nothing answers; the same text is printed again only after
+    ``LOG_REPEAT_S`` seconds, with how many were held back, so soarguide's own line stays readable.
+    """
+    last_printed: dict[str, float] = {}
+    held_back: dict[str, int] = {}
     try:
         from mavsdk.logging import log_subscribe
 
         def handler(lvl, message, _file, _line):
-            if int(lvl) >= level:
-                logging.getLogger("mavsdk").warning(message)
+            if int(lvl) < level:
+                return True
+            now = time.monotonic()
+            if now - last_printed.get(message, -math.inf) < LOG_REPEAT_S:
+                held_back[message] = held_back.get(message, 0) + 1
+                return True
+            skipped = held_back.pop(message, 0)
+            last_printed[message] = now
+            logging.getLogger("mavsdk").warning(message + (f" (and {skipped} more like it)" if skipped else ""))
             return True
         log_subscribe(handler)
     except Exception:  # pragma: no cover - logging is cosmetic
         pass
+
+
+# MAVSDK's deprecated URL schemes and what they mean: ``udp://`` listens (it was MAVSDK's listening form
+# before ``udpin://``), ``tcp://`` connects (tried here: it logs ``Connect error: Connection refused`` when
+# no server is up, so it is ``tcpout://``).  They are rewritten once, said in one line, instead of MAVSDK warning on each use.
+DEPRECATED_SCHEMES = {"udp://": "udpin://", "tcp://": "tcpout://"}
+
+
+def normalise_url(url: str) -> str:
+    """``url`` with a deprecated MAVSDK scheme replaced by its current name (anything else unchanged)."""
+    for old, new in DEPRECATED_SCHEMES.items():
+        if url.startswith(old):
+            fixed = new + url[len(old):]
+            log.warning("event=vehicle_url url=%s note=%r", fixed,
+                        f"{url} uses MAVSDK's deprecated {old} scheme; connecting as {fixed}")
+            return fixed
+    return url
 
 
 COMMAND_TIMEOUT_S = 8.0
@@ -104,7 +138,7 @@ class VehicleState:
 class MavsdkVehicle:
     def __init__(self, url: str, connect_timeout_s: float = 10.0, command_retries: int = 3,
                  divert_method: str = "auto", time_scale: float = 1.0, journal_path: str | None = None) -> None:
-        self.url = url
+        self.url = normalise_url(url)
         self.journal_path = os.path.expanduser(journal_path) if journal_path else None
         self._divert_method = divert_method
         self._original_mission: list | None = None
@@ -349,6 +383,50 @@ class MavsdkVehicle:
                 pass
         self.state.soar_params = out
         return out
+
+    async def read_sim_speedup(self, name: str = "SIM_SPEEDUP", timeout_s: float = 2.0) -> float | None:
+        """The simulator's speed-up (flight seconds per wall second), or None on a real aircraft.
+
+        ArduPilot SITL publishes SIM_SPEEDUP, and so does soarguide's sim-vehicle for either personality; a
+        real autopilot has no such parameter and does not answer.  Asked with one raw PARAM_REQUEST_READ
+        (sent twice, 1 s apart, in case UDP drops it) rather than MAVSDK's param plugin, whose unanswered
+        request retries five times with a warning each and cannot be cancelled.
+        """
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
+
+        direct = MavlinkDirectAsync(self._system)
+
+        async def answer() -> float:
+            async for m in direct.subscribe_message("PARAM_VALUE"):
+                try:
+                    f = json.loads(m.fields_json)
+                    if str(f["param_id"]).rstrip("\x00") == name:
+                        return float(f["param_value"])
+                except (ValueError, KeyError, TypeError):
+                    continue
+            raise VehicleError("telemetry ended")
+
+        waiter = asyncio.ensure_future(answer())
+        request = MavlinkMessage("PARAM_REQUEST_READ", 0, 0, 1, 1, json.dumps(
+            {"target_system": 1, "target_component": 1, "param_id": name, "param_index": -1}))
+        try:
+            for _ in range(2):
+                await direct.send_message(request)
+                done, _pending = await asyncio.wait({waiter}, timeout=timeout_s / 2)
+                if done:
+                    value = waiter.result()
+                    return value if math.isfinite(value) and value > 0 else None
+            return None
+        except Exception as exc:   # no answer path at all: treat as a real aircraft, say why in the log
+            log.info("event=sim_speedup_unread error=%r", exc)
+            return None
+        finally:
+            waiter.cancel()
+            await asyncio.gather(waiter, return_exceptions=True)
+
+    def set_time_scale(self, time_scale: float) -> None:
+        """Flight seconds per wall second, once the simulator has said its speed-up."""
+        self.poses.max_speed_mps = 150.0 * time_scale
 
     @property
     def has_mission_edit(self) -> bool:

@@ -23,11 +23,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from soarguide.resources import resolve_user_path, shipped_path
 from soarguide.settings import ConfigError, Settings
 from soarguide.simulation.scenario import Scenario, load_scenario
 from soarguide.simvehicle.server import build_core
 
-DEFAULT_WORLD = Path(__file__).resolve().parents[1] / "config" / "worlds" / "default.toml"
+DEFAULT_WORLD = shipped_path("config/worlds/default.toml")
 FLIGHT_OVER_LINGER_S = 5.0   # wall seconds the dashboard shows a finished flight before the demo stops
 
 
@@ -37,7 +38,7 @@ def check_run_arguments(world: str | Path, duration_s: float | None, speedup: fl
         return f"--duration must be a positive number of simulated seconds, got {duration_s:g}"
     if not (math.isfinite(speedup) and 0.1 <= speedup <= 200):
         return f"--speedup must be between 0.1 and 200 simulated seconds per wall second, got {speedup:g}"
-    path = Path(world)
+    path = resolve_user_path(world)
     if not path.is_file():
         worlds = ", ".join(sorted(str(p) for p in DEFAULT_WORLD.parent.glob("*.toml")))
         return f"--world {world}: no such world file (worlds: {worlds})"
@@ -107,7 +108,7 @@ def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port:
                       autopilot: str = "px4", gcs_port: int | None = None) -> SimProcess:
     port = port or free_port(socket.SOCK_DGRAM)
     frame_port = frame_port or free_port()
-    cmd = [sys.executable, "-m", "soarguide", "sim-vehicle", "--world", str(world), "--speedup", str(speedup),
+    cmd = [sys.executable, "-m", "soarguide", "sim-vehicle", "--world", str(resolve_user_path(world)), "--speedup", str(speedup),
            "--port", str(port), "--frame-port", str(frame_port), "--max-sim-s", str(max_sim_s),
            "--autopilot", autopilot] + (["--gcs-port", str(gcs_port)] if gcs_port else [])
     err_file = tempfile.TemporaryFile(mode="w+")   # the child's messages, read back if it fails to start

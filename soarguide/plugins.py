@@ -31,11 +31,13 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, Protocol
 
+from soarguide.resources import shipped_path
+
 log = logging.getLogger("soarguide.plugins")
 
 # The shipped plugins only: never the current working directory, so that starting soarguide from a folder
 # that happens to hold a plugins/ directory runs nobody's code.  More folders come from ``app.plugin_dirs``.
-PLUGIN_DIRS = [Path(__file__).resolve().parents[1] / "plugins"]
+PLUGIN_DIRS = [shipped_path("plugins")]
 
 
 @dataclass

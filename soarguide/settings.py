@@ -416,8 +416,13 @@ def read_toml(path: Path) -> dict[str, Any]:
 
 
 def load_settings(config_file: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Settings:
-    """Defaults, then the file, then ``--set`` overrides; validated."""
-    raw: dict[str, Any] = read_toml(Path(config_file)) if config_file else {}
+    """Defaults, then the file, then ``--set`` overrides; validated.
+
+    A relative ``config_file`` that is not in the working directory is looked up among the shipped files,
+    so ``config/paper.toml`` works from any folder and in a wheel install.
+    """
+    from soarguide.resources import resolve_user_path
+    raw: dict[str, Any] = read_toml(resolve_user_path(config_file)) if config_file else {}
     for text in overrides:
         path, value = parse_override(text)
         merge_override(raw, path, value)

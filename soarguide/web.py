@@ -25,9 +25,11 @@ from typing import Any
 
 from aiohttp import WSMsgType, web
 
+from soarguide.resources import shipped_path
+
 log = logging.getLogger("soarguide.web")
 
-WEB_DIR = Path(__file__).resolve().parents[1] / "web"
+WEB_DIR = shipped_path("web")
 APP_KEY = web.AppKey("soarguide_app", object)
 MAX_BODY = 16 * 1024
 

@@ -69,3 +69,15 @@ def test_shared_frame_gives_twelve_analysed_quadrants(shared_sky, capsys):
     assert (out["width"], out["height"]) == (1024, 576)
     assert sum(not q["excluded"] for q in out["quadrants"]) == 12
     assert sum(q["excluded"] for q in out["quadrants"]) == 4
+
+
+def test_json_reports_the_source_size_and_explains_the_padding(samples_dir, tmp_path, capsys):
+    """A 1024 x 432 crop (the shared frames' shape) is padded to 1024 x 576, and the line says so."""
+    crop = tmp_path / "crop.jpg"
+    cv2.imwrite(str(crop), cv2.imread(str(samples_dir / "cumulus.jpg"))[:432])
+    assert main(["detect", str(crop), str(samples_dir / "cumulus.jpg"), "--json"]) == 0
+    padded, full = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert (padded["source_width"], padded["source_height"], padded["width"], padded["height"]) == (1024, 432, 1024, 576)
+    assert "padded at the bottom to 1024 x 576" in padded["padding"]
+    assert padded["detector"] == "tile_classifier"
+    assert (full["source_height"], full["height"]) == (576, 576) and "padding" not in full

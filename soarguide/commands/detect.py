@@ -28,6 +28,29 @@ def _overlay_name(source: str) -> str:
     return f"{stem}_{int(index):06d}.jpg" if index else f"{stem}.jpg"
 
 
+def frame_json(result, source: str, image, detector_name: str, settings: Settings) -> dict:
+    """One frame's JSON line: the detector's result plus what the input was and how it was fitted to the grid.
+
+    ``width``/``height`` are the frame the grid covers (resized to ``detector.frame.width``, then padded at
+    the bottom to ``detector.frame.pad_to_aspect``); ``source_width``/``source_height`` are the input's own
+    size.  A crop of a frame's upper part (the shared 1024 x 432 tiles of 1024 x 576 frames) is padded so
+    its rows land where they would in the full frame; the padding is ground the camera never showed, and
+    the grid's excluded bottom rows (``detector.grid.excluded_bottom_rows``, the paper's ground row) are
+    reported as ``excluded``.
+    """
+    d = result.to_json(source)
+    source_h, source_w = image.shape[:2]
+    shown_h = result.image.shape[0]
+    d = {"source": source, "detector": detector_name, "source_width": int(source_w), "source_height": int(source_h),
+         **{k: v for k, v in d.items() if k != "source"}}
+    if result.height > shown_h:
+        d["padding"] = (f"{source_w} x {source_h} input resized to {result.width} x {shown_h} and padded at the "
+                        f"bottom to {result.width} x {result.height} (detector.frame.pad_to_aspect = "
+                        f"{settings.detector.frame.pad_to_aspect:g}) so its rows sit where a full frame's would; "
+                        f"the padded rows are not analysed")
+    return d
+
+
 def run(args: argparse.Namespace, settings: Settings) -> int:
     errors: list[str] = []
 
@@ -57,7 +80,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
                 frames_done += 1
                 bar.update(1)
                 if args.json:
-                    print(json.dumps(result.to_json(source)), flush=True)
+                    print(json.dumps(frame_json(result, source, image, detector.name, settings)), flush=True)
                 else:
                     flagged = [f"r{q['row']}c{q['col']}" for q in result.quadrants() if q["cumuliform"]]
                     tqdm.write(f"{source}: {len(flagged)} cumuliform quadrant(s) {' '.join(flagged)}".rstrip())

@@ -18,13 +18,13 @@ from soarguide.detector.frames import FrameError
 from soarguide.detector.grid import Grid
 from soarguide.detector.tile_classifier import TileClassifierDetector
 from soarguide.detector.tile_model import ModelError, load_model
+from soarguide.resources import shipped_path
 from soarguide.settings import DetectorSettings
 
 __all__ = ["CannyHoughDetector", "Detector", "FrameError", "FrameResult", "Grid", "ModelError", "Primitives",
            "TileClassifierDetector", "create_detector", "resolve_model_path"]
 
 Detector = Union[CannyHoughDetector, TileClassifierDetector]
-INSTALL_ROOT = Path(__file__).resolve().parents[2]
 log = logging.getLogger("soarguide.detector")
 
 
@@ -36,17 +36,17 @@ def resolve_model_path(name: str) -> Path:
 
     A bare name (no folder, no suffix, e.g. ``tile-classifier-drone-sky``)
     is ``config/models/NAME.json``; any path is taken as given.  Relative
-    ones are looked up in the working directory, then in the soarguide
-    install.  When nothing exists the first candidate is returned, so the
-    error names what was looked for.
+    ones are looked up in the working directory, then among the files
+    soarguide ships (``soarguide.resources``, the same in a checkout and a
+    wheel install).  When nothing exists the first candidate is returned, so
+    the error names what was looked for.
     """
     path = Path(name).expanduser()
     if path.is_absolute():
         return path
     bare = len(path.parts) == 1 and not path.suffix
-    candidates = [MODELS_DIR / f"{name}.json", INSTALL_ROOT / MODELS_DIR / f"{name}.json"] if bare else \
-        [path, INSTALL_ROOT / path]
-    return next((c for c in candidates if c.exists()), candidates[0])
+    relative = MODELS_DIR / f"{name}.json" if bare else path
+    return next((c for c in (relative, shipped_path(relative)) if c.exists()), relative)
 
 
 def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -> Detector:

@@ -11,9 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from soarguide.resources import resolve_user_path, shipped_path
 from soarguide.settings import ConfigError, RankingSettings, SkyMapSettings, build, param, read_toml
 
-SCENARIO_DIR = Path(__file__).resolve().parents[2] / "config" / "scenarios"
+SCENARIO_DIR = shipped_path("config/scenarios")
 STRATEGIES = ("direct", "heading-only", "ranked", "scan-first")
 
 
@@ -116,7 +117,7 @@ class Scenario:
 def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
     """A scenario by name (``config/scenarios/NAME.toml``) or by path; errors name the field."""
     from soarguide.settings import merge_override, parse_override
-    path = Path(name_or_path)
+    path = resolve_user_path(name_or_path)
     if not path.suffix:
         candidate = SCENARIO_DIR / f"{name_or_path}.toml"
         if candidate.exists() or not path.exists():

@@ -238,8 +238,15 @@ def test_train_command_writes_a_model_that_eval_uses(tiny, tmp_path, capsys):
     assert set(summary["videos"]) == {"VID_0000", "VID_0001", "VID_0002"}
     assert load_model(out).trained_on["tiles"] == summary["tiles"] == 144
     assert main(["eval", str(tiny), "--json", "--workers", "1", "--set", f"detector.classifier.model={out}"]) == 0
-    ev = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    ev = json.loads(captured.out)
     assert ev["method"] == "tile_classifier" and ev["tiles"] == 144
+    # Scored on its own training videos: the figure is called a fit, with the way to a held-out one.
+    assert ev["held_out"] is False and ev["trained_on_videos_scored"] == ["VID_0000", "VID_0001", "VID_0002"]
+    assert "these figures are a fit, not a held-out score" in captured.err and "--cv video" in captured.err
+    assert main(["eval", str(tiny), "--json", "--workers", "1"]) == 0     # the shipped model never saw VID_*
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["held_out"] is True and "a fit" not in captured.err
     report = tmp_path / "report"
     assert main(["eval", str(tiny), "--cv", "video", "--json", "--workers", "1", "--out", str(report)]) == 0
     cv = json.loads(capsys.readouterr().out)

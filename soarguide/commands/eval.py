@@ -155,6 +155,12 @@ def classifier_table(args: argparse.Namespace, det: TileClassifierDetector, ds):
     return table
 
 
+def training_overlap(det: TileClassifierDetector, ds) -> list[str]:
+    """The data set's videos that the model's provenance says it was trained on (then a score is a fit)."""
+    trained = set(det.model.trained_on.get("videos", []))
+    return sorted(set(ds.videos) & trained)
+
+
 def run(args: argparse.Namespace, settings: Settings) -> int:
     from soarguide.evaluation.train import TrainingUnavailable
     if args.cv and args.cv_budget != 1 and settings.detector.method == "tile_classifier":
@@ -195,18 +201,27 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         print(f"soarguide: {exc}", file=sys.stderr)
         return 2
     method = "tile_classifier" if isinstance(det, TileClassifierDetector) else "canny_hough"
+    fitted = training_overlap(det, ds) if isinstance(det, TileClassifierDetector) else []
+    if fitted:
+        print(f"soarguide: note: the model ({det.source}) was trained on {len(fitted)} of this data set's "
+              f"{len(ds.videos)} videos, so these figures are a fit, not a held-out score; "
+              f"`soarguide eval {args.dataset} --cv video` scores each video with a model that never saw it",
+              file=sys.stderr)
     conf = lambda mask=None: confusion_at(table, threshold, line_weight, circle_weight, mask)  # noqa: E731
     overall = conf()
     subsets = {name: conf(m) for name, m in masks.items()}
     conditions = {name: conf(m) for name, m in condition_masks(table).items() if m.any()}
     if args.json:
-        print(json.dumps({"method": method, "overall": overall.to_dict(), "subsets": {k: v.to_dict() for k, v in subsets.items()},
+        print(json.dumps({"method": method, "held_out": not fitted, "trained_on_videos_scored": fitted,
+                          "overall": overall.to_dict(), "subsets": {k: v.to_dict() for k, v in subsets.items()},
                           "conditions": {k: v.to_dict() for k, v in conditions.items()},
                           "frames": len(ds.frames), "tiles": overall.total}))
     else:
         print(metrics_table({"all": overall, **subsets}))
     if args.out:
         summary = {"dataset": args.dataset, "method": method, "threshold": threshold,
-                   "smooth": args.smooth, "frames": len(ds.frames)}
+                   "smooth": args.smooth, "frames": len(ds.frames),
+                   "protocol": ("fit: the model was trained on videos " + ", ".join(fitted) + " of these data; "
+                                "use --cv video for held-out figures") if fitted else "the model as shipped"}
         write_report(Path(args.out), table, threshold, summary, overall, subsets, conditions)
     return 0

@@ -69,6 +69,7 @@ class TileClassifierDetector:
     def __init__(self, settings: DetectorSettings, model: TileModel, source: str = "model") -> None:
         self.settings = settings
         self.model = model
+        self.source = source      # the model file, for messages
         self.counts_settings = with_counts_settings(settings, model.counts_settings, source)
         override = settings.classifier.probability_threshold
         self.threshold = override if override > 0 else model.threshold

@@ -4,7 +4,7 @@
 
 Prints one line:
     method=... p50_ms=... p95_ms=... fps=... frames=... paper_p50_ms=... ratio_to_paper=...
-    floor_p50_ms=... naive_p50_ms=... speedup_vs_naive=...
+    floor_p50_ms=... naive_p50_ms=... paper_speedup_vs_naive=...
 
 - method, p50/p95/fps: the configured detector (the default, or --config),
   smoothing on as for video;
@@ -15,9 +15,12 @@ Prints one line:
   default, a ratio of 1.4);
 - floor: only what the method cannot avoid (colour Canny on the analysed
   rows, HoughLinesP, HoughCircles);
-- naive: a straightforward implementation that loops in Python over every
-  primitive for every quadrant, with one filterpy filter object per count
-  (the original code's structure), for the speed-up figure.
+- naive: a straightforward implementation of the paper's method that loops
+  in Python over every primitive for every quadrant, with one filterpy
+  filter object per count (the original code's structure);
+  paper_speedup_vs_naive is naive_p50_ms / paper_p50_ms: the same method,
+  both implementations.
+All four are timed on the same frames, interleaved frame by frame.
 With ``--memory N`` it also runs N frames and adds rss_start_mb / rss_end_mb.
 """
 
@@ -184,15 +187,14 @@ def main() -> int:
     for f in frames[:5]:
         detector.detect(f)  # warm-up
         paper.detect(f)
-    full, paper_ms = time_interleaved([detector.detect, paper.detect], frames)
-    floor = time_per_frame(floor_fn(paper_settings), frames, repeats=1)
-    naive = time_per_frame(naive_fn(paper_settings), frames[:: 4], repeats=1)
+    full, paper_ms, floor, naive = time_interleaved(
+        [detector.detect, paper.detect, floor_fn(paper_settings), naive_fn(paper_settings)], frames)
     p50 = float(np.percentile(full, 50))
     paper_p50 = float(np.percentile(paper_ms, 50))
     line = (f"method={detector.name} p50_ms={p50:.2f} p95_ms={np.percentile(full, 95):.2f} "
             f"fps={1000.0 / full.mean():.1f} frames={len(full)} paper_p50_ms={paper_p50:.2f} "
             f"ratio_to_paper={p50 / paper_p50:.2f} floor_p50_ms={np.percentile(floor, 50):.2f} "
-            f"naive_p50_ms={np.percentile(naive, 50):.2f} speedup_vs_naive={np.percentile(naive, 50) / paper_p50:.2f}")
+            f"naive_p50_ms={np.percentile(naive, 50):.2f} paper_speedup_vs_naive={np.percentile(naive, 50) / paper_p50:.2f}")
     if args.memory:
         start = rss_mb()
         for i in range(args.memory):

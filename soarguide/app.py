@@ -414,10 +414,18 @@ class App:
         guidance = self.shared.get("guidance")
         pose = self.latest_pose()
         lat = sorted(self.latencies_ms)
+        now = time.monotonic()
+        # Every time in the snapshot is flight seconds (time.flight_s) or an age in wall seconds: the
+        # monotonic stamps the app works with internally mean nothing to a reader.
+        vehicle = self.vehicle.state.to_dict()
+        last_update = vehicle.pop("last_update", None)
+        skymap = self.sky.snapshot(now)
+        sky_t = skymap.pop("t", None)
         return {
             "time": {"flight_s": round(self.flight_time(), 1), "wall": round(time.time(), 3),
                      "time_scale": self.settings.app.time_scale},
-            "vehicle": {**self.vehicle.state.to_dict(), "link_ok": self.link_ok(),
+            "vehicle": {**vehicle, "link_ok": self.link_ok(),
+                        "telemetry_age_s": None if not last_update else round(now - last_update, 2),
                         "north_m": None if pose is None else round(pose.north_m, 1),
                         "east_m": None if pose is None else round(pose.east_m, 1),
                         "soaring_stage": (guidance.state.value if guidance else "n/a"),
@@ -429,7 +437,7 @@ class App:
                          "latency_ms_p50": round(lat[len(lat) // 2], 1) if lat else None,
                          "detect_ms_p50": round(sorted(self.detect_ms)[len(self.detect_ms) // 2], 2) if self.detect_ms else None,
                          "camera_ok": self.frame_source_ok, "last_quadrants": self.last_quadrants},
-            "skymap": self.sky.snapshot(time.monotonic()),
+            "skymap": {**skymap, "updated_age_s": None if sky_t is None else round(now - sky_t, 2)},
             "guidance": {**(guidance.snapshot() if guidance else {"state": "n/a", "candidates": []}),
                          "enabled": self.guidance_enabled},
             "authority": {"may_divert": "yes" if may.ok else may.reason, "override": self.authority.override,

@@ -36,6 +36,7 @@ class PoseHistory:
         self.max_extrapolate_s = max_extrapolate_s
         self.max_speed_mps = max_speed_mps
         self.rejected = 0
+        self.added = 0        # samples accepted since start (the telemetry rate, for diagnostics)
 
     def add(self, pose: Pose) -> bool:
         """Append a sample; rejected and counted: non-finite values, time going
@@ -53,6 +54,7 @@ class PoseHistory:
                 return False
         self._samples.append(pose)
         self._times.append(pose.t)
+        self.added += 1
         return True
 
     def __len__(self) -> int:

@@ -47,6 +47,15 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
     v = snap["vehicle"]
     assert v["autopilot"] == ("PX4" if autopilot == "px4" else "ARDUPILOT")
     assert v["commands_sent"] >= 1 and v["commands_acked"] == v["commands_sent"]
+    # How soarguide diverted, as the autopilot received it: PX4 by DO_REPOSITION (192), ArduPilot by a
+    # mission upload (the re-aim) and never a DO_REPOSITION, which would put ArduPlane in GUIDED.
+    sent = summary["actions"]["app"]
+    repositions = [a for a in sent if a[1] in ("COMMAND_INT", "COMMAND_LONG") and a[2] == 192]
+    uploads = [a for a in sent if a[1] == "MISSION_COUNT"]
+    if autopilot == "px4":
+        assert repositions and not uploads
+    else:
+        assert uploads and not repositions
     # What the vehicle did, as the ground station saw it.
     if autopilot == "px4":
         assert modes[0] == "MISSION" and "LOITER" in modes and modes[-1] == "MISSION"

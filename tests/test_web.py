@@ -37,6 +37,9 @@ def test_state_frame_and_page(monkeypatch):
             assert {"vehicle", "detector", "skymap", "guidance", "events", "time"} <= set(s)
             assert s["detector"]["method"] == "tile_classifier" and s["detector"]["fallback_reason"] is None
             assert s["control"]["token_configured"] is False
+            # No internal monotonic stamps: times are flight seconds or ages in seconds.
+            assert "last_update" not in s["vehicle"] and "t" not in s["skymap"]
+            assert 0.0 <= s["vehicle"]["telemetry_age_s"] < 5.0
             assert (await c.get("/api/frame.jpg")).status == 503  # no frame yet
             app.last_frame_jpeg = b"\xff\xd8jpeg"
             r = await c.get("/api/frame.jpg")

@@ -121,6 +121,7 @@ class VehicleState:
     home: GeoOrigin | None = None
     last_update: float = 0.0
     samples_rejected: int = 0
+    position_samples: int = 0
     soar_params: dict[str, float] = field(default_factory=dict)
     mission_current: int = 0
     fence_radius_m: float | None = None   # the autopilot's own circular fence, when enabled
@@ -227,6 +228,7 @@ class MavsdkVehicle:
                     s.samples_rejected += 1
                     continue
                 s.lat_deg, s.lon_deg = p.latitude_deg, p.longitude_deg
+                s.position_samples += 1
                 s.alt_rel_m, s.alt_amsl_m = p.relative_altitude_m, p.absolute_altitude_m
                 s.last_update = time.monotonic()
                 self._add_pose()

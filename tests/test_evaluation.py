@@ -148,9 +148,41 @@ def test_class_folders_give_the_papers_table_8(tmp_path, capsys):
     (tmp_path / "veil" / "broken.png").write_bytes(b"nope")
     assert main(["eval", str(tmp_path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)["classes"]
-    assert out["clear-sky"] == {"cumuliform": 0, "non_cumuliform": 1, "skipped": 0}
+    table8 = lambda c: {k: c[k] for k in ("cumuliform", "non_cumuliform", "skipped")}  # noqa: E731
+    assert table8(out["clear-sky"]) == {"cumuliform": 0, "non_cumuliform": 1, "skipped": 0}
     assert out["thick-white"]["cumuliform"] == 1
-    assert out["veil"] == {"cumuliform": 0, "non_cumuliform": 1, "skipped": 1}
+    assert table8(out["veil"]) == {"cumuliform": 0, "non_cumuliform": 1, "skipped": 1}
+
+
+def test_photo_level_auc_and_rule_on_class_folders(tmp_path, capsys):
+    """Cumulus photos against clear and veiled ones: per-class shares, AUC, the fixed rule's BA, plots;
+    a listed near-duplicate is scored once."""
+    import cv2
+    from soarguide.synthetic import sample_scenes
+    scenes = sample_scenes()
+    for cls, name in {"Cu": "cumulus", "Ci": "veil", "Clear": "clear"}.items():
+        (tmp_path / cls).mkdir()
+        for k in range(3):
+            img = cv2.flip(scenes[name], 1) if k % 2 else scenes[name]
+            cv2.imwrite(str(tmp_path / cls / f"{name}{k}.png"), img)
+    (tmp_path / "near_duplicates.tsv").write_text("path_a\tpath_b\tdhash256_distance\nCu/cumulus0.png\tCu/cumulus2.png\t0\n")
+    out_dir = tmp_path / "report"
+    assert main(["eval", str(tmp_path), "--json", "--cumuliform", "Cu", "--out", str(out_dir)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["cumuliform"] == ["Cu"] and doc["not_cumuliform"] == ["Ci", "Clear"]
+    assert doc["classes"]["Cu"]["photos"] == 2 and doc["near_duplicates_skipped"] == 1
+    assert doc["classes"]["Cu"]["mean_share_flagged"] > doc["classes"]["Clear"]["mean_share_flagged"]
+    assert doc["auc"] == 1.0 and doc["ba"] == 1.0
+    assert (out_dir / "photo_roc.png").stat().st_size > 0 and (out_dir / "photo_classes.png").stat().st_size > 0
+
+
+def test_auc_counts_ties_as_one_half():
+    from soarguide.evaluation.photos import auc
+    assert auc([0.9, 0.8], [0.1, 0.2]) == 1.0
+    assert auc([0.1], [0.9]) == 0.0
+    assert auc([0.5, 0.5], [0.5]) == 0.5
+    assert auc([0.6, 0.4], [0.5]) == 0.5
+    assert auc([], [0.5]) is None
 
 
 def test_cost_bounded_calibration_drops_expensive_settings(tiny):

@@ -32,6 +32,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="leave-one-video-out: whatever the configured detector tunes or learns (the paper's "
                              "colour test and threshold; the tile classifier's model) is fitted on the other videos "
                              "only, then each video is scored (the figure that counts in flight)")
+    parser.add_argument("--cumuliform", metavar="A,B", default=None,
+                        help="class folders: the cumuliform classes (default: the data set's classes.json, "
+                             "else CCSN's Cu,Cb)")
+    parser.add_argument("--not-cumuliform", metavar="A,B", default=None,
+                        help="class folders: the non-cumuliform classes (default: CCSN's Ci,Cs,As,Ns,St,Ct, or "
+                             "every other class when --cumuliform is given); the rest are reported, not scored")
+    parser.add_argument("--rule-share", type=float, default=0.25,
+                        help="class folders: a photo is called cumuliform when at least this share of its "
+                             "analysed quadrants is flagged (fixed in advance, not tuned)")
     parser.add_argument("--cv-budget", type=int, default=1,
                         help="with --cv and the paper's method: Canny/Hough settings searched per fold "
                              "(1: only the configured ones)")
@@ -42,34 +51,63 @@ def _progress(total: int, label: str) -> tqdm:
 
 
 def run_class_folders(args: argparse.Namespace, settings: Settings) -> int:
+    """Photo-level figures on class folders (soarguide.evaluation.photos), with the paper's Table 8 counts
+    (photos with at least one quadrant flagged, per class)."""
+    from soarguide.evaluation.photos import (PhotoScore, class_roles, near_duplicates_to_skip, report,
+                                             write_photo_plots)
     ds = load_class_dataset(args.dataset)
     det = create_detector(settings.detector, smoothing=False)
-    result: dict[str, dict[str, int]] = {}
+    skip = near_duplicates_to_skip(ds.root)
+    table8: dict[str, dict[str, int]] = {}
+    photos: list[PhotoScore] = []
+    duplicates = 0
     total = sum(len(v) for v in ds.classes.values())
-    with _progress(total, "classes") as bar:
+    with _progress(total, "photos") as bar:
         for name, paths in ds.classes.items():
-            yes = no = skipped = 0
+            counts = table8[name] = {"cumuliform": 0, "non_cumuliform": 0, "skipped": 0}
             for p in paths:
-                img = read_image(p)
                 bar.update(1)
+                if p in skip:
+                    duplicates += 1
+                    continue
+                img = read_image(p)
                 try:
                     r = det.detect(img) if img is not None else None
                 except FrameError:
                     r = None
                 if r is None:
-                    skipped += 1
+                    counts["skipped"] += 1
                     continue
-                if r.cumuliform.any():
-                    yes += 1
-                else:
-                    no += 1
-            result[name] = {"cumuliform": yes, "non_cumuliform": no, "skipped": skipped}
+                analysed = ~r.excluded
+                flagged = r.cumuliform & analysed
+                counts["cumuliform" if flagged.any() else "non_cumuliform"] += 1
+                photos.append(PhotoScore(p, name, float(flagged.sum() / max(1, analysed.sum())),
+                                         float(r.score[analysed].max()) if analysed.any() else 0.0))
+    split = lambda text: None if text is None else [c.strip() for c in text.split(",") if c.strip()]  # noqa: E731
+    cum, not_cum = class_roles(ds.root, split(args.cumuliform), split(args.not_cumuliform), list(ds.classes))
+    rep = report(photos, cum, not_cum, args.rule_share, duplicates)
+    doc = rep.to_dict()
+    for name, c in doc["classes"].items():
+        c.update(table8[name])
+    for name in table8.keys() - doc["classes"].keys():      # a class whose every photo was skipped
+        doc["classes"][name] = {"role": "-", "photos": 0, **table8[name]}
+    doc["method"] = det.name
     if args.json:
-        print(json.dumps({"classes": result}))
+        print(json.dumps(doc))
     else:
-        print("| class | cumuliform | non-cumuliform | skipped |\n|---|---:|---:|---:|")
-        for name, r in result.items():
-            print(f"| {name} | {r['cumuliform']} | {r['non_cumuliform']} | {r['skipped']} |")
+        print("| class | role | photos | any quadrant flagged | mean share flagged | rule says cumuliform | skipped |")
+        print("|---|---|---:|---:|---:|---:|---:|")
+        for name, c in doc["classes"].items():
+            print(f"| {name} | {c['role']} | {c['photos']} | {c['cumuliform']} | {c.get('mean_share_flagged', '-')} "
+                  f"| {c.get('photos_flagged_by_rule', '-')} | {c['skipped']} |")
+        fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+        print(f"\ncumuliform {', '.join(cum) or '-'} against {', '.join(not_cum) or '-'} "
+              f"({duplicates} near-duplicates scored once): AUC {fmt(rep.auc_share)} (share of quadrants flagged), "
+              f"{fmt(rep.auc_max_score)} (highest tile score); rule share >= {rep.rule_share:g}: "
+              f"TPR {fmt(rep.tpr)} TNR {fmt(rep.tnr)} BA {fmt(rep.ba)}")
+    if args.out:
+        for path in write_photo_plots(Path(args.out), rep):
+            print(f"soarguide: plot written to {path}", file=sys.stderr)
     return 0
 
 

@@ -132,6 +132,9 @@ class ClassifierSettings:
                        "paths: the working directory, then the soarguide install); made by 'soarguide train'")
     probability_threshold: float = param(0.0, "probability", "a tile is cumuliform above this probability "
                                          "(0: the threshold stored in the model)", min=0.0, max=0.999)
+    cnn_model: str = param("tile-cnn-drone-ccsn", "name or path",
+                           "tile CNN model (detector.method = 'tile_cnn'): a name in config/models/ or a file path; "
+                           "made by 'soarguide train --model cnn'")
 
 
 @dataclass(frozen=True)
@@ -140,7 +143,7 @@ class DetectorSettings:
                         "cloud-sky boundary and colour features, leave-one-video-out BA 0.907 against 0.741 for "
                         "the paper's; falls back to 'canny_hough' when its model cannot be used) or "
                         "'canny_hough' (the paper's method alone)",
-                        choices=("canny_hough", "tile_classifier"))
+                        choices=("canny_hough", "tile_classifier", "tile_cnn"))
     frame: FrameSettings = field(default_factory=FrameSettings)
     preprocess: PreprocessSettings = field(default_factory=PreprocessSettings)
     canny: CannySettings = field(default_factory=CannySettings)

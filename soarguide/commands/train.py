@@ -30,6 +30,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "every frame, about five times the cost; the default model has no counts)")
     parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
     parser.add_argument("--json", action="store_true", help="print the cross-validation summary as JSON")
+    parser.add_argument("--model", choices=("logistic", "cnn"), default="logistic",
+                        help="'logistic' (the tile classifier on hand features) or 'cnn' (the tile CNN on pixels, "
+                             "needs PyTorch from the train extra)")
+    parser.add_argument("--ccsn", metavar="DIR", default=None,
+                        help="with --model cnn: CCSN-layout class folders trained on as a second camera domain")
+    parser.add_argument("--cv-folds", type=int, default=4,
+                        help="with --model cnn: grouped folds of the selection cross-validation (0: skip it)")
+    parser.add_argument("--seed", type=int, default=0, help="with --model cnn: random seed")
+
+
+def run_cnn(args: argparse.Namespace, settings: Settings) -> int:
+    """The tile CNN: grouped cross-validation (selection figure), then the shipped network trained on all
+    but the frozen set and scored on it once (soarguide.evaluation.cnn_train)."""
+    from soarguide.evaluation import cnn_train
+    g = settings.detector.grid
+    try:
+        ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
+        ccsn = Path(args.ccsn) if args.ccsn else None
+        if ccsn is not None and not ccsn.is_dir():
+            raise DatasetError(f"{ccsn}: not a folder")
+        cnn_train._torch()
+        total = len(ds.frames) + (sum(1 for d in ccsn.iterdir() if d.is_dir() for _ in d.iterdir()) if ccsn else 0)
+        with tqdm(total=total, unit="image", desc="tiles", file=sys.stderr, dynamic_ncols=True, leave=False) as bar:
+            samples = cnn_train.build_samples(ds, ccsn, settings.detector, seed=args.seed, progress=bar.update)
+        say = lambda m: print(f"soarguide: {m}", file=sys.stderr, flush=True)  # noqa: E731
+        cv = cnn_train.cross_validate(samples, args.cv_folds, args.seed, say) if args.cv_folds > 1 else {}
+        net, frozen = cnn_train.train_and_score_frozen(samples, args.seed, say)
+    except DatasetError as exc:
+        print(f"soarguide: dataset error: {exc}", file=sys.stderr)
+        return 2
+    except TrainingUnavailable as exc:
+        print(f"soarguide: {exc}", file=sys.stderr)
+        return 2
+    model, check = cnn_train.export(net)
+    model.trained_on = cnn_train.provenance(samples, args.dataset, args.ccsn)
+    model.cross_validation = {"selection": cv, "frozen": frozen}
+    out = Path(args.out)
+    try:
+        out.write_text(json.dumps(model.to_doc(check)) + "\n")
+    except OSError as exc:
+        print(f"soarguide: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    summary = {"model": str(out), "selection": cv, "frozen": frozen}
+    print(json.dumps(summary) if args.json else json.dumps(summary, indent=1))
+    return 0
 
 
 def print_cv(cv_summary: dict, pooled: Confusion, videos: dict[str, Confusion]) -> None:
@@ -40,6 +85,8 @@ def print_cv(cv_summary: dict, pooled: Confusion, videos: dict[str, Confusion]) 
 
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
+    if args.model == "cnn":
+        return run_cnn(args, settings)
     if args.c is not None and not args.c > 0:
         print("soarguide: --c must be positive", file=sys.stderr)
         return 2

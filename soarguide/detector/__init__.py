@@ -17,14 +17,16 @@ from soarguide.detector.canny_hough import CannyHoughDetector, FrameResult, Prim
 from soarguide.detector.frames import FrameError
 from soarguide.detector.grid import Grid
 from soarguide.detector.tile_classifier import TileClassifierDetector
+from soarguide.detector.tile_cnn import TileCnn, TileCnnDetector
 from soarguide.detector.tile_model import ModelError, load_model
 from soarguide.resources import shipped_path
 from soarguide.settings import DetectorSettings
 
 __all__ = ["CannyHoughDetector", "Detector", "FrameError", "FrameResult", "Grid", "ModelError", "Primitives",
-           "TileClassifierDetector", "create_detector", "resolve_model_path"]
+           "TileClassifierDetector", "TileCnn", "TileCnnDetector", "create_detector", "load_cnn",
+           "resolve_model_path"]
 
-Detector = Union[CannyHoughDetector, TileClassifierDetector]
+Detector = Union[CannyHoughDetector, TileClassifierDetector, TileCnnDetector]
 log = logging.getLogger("soarguide.detector")
 
 
@@ -62,4 +64,25 @@ def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -
             fallback = CannyHoughDetector(settings, smoothing=smoothing)
             fallback.fallback_reason = str(exc)
             return fallback
+    if settings.method == "tile_cnn":
+        path = resolve_model_path(settings.classifier.cnn_model)
+        try:
+            return TileCnnDetector(settings, load_cnn(path), source=str(path))
+        except ModelError as exc:
+            log.warning("event=detector_fallback detector=tile_cnn error=%r using=canny_hough", str(exc))
+            fallback = CannyHoughDetector(settings, smoothing=smoothing)
+            fallback.fallback_reason = str(exc)
+            return fallback
     raise ValueError(f"detector.method: unknown detector {settings.method!r}")
+
+
+def load_cnn(path: Path) -> TileCnn:
+    """A tile CNN model file, checked (format, shapes, self-check logits); ModelError naming the file."""
+    import json
+    try:
+        doc = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ModelError(f"{path}: model file not found") from None
+    except (OSError, ValueError) as exc:
+        raise ModelError(f"{path}: unreadable model file: {exc}") from None
+    return TileCnn.from_doc(doc, str(path))

@@ -1,0 +1,162 @@
+"""A small convolutional network on tile pixels, run in numpy (no deep-learning runtime on the aircraft).
+
+Input.  The grid's analysed region of the prepared frame (``canny_hough.prepare_frame``) is reduced to
+``TILE_W`` x ``TILE_H`` pixels per tile (INTER_AREA) and normalised per frame in the log domain:
+``x = log1p(pixel)``, minus the frame's mean of each channel, divided by the frame's standard deviation
+over all channels (at least ``MIN_LOG_STD``).  A change of white balance or exposure multiplies each channel
+by a constant, which the log turns into an offset and the mean removes; a gamma curve scales the log,
+which the division removes.  So those camera differences cancel by construction (up to clipping), and
+what is left to learn is the shape and texture of cloud against sky.  Shapes: the network takes
+(T, TILE_H, TILE_W, 3) float32, channels last, one row per tile, and gives (T,) logits.
+
+Network: three 3 x 3 convolutions (padding 1) with ReLU, 2 x 2 max pooling after the first two, then
+global mean and max pooling of the last feature maps, concatenated, into one linear output.  The weights
+live in the model file as plain arrays (``TileCnn.from_doc``), with a self-check: the logits the
+training framework gave for a fixed random input, which this numpy forward pass must reproduce.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from soarguide.detector.canny_hough import FrameResult, prepare_frame
+from soarguide.detector.grid import Grid
+from soarguide.detector.tile_model import ModelError
+
+TILE_H, TILE_W = 24, 40          # network input per tile, pixels (the drone tiles' 16:9, reduced 6x)
+MIN_LOG_STD = 0.1                # floor of the per-frame log-domain spread (a uniform overcast frame)
+CNN_FORMAT = "soarguide-tile-cnn"
+CNN_VERSION = 1
+SELF_CHECK_SHAPE = (2, TILE_H, TILE_W, 3)
+
+
+def frame_tiles(roi_bgr: np.ndarray, grid: Grid) -> np.ndarray:
+    """Normalised network input for every analysed tile, row by row.
+
+    roi_bgr: (H, W, 3) uint8, the analysed rows of the prepared frame.  Returns
+    (analysed_rows * cols, TILE_H, TILE_W, 3) float32.
+    """
+    if roi_bgr.ndim != 3 or roi_bgr.shape[2] != 3 or roi_bgr.dtype != np.uint8:
+        raise ValueError(f"roi_bgr: expected (H, W, 3) uint8, got {roi_bgr.shape} {roi_bgr.dtype}")
+    rows, cols = grid.analysed_rows, grid.cols
+    small = cv2.resize(roi_bgr, (cols * TILE_W, rows * TILE_H), interpolation=cv2.INTER_AREA)
+    x = np.log1p(small.astype(np.float32))
+    x -= x.reshape(-1, 3).mean(axis=0)
+    x /= max(float(x.std()), MIN_LOG_STD)
+    return x.reshape(rows, TILE_H, cols, TILE_W, 3).transpose(0, 2, 1, 3, 4).reshape(-1, TILE_H, TILE_W, 3)
+
+
+def conv3x3_relu(x: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, H, W, C) -> (N, H, W, O): 3 x 3 convolution, zero padding 1, then ReLU.
+
+    w: (C * 9, O), rows ordered (channel, ky, kx) as a (O, C, 3, 3) kernel flattened; b: (O,).
+    """
+    n, h, wd, c = x.shape
+    padded = np.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+    windows = np.lib.stride_tricks.sliding_window_view(padded, (3, 3), axis=(1, 2))   # (N, H, W, C, 3, 3)
+    out = windows.reshape(n * h * wd, c * 9) @ w + b
+    return np.maximum(out, 0.0, out=out).reshape(n, h, wd, -1)
+
+
+def max_pool2(x: np.ndarray) -> np.ndarray:
+    n, h, w, c = x.shape
+    return x[:, :h // 2 * 2, :w // 2 * 2].reshape(n, h // 2, 2, w // 2, 2, c).max(axis=(2, 4))
+
+
+@dataclass
+class TileCnn:
+    convs: list[tuple[np.ndarray, np.ndarray]]   # [(w (C*9, O), b (O,))] x 3
+    fc_w: np.ndarray                              # (2 * O_last,)
+    fc_b: float
+    threshold: float = 0.5
+    trained_on: dict[str, Any] = field(default_factory=dict)
+    cross_validation: dict[str, Any] = field(default_factory=dict)
+
+    def logits(self, tiles: np.ndarray) -> np.ndarray:
+        """(T, TILE_H, TILE_W, 3) float32 -> (T,) logits."""
+        x = tiles.astype(np.float32, copy=False)
+        for k, (w, b) in enumerate(self.convs):
+            x = conv3x3_relu(x, w, b)
+            if k < len(self.convs) - 1:
+                x = max_pool2(x)
+        pooled = np.concatenate([x.mean(axis=(1, 2)), x.max(axis=(1, 2))], axis=1)
+        return pooled @ self.fc_w + self.fc_b
+
+    def probability(self, tiles: np.ndarray) -> np.ndarray:
+        return 1.0 / (1.0 + np.exp(-np.clip(self.logits(tiles), -40, 40)))
+
+    # ------------------------------------------------------------ file
+    def to_doc(self, self_check: list[float]) -> dict[str, Any]:
+        return {"format": CNN_FORMAT, "version": CNN_VERSION, "model": "cnn", "tile": [TILE_H, TILE_W],
+                "convs": [{"w": w.tolist(), "b": b.tolist()} for w, b in self.convs],
+                "fc_w": self.fc_w.tolist(), "fc_b": self.fc_b, "threshold": self.threshold,
+                "self_check": {"seed": 0, "shape": list(SELF_CHECK_SHAPE), "logits": self_check},
+                "trained_on": self.trained_on, "cross_validation": self.cross_validation}
+
+    @classmethod
+    def from_doc(cls, doc: dict[str, Any], source: str = "model") -> "TileCnn":
+        if doc.get("format") != CNN_FORMAT or doc.get("version") != CNN_VERSION:
+            raise ModelError(f"{source}: not a {CNN_FORMAT} v{CNN_VERSION} file")
+        if doc.get("tile") != [TILE_H, TILE_W]:
+            raise ModelError(f"{source}: made for {doc.get('tile')} tiles, this code uses {[TILE_H, TILE_W]}")
+        try:
+            convs = [(np.asarray(c["w"], np.float32), np.asarray(c["b"], np.float32)) for c in doc["convs"]]
+            model = cls(convs, np.asarray(doc["fc_w"], np.float32), float(doc["fc_b"]),
+                        float(doc.get("threshold", 0.5)), dict(doc.get("trained_on", {})),
+                        dict(doc.get("cross_validation", {})))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(f"{source}: malformed network: {exc}") from None
+        check = doc.get("self_check", {})
+        expected = np.asarray(check.get("logits", []), np.float32)
+        probe = self_check_input()
+        try:
+            got = model.logits(probe)
+        except ValueError as exc:
+            raise ModelError(f"{source}: layer shapes do not fit: {exc}") from None
+        if expected.shape != got.shape or not np.allclose(got, expected, atol=1e-3, rtol=1e-3):
+            raise ModelError(f"{source}: the numpy forward pass does not reproduce the training framework's "
+                             f"self-check logits ({got[:2]} vs {expected[:2]})")
+        return model
+
+
+def self_check_input() -> np.ndarray:
+    """The fixed random input whose logits a model file records."""
+    return np.random.default_rng(0).normal(size=SELF_CHECK_SHAPE).astype(np.float32)
+
+
+class TileCnnDetector:
+    """``detect(image) -> FrameResult`` with the network's P(cumuliform) per tile as ``score``."""
+
+    name = "tile_cnn"
+
+    def __init__(self, settings, model: TileCnn, source: str = "model") -> None:
+        self.settings = settings
+        self.model = model
+        self.source = source
+        override = settings.classifier.probability_threshold
+        self.threshold = override if override > 0 else model.threshold
+        self.smoothing = False
+
+    def reset(self) -> None:
+        """Nothing carries over between frames."""
+
+    def detect(self, image: np.ndarray) -> FrameResult:
+        from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
+        t0 = time.perf_counter()
+        bgr, grid, analysed_h = prepare_frame(image, self.settings)
+        rows = grid.analysed_rows
+        excluded = grid.excluded_mask()
+        score = np.zeros(excluded.shape)
+        score[:rows] = self.model.probability(frame_tiles(bgr[:analysed_h], grid)).reshape(rows, grid.cols)
+        cumuliform = (score > self.threshold) & ~excluded
+        zeros = np.zeros_like(score)
+        return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=zeros, raw_circles=zeros,
+                           lines=zeros, circles=zeros, score=score, cumuliform=cumuliform, excluded=excluded,
+                           primitives=NO_PRIMITIVES, image=bgr, elapsed_ms=(time.perf_counter() - t0) * 1000.0,
+                           evidence=score / self.threshold * EVIDENCE_AT_THRESHOLD, score_kind="probability",
+                           counts_used=False)

@@ -1,0 +1,371 @@
+"""Training and honest evaluation of the tile CNN (``detector/tile_cnn.py``) on two camera domains.
+
+Data.
+- drone-sky: every labelled tile, weighted by labeller agreement (``train.agreement_weights``);
+- CCSN photos (Zhang et al. 2018, "CloudNet", GRL 45:8665, doi:10.1029/2018GL077787): one genus per
+  photo, no tile labels.  A photo of a non-cumuliform genus (Ci, Cs, As, Ns, St, Ct) makes all its
+  tiles negative; a Cu or Cb photo is a bag that holds at least one cumuliform tile (multiple-instance
+  learning: the bag's logit is a soft maximum of its tiles' logits).  The ambiguous genera (Sc, Ac, Cc)
+  are left out of training.  Near-duplicate photos (``near_duplicates.tsv``) form one group, so a pair
+  never straddles a split.
+
+Camera invariance.  White balance, exposure and gamma cancel in the input normalisation; contrast,
+saturation, blur, sensor noise, JPEG compression, and (for clipping) white balance and exposure again
+are drawn at random for ``AUGMENTED_COPIES`` copies of every frame and photo, plus mirror images.
+
+Honest figures.  ``FROZEN_VIDEOS`` and the CCSN groups whose digest puts them in ``frozen_group`` were
+declared before any network was trained; nothing is tuned on them.  Choices (architecture, epochs,
+augmentation, weights) were made on grouped cross-validation of the rest (``cross_validate``), so those
+figures are *selection* figures; the frozen set is scored once, by the model trained on everything else,
+which is the model that ships.
+
+PyTorch is needed here only (the ``train`` extra); the aircraft runs the exported arrays in numpy.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+
+from soarguide.detector.canny_hough import prepare_frame
+from soarguide.detector.tile_cnn import TILE_H, TILE_W, TileCnn, frame_tiles, self_check_input
+from soarguide.evaluation.datasets import TileDataset, load_class_dataset
+from soarguide.evaluation.photos import CCSN_CLASSES, auc
+from soarguide.evaluation.train import TrainingUnavailable, agreement_weights
+from soarguide.settings import DetectorSettings
+from soarguide.sources import read_image
+
+# Declared before the first network was trained (2026-12-17), never tuned on: two whole drone videos
+# (every fifth of the sorted eleven, from the third) and a fifth of the CCSN photo groups.
+FROZEN_VIDEOS = ("DJI_0040", "DJI_0277")
+AUGMENTED_COPIES = 3
+CHANNELS = (8, 16, 24)
+EPOCHS = 12
+BAG_SOFTMAX_R = 4.0            # soft maximum sharpness for a Cu/Cb photo's bag logit
+CCSN_NEGATIVE_WEIGHT = 0.4     # per tile, against 1 for a unanimous drone tile
+CCSN_BAG_WEIGHT = 4.0          # per Cu/Cb photo
+
+
+def frozen_group(group: str) -> bool:
+    """True for the CCSN groups in the frozen set (a fifth, by a digest of the group's name)."""
+    return hashlib.sha1(group.encode()).digest()[0] % 5 == 0
+
+
+def _torch():
+    try:
+        import torch
+    except ImportError:
+        raise TrainingUnavailable("training the CNN needs PyTorch: pip install 'soarguide[train]' "
+                                  "(torch==2.13.0, the CPU build)") from None
+    return torch
+
+
+# ---------------------------------------------------------------- data
+def augment(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One random camera: white balance, exposure, gamma, contrast, saturation, blur, noise, JPEG."""
+    f = img.astype(np.float32)
+    f *= rng.uniform(0.85, 1.15, 3) * rng.uniform(0.6, 1.5)
+    f = 255.0 * (np.clip(f, 0, 255) / 255.0) ** rng.uniform(0.75, 1.3)
+    m = f.mean()
+    f = (f - m) * rng.uniform(0.7, 1.2) + m
+    out = np.clip(f, 0, 255).astype(np.uint8)
+    hsv = cv2.cvtColor(out, cv2.COLOR_BGR2HSV)
+    hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.55, 1.45), 0, 255).astype(np.uint8)
+    out = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    if rng.random() < 0.5:
+        out = cv2.GaussianBlur(out, (0, 0), rng.uniform(0.3, 2.0))
+    if rng.random() < 0.5:
+        out = np.clip(out + rng.normal(0, rng.uniform(1, 8), out.shape), 0, 255).astype(np.uint8)
+    if rng.random() < 0.5:
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(25, 95))])
+        out = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else out
+    return out
+
+
+def _tiles_of(image: np.ndarray, settings: DetectorSettings) -> np.ndarray:
+    bgr, grid, analysed_h = prepare_frame(image, settings)
+    return frame_tiles(bgr[:analysed_h], grid)
+
+
+@dataclass
+class Samples:
+    """Tiles (N, TILE_H, TILE_W, 3) float16 with, per tile: label (1, 0, or -1 inside a positive bag),
+    weight, bag index (-1 for none), domain ('drone' / 'ccsn'), group (video or photo group), copy
+    (0 original, 1.. augmented) and frozen flag."""
+    x: np.ndarray
+    label: np.ndarray
+    weight: np.ndarray
+    bag: np.ndarray
+    domain: np.ndarray
+    group: np.ndarray
+    copy: np.ndarray
+    frozen: np.ndarray
+    source: np.ndarray      # frame / photo path per tile
+
+
+def ccsn_groups(root: Path, paths: list[Path]) -> dict[Path, str]:
+    """Each photo's group: near-duplicate pairs joined (union-find), named by the first member's path."""
+    parent = {p: p for p in paths}
+
+    def find(p: Path) -> Path:
+        while parent[p] != p:
+            parent[p] = parent[parent[p]]
+            p = parent[p]
+        return p
+    tsv = root / "near_duplicates.tsv"
+    if tsv.is_file():
+        with tsv.open(newline="") as fh:
+            for row in csv.DictReader(fh, delimiter="\t"):
+                a, b = root / row["path_a"], root / row["path_b"]
+                if a in parent and b in parent:
+                    ra, rb = find(a), find(b)
+                    parent[max(ra, rb)] = min(ra, rb)
+    return {p: str(find(p).relative_to(root)) for p in paths}
+
+
+def build_samples(drone: TileDataset | None, ccsn_root: Path | None, settings: DetectorSettings,
+                  copies: int = AUGMENTED_COPIES, seed: int = 0,
+                  progress: Callable[[int], None] | None = None) -> Samples:
+    rng = np.random.default_rng(seed)
+    parts: dict[str, list] = {k: [] for k in Samples.__dataclass_fields__}
+
+    def add(tiles: np.ndarray, label, weight, bag, domain, group, copy, frozen, source) -> None:
+        n = len(tiles)
+        parts["x"].append(tiles.astype(np.float16))
+        for key, value in (("label", label), ("weight", weight), ("bag", bag)):
+            parts[key].append(np.broadcast_to(np.asarray(value, np.float32 if key == "weight" else np.int32), (n,)))
+        for key, value in (("domain", domain), ("group", group), ("source", source)):
+            parts[key].append(np.full(n, value, dtype=object))
+        parts["copy"].append(np.full(n, copy, np.int16))
+        parts["frozen"].append(np.full(n, frozen, bool))
+
+    bags = 0
+    if drone is not None:
+        rows = drone.grid.rows - drone.grid.excluded_bottom_rows
+        for frame in drone.frames:
+            image = read_image(frame.path)
+            labels = frame.labels[:rows].reshape(-1)
+            votes = frame.votes[:rows].reshape(-1) if frame.votes is not None else np.full(labels.shape, -1)
+            keep = labels >= 0
+            weight = agreement_weights(votes) * keep
+            for copy in range(copies + 1):
+                img = image if copy == 0 else augment(image, rng)
+                if copy and rng.random() < 0.5:
+                    img = cv2.flip(img, 1)
+                    order = np.arange(labels.size).reshape(rows, -1)[:, ::-1].reshape(-1)
+                else:
+                    order = np.arange(labels.size)
+                tiles = _tiles_of(img, settings)[np.argsort(order)] if copy else _tiles_of(img, settings)
+                add(tiles[keep], labels[keep], weight[keep], -1, "drone", frame.video, copy,
+                    frame.video in FROZEN_VIDEOS, str(frame.path))
+            if progress:
+                progress(1)
+    if ccsn_root is not None:
+        ds = load_class_dataset(ccsn_root)
+        paths = [p for c in ds.classes.values() for p in c]
+        groups = ccsn_groups(ccsn_root, paths)
+        for cls, photos in ds.classes.items():
+            positive = cls in CCSN_CLASSES["cumuliform"]
+            if not positive and cls not in CCSN_CLASSES["not_cumuliform"]:
+                if progress:
+                    progress(len(photos))
+                continue            # ambiguous genera: not trained on
+            for p in photos:
+                image = read_image(p)
+                if image is None:
+                    continue
+                g = groups[p]
+                for copy in range(copies + 1):
+                    img = image if copy == 0 else augment(image, rng)
+                    if copy and rng.random() < 0.5:
+                        img = cv2.flip(img, 1)
+                    tiles = _tiles_of(img, settings)
+                    if positive:
+                        add(tiles, -1, CCSN_BAG_WEIGHT / len(tiles), bags, "ccsn", g, copy, frozen_group(g), str(p))
+                        bags += 1
+                    else:
+                        add(tiles, 0, CCSN_NEGATIVE_WEIGHT, -1, "ccsn", g, copy, frozen_group(g), str(p))
+                if progress:
+                    progress(1)
+    return Samples(**{k: np.concatenate(v) for k, v in parts.items()})
+
+
+# ---------------------------------------------------------------- network
+def make_network(torch):
+    nn = torch.nn
+
+    class Net(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            c1, c2, c3 = CHANNELS
+            self.convs = nn.ModuleList([nn.Conv2d(3, c1, 3, padding=1), nn.Conv2d(c1, c2, 3, padding=1),
+                                        nn.Conv2d(c2, c3, 3, padding=1)])
+            self.fc = nn.Linear(2 * c3, 1)
+
+        def forward(self, x):                      # x: (N, H, W, 3), channels last as in numpy
+            x = x.permute(0, 3, 1, 2)
+            for k, conv in enumerate(self.convs):
+                x = torch.relu(conv(x))
+                if k < len(self.convs) - 1:
+                    x = torch.nn.functional.max_pool2d(x, 2)
+            pooled = torch.cat([x.mean(dim=(2, 3)), x.amax(dim=(2, 3))], dim=1)
+            return self.fc(pooled).squeeze(1)
+    return Net()
+
+
+def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
+        progress: Callable[[str], None] | None = None):
+    """A network trained on the tiles where ``train`` is True (augmented copies included)."""
+    torch = _torch()
+    torch.manual_seed(seed)
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+    rng = np.random.default_rng(seed)
+    net = make_network(torch)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3, weight_decay=1e-4)
+    x_all = torch.from_numpy(s.x.astype(np.float32))
+    inst = np.flatnonzero(train & (s.label >= 0))
+    bag_ids = np.unique(s.bag[train & (s.bag >= 0)])
+    bag_members = {b: np.flatnonzero(s.bag == b) for b in bag_ids}
+    label = torch.from_numpy(s.label.astype(np.float32))
+    weight = torch.from_numpy(s.weight.astype(np.float32))
+    batch = 256
+    steps = max(1, len(inst) // batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=epochs * steps)
+    bags_per_step = max(1, int(round(len(bag_ids) / steps))) if len(bag_ids) else 0
+    for epoch in range(epochs):
+        order = rng.permutation(inst)
+        bag_order = rng.permutation(bag_ids) if len(bag_ids) else bag_ids
+        total = 0.0
+        for k in range(steps):
+            idx = order[k * batch:(k + 1) * batch]
+            logits = net(x_all[idx])
+            loss = (torch.nn.functional.binary_cross_entropy_with_logits(logits, label[idx], reduction="none")
+                    * weight[idx]).sum()
+            norm = weight[idx].sum()
+            chosen = bag_order[k * bags_per_step:(k + 1) * bags_per_step] if bags_per_step else []
+            if len(chosen):
+                members = [bag_members[b] for b in chosen]
+                flat = np.concatenate(members)
+                bl = net(x_all[flat])
+                splits = torch.split(bl, [len(m) for m in members])
+                bag_logit = torch.stack([torch.logsumexp(BAG_SOFTMAX_R * t, 0) / BAG_SOFTMAX_R
+                                         - np.log(len(t)) / BAG_SOFTMAX_R for t in splits])
+                bw = torch.tensor([float(s.weight[m].sum()) for m in members])
+                loss = loss + (torch.nn.functional.binary_cross_entropy_with_logits(
+                    bag_logit, torch.ones_like(bag_logit), reduction="none") * bw).sum()
+                norm = norm + bw.sum()
+            loss = loss / norm
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += float(loss.detach())
+        if progress:
+            progress(f"epoch {epoch + 1}/{epochs} loss {total / steps:.4f}")
+    return net
+
+
+def export(net, threshold: float = 0.5) -> tuple[TileCnn, list[float]]:
+    """The numpy model and the logits torch gives for the self-check input."""
+    torch = _torch()
+    convs = []
+    for conv in net.convs:
+        w = conv.weight.detach().numpy()                       # (O, C, 3, 3)
+        convs.append((w.reshape(w.shape[0], -1).T.copy(), conv.bias.detach().numpy().copy()))
+    model = TileCnn(convs, net.fc.weight.detach().numpy()[0].copy(), float(net.fc.bias.detach().numpy()[0]),
+                    threshold)
+    with torch.no_grad():
+        check = net(torch.from_numpy(self_check_input())).numpy().tolist()
+    return model, check
+
+
+def predict(net, x: np.ndarray) -> np.ndarray:
+    torch = _torch()
+    with torch.no_grad():
+        out = [torch.sigmoid(net(torch.from_numpy(x[i:i + 4096].astype(np.float32)))).numpy()
+               for i in range(0, len(x), 4096)]
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+# ---------------------------------------------------------------- figures
+def figures(s: Samples, prob: np.ndarray, mask: np.ndarray, threshold: float = 0.5,
+            rule_share: float = 0.25) -> dict[str, Any]:
+    """Per-domain figures over the original (copy 0) tiles where ``mask``: drone tile BA pooled and per
+    video; CCSN photo AUC of the share flagged and the fixed rule's BA."""
+    out: dict[str, Any] = {}
+    d = mask & (s.copy == 0) & (s.domain == "drone")
+    if d.any():
+        def ba(m):
+            pos, neg = m & (s.label == 1), m & (s.label == 0)
+            tpr = float((prob[pos] > threshold).mean()) if pos.any() else float("nan")
+            tnr = float((prob[neg] <= threshold).mean()) if neg.any() else float("nan")
+            return round((tpr + tnr) / 2, 4), round(tpr, 4), round(tnr, 4)
+        pooled = ba(d)
+        videos = {str(v): ba(d & (s.group == v))[0] for v in sorted(set(s.group[d]))}
+        worst = min(videos, key=videos.get)
+        out["drone"] = {"tiles": int(d.sum()), "ba": pooled[0], "tpr": pooled[1], "tnr": pooled[2],
+                        "videos": videos, "worst_video": {"video": worst, "ba": videos[worst]}}
+    c = mask & (s.copy == 0) & (s.domain == "ccsn")
+    if c.any():
+        photos: dict[str, list] = {}
+        for src, p, bag in zip(s.source[c], prob[c], s.bag[c]):
+            photos.setdefault(src, [bag >= 0, []])[1].append(p > threshold)
+        share = {k: float(np.mean(v[1])) for k, v in photos.items()}
+        pos = np.array([share[k] for k, v in photos.items() if v[0]])
+        neg = np.array([share[k] for k, v in photos.items() if not v[0]])
+        tpr = float((pos >= rule_share).mean()) if pos.size else float("nan")
+        tnr = float((neg < rule_share).mean()) if neg.size else float("nan")
+        a = auc(pos, neg)
+        out["ccsn"] = {"photos": len(photos), "cumuliform_photos": int(pos.size),
+                       "auc": None if a is None else round(a, 4), "rule_share": rule_share,
+                       "ba": round((tpr + tnr) / 2, 4), "tpr": round(tpr, 4), "tnr": round(tnr, 4)}
+    return out
+
+
+def grouped_fold_of(s: Samples, n_folds: int) -> np.ndarray:
+    """Fold index per tile: whole videos and whole CCSN groups, dealt by a digest of their name."""
+    return np.array([hashlib.sha1(f"{d}:{g}".encode()).digest()[1] % n_folds for d, g in zip(s.domain, s.group)])
+
+
+def cross_validate(s: Samples, n_folds: int = 4, seed: int = 0, progress=None) -> dict[str, Any]:
+    """Grouped k-fold over the non-frozen data: each fold scored by a network trained on the others."""
+    fold = grouped_fold_of(s, n_folds)
+    prob = np.full(len(s.label), np.nan)
+    usable = ~s.frozen
+    for k in range(n_folds):
+        test = usable & (fold == k)
+        net = fit(s, usable & (fold != k), seed=seed, progress=progress)
+        prob[test] = predict(net, s.x[test])
+        if progress:
+            progress(f"fold {k + 1}/{n_folds} done")
+    return {"protocol": f"{n_folds}-fold grouped (whole videos, whole CCSN photo groups), frozen set excluded; "
+                        "used to choose the recipe, so a selection figure",
+            **figures(s, prob, usable)}
+
+
+def train_and_score_frozen(s: Samples, seed: int = 0, progress=None) -> tuple[Any, dict[str, Any]]:
+    """The shipped network: trained on everything but the frozen set, which it is then scored on once."""
+    net = fit(s, ~s.frozen, seed=seed, progress=progress)
+    prob = predict(net, s.x)
+    return net, {"protocol": "frozen set (videos " + ", ".join(FROZEN_VIDEOS) + " and a fifth of the CCSN "
+                             "photo groups, declared before training), scored once by the shipped model",
+                 **figures(s, prob, s.frozen)}
+
+
+def provenance(s: Samples, drone_root: str | None, ccsn_root: str | None) -> dict[str, Any]:
+    train = ~s.frozen & (s.copy == 0)
+    return {"drone_dataset": drone_root, "ccsn_dataset": ccsn_root,
+            "ccsn_reference": "Zhang, Liu, Zhang, Song (2018), CloudNet, GRL 45:8665, doi:10.1029/2018GL077787",
+            "videos": sorted({str(g) for g, d in zip(s.group[train], s.domain[train]) if d == "drone"}),
+            "frozen_videos": list(FROZEN_VIDEOS),
+            "drone_tiles": int((train & (s.domain == "drone")).sum()),
+            "ccsn_photos": len({src for src, d in zip(s.source[train], s.domain[train]) if d == "ccsn"}),
+            "augmented_copies": AUGMENTED_COPIES, "channels": list(CHANNELS), "epochs": EPOCHS,
+            "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}

@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("train", "fit the learned tile classifier, validated leave-one-video-out"),
     "simulate": ("simulate", "the paper's flight simulation (Table 10) and a Monte Carlo over random skies"),
     "eval": ("eval", "score the detector against a labelled data set (the paper's Tables 6 to 8)"),
+    "label": ("label", "label tiles of a new camera's frames in the browser (writes labels.csv)"),
 }
 
 EXIT_CONFIG = 2

@@ -8,9 +8,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
-from soarguide.detector import FrameError, TileClassifierDetector, create_detector
+from soarguide.detector import FrameError, TileClassifierDetector, TileCnnDetector, create_detector
 from soarguide.evaluation.datasets import (DatasetError, LabelGrid, is_tile_dataset, load_class_dataset,
                                            load_tile_dataset)
 from soarguide.evaluation.evaluate import build_table, condition_masks, confusion_at, subset_masks
@@ -41,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rule-share", type=float, default=0.25,
                         help="class folders: a photo is called cumuliform when at least this share of its "
                              "analysed quadrants is flagged (fixed in advance, not tuned)")
+    parser.add_argument("--no-robustness", action="store_true",
+                        help="skip the camera-robustness check (the share of tile decisions that flip when each "
+                             "frame is re-rendered as another camera would see it)")
     parser.add_argument("--cv-budget", type=int, default=1,
                         help="with --cv and the paper's method: Canny/Hough settings searched per fold "
                              "(1: only the configured ones)")
@@ -193,7 +197,27 @@ def classifier_table(args: argparse.Namespace, det: TileClassifierDetector, ds):
     return table
 
 
-def training_overlap(det: TileClassifierDetector, ds) -> list[str]:
+def cnn_table(args: argparse.Namespace, det: TileCnnDetector, ds):
+    """The labelled tiles (counts and conditions as for the classifier) scored by the tile CNN."""
+    from soarguide.evaluation.train import collect
+    with _progress(len(ds.frames), "eval") as bar:
+        table = collect(ds, det.settings, 4, args.workers or None, bar.update)
+    scores = {}
+    for f in ds.frames:
+        scores[f.name] = det.detect(read_image(f.path)).score
+    table.probability = np.array([scores[str(fr)][r, c] for fr, r, c in zip(table.frame, table.row, table.col)])
+    table.score = table.probability
+    return table
+
+
+def robustness_of(det, ds) -> dict:
+    """Share of tile decisions that flip under camera-like transforms of the data set's frames."""
+    from soarguide.evaluation.robustness import flip_shares
+    images = [img for img in (read_image(f.path) for f in ds.frames) if img is not None]
+    return flip_shares(det.detect, images).to_dict()
+
+
+def training_overlap(det, ds) -> list[str]:
     """The data set's videos that the model's provenance says it was trained on (then a score is a fit)."""
     trained = set(det.model.trained_on.get("videos", []))
     return sorted(set(ds.videos) & trained)
@@ -212,7 +236,11 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
             return run_class_folders(args, settings)
         g = settings.detector.grid
         ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
-        classifier = settings.detector.method == "tile_classifier"
+        classifier = settings.detector.method in ("tile_classifier", "tile_cnn")
+        if args.cv and settings.detector.method == "tile_cnn":
+            raise DatasetError("--cv video retrains the logistic tile classifier; the tile CNN's held-out "
+                               "figures (grouped folds and a frozen set) come from `soarguide train --model cnn` "
+                               "and are stored in its model file")
         if args.cv:
             if len(ds.videos) < 2:
                 raise DatasetError(f"{args.dataset}: --cv video needs at least two videos")
@@ -220,6 +248,9 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         det = create_detector(settings.detector, smoothing=False) if classifier else None
         if isinstance(det, TileClassifierDetector):
             table = classifier_table(args, det, ds)
+            threshold, line_weight, circle_weight = det.threshold, 1.0, 1.0
+        elif isinstance(det, TileCnnDetector):
+            table = cnn_table(args, det, ds)
             threshold, line_weight, circle_weight = det.threshold, 1.0, 1.0
         else:
             if det is not None:
@@ -238,8 +269,9 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
     except TrainingUnavailable as exc:
         print(f"soarguide: {exc}", file=sys.stderr)
         return 2
-    method = "tile_classifier" if isinstance(det, TileClassifierDetector) else "canny_hough"
-    fitted = training_overlap(det, ds) if isinstance(det, TileClassifierDetector) else []
+    learned = isinstance(det, (TileClassifierDetector, TileCnnDetector))
+    method = det.name if learned else "canny_hough"
+    fitted = training_overlap(det, ds) if learned else []
     if fitted:
         print(f"soarguide: note: the model ({det.source}) was trained on {len(fitted)} of this data set's "
               f"{len(ds.videos)} videos, so these figures are a fit, not a held-out score; "
@@ -249,13 +281,23 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
     overall = conf()
     subsets = {name: conf(m) for name, m in masks.items()}
     conditions = {name: conf(m) for name, m in condition_masks(table).items() if m.any()}
+    robust = None
+    if not args.no_robustness:
+        with _progress(len(ds.frames), "robustness"):
+            robust = robustness_of(det if learned else create_detector(settings.detector, smoothing=False), ds)
     if args.json:
         print(json.dumps({"method": method, "held_out": not fitted, "trained_on_videos_scored": fitted,
+                          "robustness": robust,
                           "overall": overall.to_dict(), "subsets": {k: v.to_dict() for k, v in subsets.items()},
                           "conditions": {k: v.to_dict() for k, v in conditions.items()},
                           "frames": len(ds.frames), "tiles": overall.total}))
     else:
         print(metrics_table({"all": overall, **subsets}))
+        if robust is not None:
+            worst = robust["worst"]
+            print(f"\ncamera robustness: {100 * robust['flip_share']:.1f} % of {robust['tiles']} tile decisions flip "
+                  f"under camera-like transforms on average (worst: {worst['transform']}, "
+                  f"{100 * worst['flip_share']:.1f} %)")
     if args.out:
         summary = {"dataset": args.dataset, "method": method, "threshold": threshold,
                    "smooth": args.smooth, "frames": len(ds.frames),

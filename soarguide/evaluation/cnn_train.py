@@ -46,11 +46,12 @@ from soarguide.sources import read_image
 # (every fifth of the sorted eleven, from the third) and a fifth of the CCSN photo groups.
 FROZEN_VIDEOS = ("DJI_0040", "DJI_0277")
 AUGMENTED_COPIES = 3
-CHANNELS = (8, 16, 24)
+CHANNELS = (12, 24, 32)
 EPOCHS = 12
 BAG_SOFTMAX_R = 4.0            # soft maximum sharpness for a Cu/Cb photo's bag logit
-CCSN_NEGATIVE_WEIGHT = 0.4     # per tile, against 1 for a unanimous drone tile
-CCSN_BAG_WEIGHT = 4.0          # per Cu/Cb photo
+CCSN_NEGATIVE_WEIGHT = 1.0     # per tile (within the CCSN half of each batch)
+CCSN_BAG_WEIGHT = 1.0          # per Cu/Cb photo, spread over its tiles (bags are averaged per step)
+CCSN_BAG_SHARE = 0.5           # the bags' loss against one domain's tile batch
 
 
 def frozen_group(group: str) -> bool:
@@ -230,25 +231,33 @@ def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
     net = make_network(torch)
     opt = torch.optim.Adam(net.parameters(), lr=3e-3, weight_decay=1e-4)
     x_all = torch.from_numpy(s.x.astype(np.float32))
-    inst = np.flatnonzero(train & (s.label >= 0))
+    # Each batch takes half its tiles from each domain, so the many CCSN negatives do not drown the drone
+    # tiles (or the other way round when no CCSN photos are given).
+    domains = [np.flatnonzero(train & (s.label >= 0) & (s.domain == d)) for d in ("drone", "ccsn")]
+    domains = [d for d in domains if len(d)]
+    inst = np.concatenate(domains)
     bag_ids = np.unique(s.bag[train & (s.bag >= 0)])
     bag_members = {b: np.flatnonzero(s.bag == b) for b in bag_ids}
     label = torch.from_numpy(s.label.astype(np.float32))
     weight = torch.from_numpy(s.weight.astype(np.float32))
     batch = 256
-    steps = max(1, len(inst) // batch)
+    per_domain = batch // len(domains)
+    steps = max(1, max(len(d) for d in domains) // per_domain)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=epochs * steps)
     bags_per_step = max(1, int(round(len(bag_ids) / steps))) if len(bag_ids) else 0
     for epoch in range(epochs):
-        order = rng.permutation(inst)
+        orders = [rng.choice(d, steps * per_domain, replace=len(d) < steps * per_domain) for d in domains]
         bag_order = rng.permutation(bag_ids) if len(bag_ids) else bag_ids
         total = 0.0
         for k in range(steps):
-            idx = order[k * batch:(k + 1) * batch]
-            logits = net(x_all[idx])
-            loss = (torch.nn.functional.binary_cross_entropy_with_logits(logits, label[idx], reduction="none")
-                    * weight[idx]).sum()
-            norm = weight[idx].sum()
+            loss = norm = 0.0
+            for order in orders:      # each domain's batch weighs the same, whatever its sample weights
+                idx = order[k * per_domain:(k + 1) * per_domain]
+                logits = net(x_all[idx])
+                w = weight[idx] / weight[idx].sum()
+                loss = loss + (torch.nn.functional.binary_cross_entropy_with_logits(
+                    logits, label[idx], reduction="none") * w).sum()
+                norm = norm + 1.0
             chosen = bag_order[k * bags_per_step:(k + 1) * bags_per_step] if bags_per_step else []
             if len(chosen):
                 members = [bag_members[b] for b in chosen]
@@ -257,10 +266,10 @@ def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
                 splits = torch.split(bl, [len(m) for m in members])
                 bag_logit = torch.stack([torch.logsumexp(BAG_SOFTMAX_R * t, 0) / BAG_SOFTMAX_R
                                          - np.log(len(t)) / BAG_SOFTMAX_R for t in splits])
-                bw = torch.tensor([float(s.weight[m].sum()) for m in members])
-                loss = loss + (torch.nn.functional.binary_cross_entropy_with_logits(
-                    bag_logit, torch.ones_like(bag_logit), reduction="none") * bw).sum()
-                norm = norm + bw.sum()
+                # The Cu/Cb bags weigh as much as one domain's tile batch times CCSN_BAG_SHARE.
+                loss = loss + CCSN_BAG_SHARE * torch.nn.functional.binary_cross_entropy_with_logits(
+                    bag_logit, torch.ones_like(bag_logit))
+                norm = norm + CCSN_BAG_SHARE
             loss = loss / norm
             opt.zero_grad()
             loss.backward()
@@ -304,9 +313,12 @@ def figures(s: Samples, prob: np.ndarray, mask: np.ndarray, threshold: float = 0
     if d.any():
         def ba(m):
             pos, neg = m & (s.label == 1), m & (s.label == 0)
-            tpr = float((prob[pos] > threshold).mean()) if pos.any() else float("nan")
-            tnr = float((prob[neg] <= threshold).mean()) if neg.any() else float("nan")
-            return round((tpr + tnr) / 2, 4), round(tpr, 4), round(tnr, 4)
+            # A video with one class only is scored by the rate it has (BA needs both).
+            rates = [float((prob[pos] > threshold).mean())] if pos.any() else []
+            rates += [float((prob[neg] <= threshold).mean())] if neg.any() else []
+            tpr = round(float((prob[pos] > threshold).mean()), 4) if pos.any() else None
+            tnr = round(float((prob[neg] <= threshold).mean()), 4) if neg.any() else None
+            return round(float(np.mean(rates)), 4), tpr, tnr
         pooled = ba(d)
         videos = {str(v): ba(d & (s.group == v))[0] for v in sorted(set(s.group[d]))}
         worst = min(videos, key=videos.get)

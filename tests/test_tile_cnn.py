@@ -1,0 +1,91 @@
+"""The tile CNN's numpy inference: exact layers, input normalisation that cancels camera gains, model checks."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from soarguide.detector import ModelError, create_detector
+from soarguide.detector.canny_hough import prepare_frame
+from soarguide.detector.tile_cnn import (TILE_H, TILE_W, TileCnn, conv3x3_relu, frame_tiles, max_pool2,
+                                         self_check_input)
+from soarguide.settings import load_settings
+
+
+def naive_conv3x3_relu(x, kernel, bias):
+    """Direct definition: (N, H, W, C) input, (O, C, 3, 3) kernel, zero padding 1."""
+    n, h, w, c = x.shape
+    p = np.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+    out = np.zeros((n, h, w, kernel.shape[0]))
+    for o in range(kernel.shape[0]):
+        for dy in range(3):
+            for dx in range(3):
+                out[..., o] += np.einsum("nhwc,c->nhw", p[:, dy:dy + h, dx:dx + w, :], kernel[o, :, dy, dx])
+        out[..., o] += bias[o]
+    return np.maximum(out, 0)
+
+
+def test_convolution_matches_its_definition():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(2, 6, 7, 3)).astype(np.float32)
+    kernel = rng.normal(size=(4, 3, 3, 3)).astype(np.float32)
+    bias = rng.normal(size=4).astype(np.float32)
+    got = conv3x3_relu(x, kernel.reshape(4, -1).T, bias)
+    np.testing.assert_allclose(got, naive_conv3x3_relu(x, kernel, bias), atol=1e-5)
+    pooled = max_pool2(got)
+    assert pooled.shape == (2, 3, 3, 4) and pooled[0, 0, 0, 0] == got[0, :2, :2, 0].max()
+
+
+def _sky(samples_dir):
+    img = cv2.imread(str(samples_dir / "cumulus.jpg"))
+    return (img.astype(np.float32) * 0.8).astype(np.uint8)      # nothing saturated, so gains do not clip
+
+
+def test_white_balance_exposure_and_gamma_cancel_in_the_input(samples_dir):
+    settings = load_settings().detector
+    img = _sky(samples_dir)
+    bgr, grid, h = prepare_frame(img, settings)
+    base = frame_tiles(bgr[:h], grid)
+    assert base.shape == (grid.analysed_rows * grid.cols, TILE_H, TILE_W, 3)
+    warm = np.clip(bgr.astype(np.float32) * [0.85, 1.0, 1.1], 0, 255).astype(np.uint8)
+    gamma = (255.0 * (bgr / 255.0) ** 1.25).astype(np.uint8)
+    for other in (warm, gamma):
+        diff = np.abs(frame_tiles(other[:h], grid) - base)
+        assert np.median(diff) < 0.05, np.median(diff)     # rounding to uint8 and log1p's +1 only
+    assert np.abs(frame_tiles(cv2.flip(bgr, 1)[:h], grid) - base).mean() > 0.2   # it does see the content
+
+
+def _tiny_model():
+    rng = np.random.default_rng(2)
+    convs = [(rng.normal(0, 0.3, (3 * 9, 4)).astype(np.float32), np.zeros(4, np.float32)),
+             (rng.normal(0, 0.3, (4 * 9, 4)).astype(np.float32), np.zeros(4, np.float32)),
+             (rng.normal(0, 0.3, (4 * 9, 4)).astype(np.float32), np.zeros(4, np.float32))]
+    model = TileCnn(convs, rng.normal(size=8).astype(np.float32), 0.1)
+    return model, model.logits(self_check_input()).tolist()
+
+
+def test_a_model_file_must_reproduce_its_self_check(tmp_path):
+    model, check = _tiny_model()
+    doc = model.to_doc(check)
+    assert TileCnn.from_doc(doc).fc_b == pytest.approx(0.1)
+    doc["convs"][1]["w"][0][0] += 1.0                       # a corrupted weight
+    with pytest.raises(ModelError, match="self-check"):
+        TileCnn.from_doc(doc, "bad.json")
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(doc))
+    det = create_detector(load_settings(None, ["detector.method=tile_cnn",
+                                               f"detector.classifier.cnn_model={str(path)!r}"]).detector)
+    assert det.name == "canny_hough" and "self-check" in det.fallback_reason
+
+
+def test_the_detector_scores_every_analysed_tile(samples_dir, tmp_path):
+    model, check = _tiny_model()
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(model.to_doc(check)))
+    det = create_detector(load_settings(None, ["detector.method=tile_cnn",
+                                               f"detector.classifier.cnn_model={str(path)!r}"]).detector)
+    r = det.detect(cv2.imread(str(samples_dir / "cumulus.jpg")))
+    assert det.name == "tile_cnn" and r.score.shape == (4, 4)
+    assert np.all(r.score[3] == 0) and np.all((r.score[:3] > 0) & (r.score[:3] < 1))
+    assert not r.cumuliform[3].any()

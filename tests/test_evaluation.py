@@ -193,3 +193,25 @@ def test_cost_bounded_calibration_drops_expensive_settings(tiny):
     unbounded = calibrate(ds, start, budget=4, seed=2, workers=1)
     bounded = calibrate(ds, start, budget=4, seed=2, workers=1, max_cost_ratio=0.01)
     assert unbounded.evaluated == 4 and bounded.evaluated == 1  # nothing is 100x cheaper than the start
+
+
+def test_eval_prints_the_camera_robustness_check(tiny, capsys):
+    assert main(["eval", str(tiny), "--json", "--workers", "1"]) == 0
+    rob = json.loads(capsys.readouterr().out)["robustness"]
+    from soarguide.evaluation.robustness import CAMERA_TRANSFORMS
+    assert set(rob["per_transform"]) == set(CAMERA_TRANSFORMS) and rob["tiles"] == 144
+    assert 0.0 <= rob["flip_share"] <= 1.0 and rob["worst"]["transform"] in CAMERA_TRANSFORMS
+
+
+def test_flip_share_counts_only_what_changed():
+    from soarguide.evaluation.robustness import flip_shares
+
+    class Result:
+        def __init__(self, flag):
+            self.cumuliform = np.array([[flag, False], [False, False]])
+            self.excluded = np.array([[False, False], [True, True]])
+    bright = lambda img: Result(bool(img.mean() > 100))          # noqa: E731  flips with exposure only
+    img = np.full((8, 8, 3), 110, np.uint8)
+    r = flip_shares(bright, [img])
+    assert r.tiles == 2
+    assert r.per_transform["under-exposed (0.7x)"] == 0.5 and r.per_transform["blur 1.5 px"] == 0.0

@@ -219,7 +219,7 @@ def robustness_of(det, ds) -> dict:
 
 def training_overlap(det, ds) -> list[str]:
     """The data set's videos that the model's provenance says it was trained on (then a score is a fit)."""
-    trained = set(det.model.trained_on.get("videos", []))
+    trained = set(det.model.trained_on.get("videos", [])) | set(det.model.trained_on.get("threshold_chosen_on_videos", []))
     return sorted(set(ds.videos) & trained)
 
 

@@ -38,6 +38,70 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cv-folds", type=int, default=4,
                         help="with --model cnn: grouped folds of the selection cross-validation (0: skip it)")
     parser.add_argument("--seed", type=int, default=0, help="with --model cnn: random seed")
+    parser.add_argument("--rethreshold", action="store_true",
+                        help="adapt the configured model (tile classifier or tile CNN) to DATASET, e.g. labels of a "
+                             "new camera from `soarguide label`: only its probability threshold moves; says whether "
+                             "that beats the shipped threshold on videos it was not chosen on")
+
+
+def run_rethreshold(args: argparse.Namespace, settings: Settings) -> int:
+    import datetime as dt
+
+    from soarguide.detector import (TileClassifierDetector, TileCnnDetector, create_detector,
+                                    resolve_model_path)
+    from soarguide.evaluation.rethreshold import leave_one_video_out
+    from soarguide.sources import read_image
+    import numpy as np
+    g = settings.detector.grid
+    det = create_detector(settings.detector, smoothing=False)
+    if not isinstance(det, (TileClassifierDetector, TileCnnDetector)):
+        print("soarguide: --rethreshold adapts a learned model: set detector.method to tile_classifier or "
+              f"tile_cnn (now {settings.detector.method}{', which fell back' if hasattr(det, 'fallback_reason') else ''})",
+              file=sys.stderr)
+        return 2
+    try:
+        ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
+    except DatasetError as exc:
+        print(f"soarguide: dataset error: {exc}", file=sys.stderr)
+        return 2
+    prob, label, video = [], [], []
+    for f in tqdm(ds.frames, unit="frame", desc="scoring", file=sys.stderr, leave=False):
+        score = det.detect(read_image(f.path)).score[:f.labels.shape[0]]   # labels cover the analysed rows
+        keep = f.labels >= 0
+        prob.extend(score[keep].tolist())
+        label.extend(f.labels[keep].tolist())
+        video.extend([f.video] * int(keep.sum()))
+    try:
+        result = leave_one_video_out(np.array(prob), np.array(label), np.array(video), det.threshold)
+    except ValueError as exc:
+        print(f"soarguide: {exc}", file=sys.stderr)
+        return 2
+    source = Path(det.source)
+    doc = json.loads(source.read_text())
+    doc["threshold"] = result.threshold
+    # eval then calls a score on these videos a fit (the threshold was chosen on them).
+    doc.setdefault("trained_on", {})["threshold_chosen_on_videos"] = ds.videos
+    doc["adapted"] = {"from": str(resolve_model_path(str(source))), "dataset": args.dataset,
+                      "labelled_videos": ds.videos, "tiles": len(prob), **result.to_dict(),
+                      "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}
+    out = Path(args.out)
+    try:
+        out.write_text(json.dumps(doc) + "\n")
+    except OSError as exc:
+        print(f"soarguide: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    summary = {"model": str(out), **result.to_dict()}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        verdict = "better" if result.pooled_ba_adapted > result.pooled_ba_shipped else "not better"
+        print(f"threshold {result.shipped_threshold:g} -> {result.threshold:g}; on videos it was not chosen on, BA "
+              f"{result.pooled_ba_shipped:.3f} shipped vs {result.pooled_ba_adapted:.3f} adapted: {verdict}")
+        for name, v in result.videos.items():
+            print(f"  {name}: threshold from the others {v['threshold_from_others']:g}, BA {v['ba_shipped']:.3f} "
+                  f"-> {v['ba_adapted']:.3f}")
+        print(f"written {out}")
+    return 0
 
 
 def run_cnn(args: argparse.Namespace, settings: Settings) -> int:
@@ -85,6 +149,8 @@ def print_cv(cv_summary: dict, pooled: Confusion, videos: dict[str, Confusion]) 
 
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
+    if args.rethreshold:
+        return run_rethreshold(args, settings)
     if args.model == "cnn":
         return run_cnn(args, settings)
     if args.c is not None and not args.c > 0:

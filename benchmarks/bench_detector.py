@@ -28,19 +28,24 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import resource
 import sys
 import time
 from pathlib import Path
 
-import cv2
-import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
+# One core, as the budget says: numpy's BLAS (the tile CNN's matrix products) would otherwise use them all.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from soarguide.detector import create_detector
-from soarguide.detector.colour import is_cloud_bgr
-from soarguide.settings import DetectorSettings, load_settings
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+from filterpy.common import Q_discrete_white_noise  # noqa: E402
+from filterpy.kalman import KalmanFilter  # noqa: E402
+
+from soarguide.detector import create_detector  # noqa: E402
+from soarguide.detector.colour import is_cloud_bgr  # noqa: E402
+from soarguide.settings import DetectorSettings, load_settings  # noqa: E402
 from soarguide.synthetic import CloudSprite, render_sky
 
 DEFAULT_DIR = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "drone-sky" / "frames"

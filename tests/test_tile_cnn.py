@@ -89,3 +89,24 @@ def test_the_detector_scores_every_analysed_tile(samples_dir, tmp_path):
     assert det.name == "tile_cnn" and r.score.shape == (4, 4)
     assert np.all(r.score[3] == 0) and np.all((r.score[:3] > 0) & (r.score[:3] < 1))
     assert not r.cumuliform[3].any()
+
+
+def test_the_shipped_cnn_loads_and_passes_its_self_check():
+    from soarguide.detector import load_cnn, resolve_model_path
+    model = load_cnn(resolve_model_path(load_settings().detector.classifier.cnn_model))
+    assert model.trained_on["frozen_videos"] == ["DJI_0040", "DJI_0277"]
+    assert not set(model.trained_on["videos"]) & set(model.trained_on["frozen_videos"])
+    assert {"selection", "frozen"} <= set(model.cross_validation)
+
+
+def test_camera_transforms_flip_few_cnn_decisions_on_the_shared_frames(shared_sky):
+    """Issue 14's bar: under 5 % of tile decisions flip under camera-like transforms (measured 1.9 %)."""
+    from soarguide.evaluation.robustness import flip_shares
+    det = create_detector(load_settings(None, ["detector.method=tile_cnn"]).detector)
+    assert det.name == "tile_cnn"
+    from soarguide.evaluation.datasets import LabelGrid, load_tile_dataset
+    # Labelled frames only: the other videos' frames are an independent check nothing here may look at.
+    frames = load_tile_dataset(shared_sky, LabelGrid(4, 4, 1)).frames[::4]
+    r = flip_shares(det.detect, [cv2.imread(str(f.path)) for f in frames])
+    assert r.overall < 0.05, r.to_dict()
+    assert r.per_transform["cool white balance"] < 0.03   # white balance cancels by construction

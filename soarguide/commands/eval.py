@@ -210,11 +210,11 @@ def cnn_table(args: argparse.Namespace, det: TileCnnDetector, ds):
     return table
 
 
-def robustness_of(det, ds) -> dict:
+def robustness_of(det, ds, progress=None) -> dict:
     """Share of tile decisions that flip under camera-like transforms of the data set's frames."""
     from soarguide.evaluation.robustness import flip_shares
     images = [img for img in (read_image(f.path) for f in ds.frames) if img is not None]
-    return flip_shares(det.detect, images).to_dict()
+    return flip_shares(det.detect, images, progress=progress).to_dict()
 
 
 def training_overlap(det, ds) -> list[str]:
@@ -283,8 +283,9 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
     conditions = {name: conf(m) for name, m in condition_masks(table).items() if m.any()}
     robust = None
     if not args.no_robustness:
-        with _progress(len(ds.frames), "robustness"):
-            robust = robustness_of(det if learned else create_detector(settings.detector, smoothing=False), ds)
+        with _progress(len(ds.frames), "robustness") as bar:
+            robust = robustness_of(det if learned else create_detector(settings.detector, smoothing=False), ds,
+                                   bar.update)
     if args.json:
         print(json.dumps({"method": method, "held_out": not fitted, "trained_on_videos_scored": fitted,
                           "robustness": robust,

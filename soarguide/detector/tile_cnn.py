@@ -71,30 +71,46 @@ def max_pool2(x: np.ndarray) -> np.ndarray:
 @dataclass
 class TileCnn:
     convs: list[tuple[np.ndarray, np.ndarray]]   # [(w (C*9, O), b (O,))] x 3
-    fc_w: np.ndarray                              # (2 * O_last,)
+    fc_w: np.ndarray                              # (2 * O_last + len(features),)
     fc_b: float
     threshold: float = 0.5
     trained_on: dict[str, Any] = field(default_factory=dict)
     cross_validation: dict[str, Any] = field(default_factory=dict)
+    # Optional hand features (tile_features.FEATURE_NAMES) fed to the output layer beside the pooled maps,
+    # log1p-transformed and standardised with these (F,) constants.
+    features: list[str] = field(default_factory=list)
+    feature_mean: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    feature_scale: np.ndarray = field(default_factory=lambda: np.ones(0, np.float32))
 
-    def logits(self, tiles: np.ndarray) -> np.ndarray:
-        """(T, TILE_H, TILE_W, 3) float32 -> (T,) logits."""
+    def standardise(self, features: np.ndarray) -> np.ndarray:
+        """(T, len(FEATURE_NAMES)) raw tile features -> (T, F) network inputs."""
+        from soarguide.detector.tile_features import FEATURE_NAMES
+        cols = [FEATURE_NAMES.index(n) for n in self.features]
+        return ((np.log1p(np.maximum(features[:, cols], 0.0)) - self.feature_mean) / self.feature_scale).astype(np.float32)
+
+    def logits(self, tiles: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
+        """(T, TILE_H, TILE_W, 3) float32 (and (T, F) standardised features when the model has them)
+        -> (T,) logits."""
         x = tiles.astype(np.float32, copy=False)
         for k, (w, b) in enumerate(self.convs):
             x = conv3x3_relu(x, w, b)
             if k < len(self.convs) - 1:
                 x = max_pool2(x)
-        pooled = np.concatenate([x.mean(axis=(1, 2)), x.max(axis=(1, 2))], axis=1)
-        return pooled @ self.fc_w + self.fc_b
+        parts = [x.mean(axis=(1, 2)), x.max(axis=(1, 2))]
+        if self.features:
+            parts.append(np.zeros((len(x), len(self.features)), np.float32) if features is None else features)
+        return np.concatenate(parts, axis=1) @ self.fc_w + self.fc_b
 
-    def probability(self, tiles: np.ndarray) -> np.ndarray:
-        return 1.0 / (1.0 + np.exp(-np.clip(self.logits(tiles), -40, 40)))
+    def probability(self, tiles: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
+        return 1.0 / (1.0 + np.exp(-np.clip(self.logits(tiles, features), -40, 40)))
 
     # ------------------------------------------------------------ file
     def to_doc(self, self_check: list[float]) -> dict[str, Any]:
         return {"format": CNN_FORMAT, "version": CNN_VERSION, "model": "cnn", "tile": [TILE_H, TILE_W],
                 "convs": [{"w": w.tolist(), "b": b.tolist()} for w, b in self.convs],
                 "fc_w": self.fc_w.tolist(), "fc_b": self.fc_b, "threshold": self.threshold,
+                "features": self.features, "feature_mean": self.feature_mean.tolist(),
+                "feature_scale": self.feature_scale.tolist(),
                 "self_check": {"seed": 0, "shape": list(SELF_CHECK_SHAPE), "logits": self_check},
                 "trained_on": self.trained_on, "cross_validation": self.cross_validation}
 
@@ -108,14 +124,20 @@ class TileCnn:
             convs = [(np.asarray(c["w"], np.float32), np.asarray(c["b"], np.float32)) for c in doc["convs"]]
             model = cls(convs, np.asarray(doc["fc_w"], np.float32), float(doc["fc_b"]),
                         float(doc.get("threshold", 0.5)), dict(doc.get("trained_on", {})),
-                        dict(doc.get("cross_validation", {})))
+                        dict(doc.get("cross_validation", {})), list(doc.get("features", [])),
+                        np.asarray(doc.get("feature_mean", []), np.float32),
+                        np.asarray(doc.get("feature_scale", []), np.float32))
+            from soarguide.detector.tile_features import FEATURE_NAMES
+            unknown = [n for n in model.features if n not in FEATURE_NAMES]
+            if unknown or len(model.feature_mean) != len(model.features) != len(model.feature_scale):
+                raise ValueError(f"features {unknown or 'and their constants'} do not fit this code")
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"{source}: malformed network: {exc}") from None
         check = doc.get("self_check", {})
         expected = np.asarray(check.get("logits", []), np.float32)
         probe = self_check_input()
         try:
-            got = model.logits(probe)
+            got = model.logits(probe, self_check_features(len(model.features)))
         except ValueError as exc:
             raise ModelError(f"{source}: layer shapes do not fit: {exc}") from None
         if expected.shape != got.shape or not np.allclose(got, expected, atol=1e-3, rtol=1e-3):
@@ -127,6 +149,11 @@ class TileCnn:
 def self_check_input() -> np.ndarray:
     """The fixed random input whose logits a model file records."""
     return np.random.default_rng(0).normal(size=SELF_CHECK_SHAPE).astype(np.float32)
+
+
+def self_check_features(n: int) -> np.ndarray | None:
+    """The fixed standardised hand features of the self-check (None for a model without them)."""
+    return np.random.default_rng(1).normal(size=(SELF_CHECK_SHAPE[0], n)).astype(np.float32) if n else None
 
 
 class TileCnnDetector:
@@ -152,7 +179,13 @@ class TileCnnDetector:
         rows = grid.analysed_rows
         excluded = grid.excluded_mask()
         score = np.zeros(excluded.shape)
-        score[:rows] = self.model.probability(frame_tiles(bgr[:analysed_h], grid)).reshape(rows, grid.cols)
+        features = None
+        if self.model.features:
+            from soarguide.detector.tile_features import tile_features
+            zeros = np.zeros((rows, grid.cols))
+            raw = tile_features(bgr[:analysed_h], grid, zeros, zeros, 4).reshape(rows * grid.cols, -1)
+            features = self.model.standardise(raw)
+        score[:rows] = self.model.probability(frame_tiles(bgr[:analysed_h], grid), features).reshape(rows, grid.cols)
         cumuliform = (score > self.threshold) & ~excluded
         zeros = np.zeros_like(score)
         return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=zeros, raw_circles=zeros,

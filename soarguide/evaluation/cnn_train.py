@@ -35,7 +35,9 @@ import cv2
 import numpy as np
 
 from soarguide.detector.canny_hough import prepare_frame
-from soarguide.detector.tile_cnn import TILE_H, TILE_W, TileCnn, frame_tiles, self_check_input
+from soarguide.detector.tile_cnn import (TILE_H, TILE_W, TileCnn, frame_tiles, self_check_features,
+                                         self_check_input)
+from soarguide.detector.tile_features import FEATURE_NAMES, tile_features
 from soarguide.evaluation.datasets import TileDataset, load_class_dataset
 from soarguide.evaluation.photos import CCSN_CLASSES, auc
 from soarguide.evaluation.train import TrainingUnavailable, agreement_weights
@@ -46,8 +48,10 @@ from soarguide.sources import read_image
 # (every fifth of the sorted eleven, from the third) and a fifth of the CCSN photo groups.
 FROZEN_VIDEOS = ("DJI_0040", "DJI_0277")
 AUGMENTED_COPIES = 3
-CHANNELS = (12, 24, 32)
-EPOCHS = 12
+CHANNELS = (8, 16, 24)
+# Hand features (detector/tile_features.py, no line/circle counts) beside the pooled maps; () for none.
+WIDE_FEATURES: tuple[str, ...] = tuple(n for n in FEATURE_NAMES if n not in ("lines", "circles"))
+EPOCHS = 24
 BAG_SOFTMAX_R = 4.0            # soft maximum sharpness for a Cu/Cb photo's bag logit
 CCSN_NEGATIVE_WEIGHT = 1.0     # per tile (within the CCSN half of each batch)
 CCSN_BAG_WEIGHT = 1.0          # per Cu/Cb photo, spread over its tiles (bags are averaged per step)
@@ -90,9 +94,12 @@ def augment(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
-def _tiles_of(image: np.ndarray, settings: DetectorSettings) -> np.ndarray:
+def _tiles_of(image: np.ndarray, settings: DetectorSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(network input tiles, raw hand features (T, len(FEATURE_NAMES))) of a frame's analysed tiles."""
     bgr, grid, analysed_h = prepare_frame(image, settings)
-    return frame_tiles(bgr[:analysed_h], grid)
+    zeros = np.zeros((grid.analysed_rows, grid.cols))
+    raw = tile_features(bgr[:analysed_h], grid, zeros, zeros, 4).reshape(grid.analysed_rows * grid.cols, -1)
+    return frame_tiles(bgr[:analysed_h], grid), raw.astype(np.float32)
 
 
 @dataclass
@@ -101,6 +108,7 @@ class Samples:
     weight, bag index (-1 for none), domain ('drone' / 'ccsn'), group (video or photo group), copy
     (0 original, 1.. augmented) and frozen flag."""
     x: np.ndarray
+    f: np.ndarray           # (N, len(FEATURE_NAMES)) raw hand features (no line/circle counts)
     label: np.ndarray
     weight: np.ndarray
     bag: np.ndarray
@@ -137,9 +145,11 @@ def build_samples(drone: TileDataset | None, ccsn_root: Path | None, settings: D
     rng = np.random.default_rng(seed)
     parts: dict[str, list] = {k: [] for k in Samples.__dataclass_fields__}
 
-    def add(tiles: np.ndarray, label, weight, bag, domain, group, copy, frozen, source) -> None:
+    def add(both: tuple[np.ndarray, np.ndarray], label, weight, bag, domain, group, copy, frozen, source) -> None:
+        tiles, feats = both
         n = len(tiles)
         parts["x"].append(tiles.astype(np.float16))
+        parts["f"].append(feats)
         for key, value in (("label", label), ("weight", weight), ("bag", bag)):
             parts[key].append(np.broadcast_to(np.asarray(value, np.float32 if key == "weight" else np.int32), (n,)))
         for key, value in (("domain", domain), ("group", group), ("source", source)):
@@ -163,8 +173,9 @@ def build_samples(drone: TileDataset | None, ccsn_root: Path | None, settings: D
                     order = np.arange(labels.size).reshape(rows, -1)[:, ::-1].reshape(-1)
                 else:
                     order = np.arange(labels.size)
-                tiles = _tiles_of(img, settings)[np.argsort(order)] if copy else _tiles_of(img, settings)
-                add(tiles[keep], labels[keep], weight[keep], -1, "drone", frame.video, copy,
+                tiles, feats = _tiles_of(img, settings)
+                back = np.argsort(order)
+                add((tiles[back][keep], feats[back][keep]), labels[keep], weight[keep], -1, "drone", frame.video, copy,
                     frame.video in FROZEN_VIDEOS, str(frame.path))
             if progress:
                 progress(1)
@@ -189,7 +200,7 @@ def build_samples(drone: TileDataset | None, ccsn_root: Path | None, settings: D
                         img = cv2.flip(img, 1)
                     tiles = _tiles_of(img, settings)
                     if positive:
-                        add(tiles, -1, CCSN_BAG_WEIGHT / len(tiles), bags, "ccsn", g, copy, frozen_group(g), str(p))
+                        add(tiles, -1, CCSN_BAG_WEIGHT / len(tiles[0]), bags, "ccsn", g, copy, frozen_group(g), str(p))
                         bags += 1
                     else:
                         add(tiles, 0, CCSN_NEGATIVE_WEIGHT, -1, "ccsn", g, copy, frozen_group(g), str(p))
@@ -199,7 +210,7 @@ def build_samples(drone: TileDataset | None, ccsn_root: Path | None, settings: D
 
 
 # ---------------------------------------------------------------- network
-def make_network(torch):
+def make_network(torch, n_features: int = 0):
     nn = torch.nn
 
     class Net(nn.Module):
@@ -208,17 +219,31 @@ def make_network(torch):
             c1, c2, c3 = CHANNELS
             self.convs = nn.ModuleList([nn.Conv2d(3, c1, 3, padding=1), nn.Conv2d(c1, c2, 3, padding=1),
                                         nn.Conv2d(c2, c3, 3, padding=1)])
-            self.fc = nn.Linear(2 * c3, 1)
+            self.fc = nn.Linear(2 * c3 + n_features, 1)
+            self.n_features = n_features
 
-        def forward(self, x):                      # x: (N, H, W, 3), channels last as in numpy
+        def forward(self, x, f=None):              # x: (N, H, W, 3), channels last as in numpy; f: (N, F)
             x = x.permute(0, 3, 1, 2)
             for k, conv in enumerate(self.convs):
                 x = torch.relu(conv(x))
                 if k < len(self.convs) - 1:
                     x = torch.nn.functional.max_pool2d(x, 2)
-            pooled = torch.cat([x.mean(dim=(2, 3)), x.amax(dim=(2, 3))], dim=1)
-            return self.fc(pooled).squeeze(1)
+            parts = [x.mean(dim=(2, 3)), x.amax(dim=(2, 3))] + ([f] if self.n_features else [])
+            return self.fc(torch.cat(parts, dim=1)).squeeze(1)
     return Net()
+
+
+def feature_constants(s: Samples, train: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, scale) of the log1p-transformed WIDE_FEATURES over the training tiles."""
+    cols = [FEATURE_NAMES.index(n) for n in WIDE_FEATURES]
+    z = np.log1p(np.maximum(s.f[train][:, cols], 0.0))
+    scale = z.std(axis=0)
+    return z.mean(axis=0).astype(np.float32), np.where(scale > 0, scale, 1.0).astype(np.float32)
+
+
+def standardised_features(s: Samples, mean: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    cols = [FEATURE_NAMES.index(n) for n in WIDE_FEATURES]
+    return ((np.log1p(np.maximum(s.f[:, cols], 0.0)) - mean) / scale).astype(np.float32)
 
 
 def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
@@ -228,9 +253,12 @@ def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
     torch.manual_seed(seed)
     torch.set_num_threads(max(1, torch.get_num_threads()))
     rng = np.random.default_rng(seed)
-    net = make_network(torch)
+    net = make_network(torch, len(WIDE_FEATURES))
+    net.feature_mean, net.feature_scale = feature_constants(s, train) if WIDE_FEATURES else (np.zeros(0), np.ones(0))
     opt = torch.optim.Adam(net.parameters(), lr=3e-3, weight_decay=1e-4)
     x_all = torch.from_numpy(s.x.astype(np.float32))
+    f_all = torch.from_numpy(standardised_features(s, net.feature_mean, net.feature_scale)) if WIDE_FEATURES \
+        else torch.zeros((len(s.x), 0))
     # Each batch takes half its tiles from each domain, so the many CCSN negatives do not drown the drone
     # tiles (or the other way round when no CCSN photos are given).
     domains = [np.flatnonzero(train & (s.label >= 0) & (s.domain == d)) for d in ("drone", "ccsn")]
@@ -253,7 +281,7 @@ def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
             loss = norm = 0.0
             for order in orders:      # each domain's batch weighs the same, whatever its sample weights
                 idx = order[k * per_domain:(k + 1) * per_domain]
-                logits = net(x_all[idx])
+                logits = net(x_all[idx], f_all[idx])
                 w = weight[idx] / weight[idx].sum()
                 loss = loss + (torch.nn.functional.binary_cross_entropy_with_logits(
                     logits, label[idx], reduction="none") * w).sum()
@@ -262,7 +290,7 @@ def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
             if len(chosen):
                 members = [bag_members[b] for b in chosen]
                 flat = np.concatenate(members)
-                bl = net(x_all[flat])
+                bl = net(x_all[flat], f_all[flat])
                 splits = torch.split(bl, [len(m) for m in members])
                 bag_logit = torch.stack([torch.logsumexp(BAG_SOFTMAX_R * t, 0) / BAG_SOFTMAX_R
                                          - np.log(len(t)) / BAG_SOFTMAX_R for t in splits])
@@ -289,17 +317,26 @@ def export(net, threshold: float = 0.5) -> tuple[TileCnn, list[float]]:
         w = conv.weight.detach().numpy()                       # (O, C, 3, 3)
         convs.append((w.reshape(w.shape[0], -1).T.copy(), conv.bias.detach().numpy().copy()))
     model = TileCnn(convs, net.fc.weight.detach().numpy()[0].copy(), float(net.fc.bias.detach().numpy()[0]),
-                    threshold)
+                    threshold, features=list(WIDE_FEATURES), feature_mean=np.asarray(net.feature_mean, np.float32),
+                    feature_scale=np.asarray(net.feature_scale, np.float32))
+    probe_f = self_check_features(len(WIDE_FEATURES))
     with torch.no_grad():
-        check = net(torch.from_numpy(self_check_input())).numpy().tolist()
+        check = net(torch.from_numpy(self_check_input()),
+                    None if probe_f is None else torch.from_numpy(probe_f)).numpy().tolist()
     return model, check
 
 
-def predict(net, x: np.ndarray) -> np.ndarray:
+def predict(net, s: Samples, mask: np.ndarray) -> np.ndarray:
+    """P(cumuliform) of the tiles where ``mask``, in order."""
     torch = _torch()
+    idx = np.flatnonzero(mask)
+    f = standardised_features(s, net.feature_mean, net.feature_scale) if WIDE_FEATURES else None
+    out = []
     with torch.no_grad():
-        out = [torch.sigmoid(net(torch.from_numpy(x[i:i + 4096].astype(np.float32)))).numpy()
-               for i in range(0, len(x), 4096)]
+        for i in range(0, len(idx), 4096):
+            chunk = idx[i:i + 4096]
+            ft = torch.from_numpy(f[chunk]) if f is not None else torch.zeros((len(chunk), 0))
+            out.append(torch.sigmoid(net(torch.from_numpy(s.x[chunk].astype(np.float32)), ft)).numpy())
     return np.concatenate(out) if out else np.zeros(0)
 
 
@@ -354,7 +391,7 @@ def cross_validate(s: Samples, n_folds: int = 4, seed: int = 0, progress=None) -
     for k in range(n_folds):
         test = usable & (fold == k)
         net = fit(s, usable & (fold != k), seed=seed, progress=progress)
-        prob[test] = predict(net, s.x[test])
+        prob[test] = predict(net, s, test)
         if progress:
             progress(f"fold {k + 1}/{n_folds} done")
     return {"protocol": f"{n_folds}-fold grouped (whole videos, whole CCSN photo groups), frozen set excluded; "
@@ -365,7 +402,7 @@ def cross_validate(s: Samples, n_folds: int = 4, seed: int = 0, progress=None) -
 def train_and_score_frozen(s: Samples, seed: int = 0, progress=None) -> tuple[Any, dict[str, Any]]:
     """The shipped network: trained on everything but the frozen set, which it is then scored on once."""
     net = fit(s, ~s.frozen, seed=seed, progress=progress)
-    prob = predict(net, s.x)
+    prob = predict(net, s, np.ones(len(s.label), bool))
     return net, {"protocol": "frozen set (videos " + ", ".join(FROZEN_VIDEOS) + " and a fifth of the CCSN "
                              "photo groups, declared before training), scored once by the shipped model",
                  **figures(s, prob, s.frozen)}
@@ -380,4 +417,5 @@ def provenance(s: Samples, drone_root: str | None, ccsn_root: str | None) -> dic
             "drone_tiles": int((train & (s.domain == "drone")).sum()),
             "ccsn_photos": len({src for src, d in zip(s.source[train], s.domain[train]) if d == "ccsn"}),
             "augmented_copies": AUGMENTED_COPIES, "channels": list(CHANNELS), "epochs": EPOCHS,
+            "wide_features": len(WIDE_FEATURES),
             "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}

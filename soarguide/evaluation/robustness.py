@@ -111,7 +111,8 @@ class Robustness:
 
 
 def flip_shares(detect: Callable[[np.ndarray], object], images: list[np.ndarray],
-                transforms: dict[str, Transform] | None = None, seed: int = 0) -> Robustness:
+                transforms: dict[str, Transform] | None = None, seed: int = 0,
+                progress: Callable[[int], None] | None = None) -> Robustness:
     """Share of analysed tile decisions that differ between each frame and its transformed copy.
 
     ``detect`` maps a (H, W, 3) uint8 BGR frame to a result with boolean ``cumuliform`` and ``excluded``
@@ -129,4 +130,6 @@ def flip_shares(detect: Callable[[np.ndarray], object], images: list[np.ndarray]
         for name, transform in transforms.items():
             other = np.asarray(detect(transform(img, rng)).cumuliform)
             flips[name] += int(((other != decided) & analysed).sum())
+        if progress:
+            progress(1)
     return Robustness({k: v / max(1, tiles) for k, v in flips.items()}, tiles)

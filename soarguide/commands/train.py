@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the cross-validation summary as JSON")
     parser.add_argument("--model", choices=("logistic", "cnn"), default="logistic",
                         help="'logistic' (the tile classifier on hand features) or 'cnn' (the tile CNN on pixels, "
-                             "needs PyTorch from the train extra)")
+                             "needs PyTorch from the cnn extra)")
     parser.add_argument("--ccsn", metavar="DIR", default=None,
                         help="with --model cnn: CCSN-layout class folders trained on as a second camera domain")
     parser.add_argument("--cv-folds", type=int, default=4,

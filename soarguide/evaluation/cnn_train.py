@@ -19,7 +19,7 @@ augmentation, weights) were made on grouped cross-validation of the rest (``cros
 figures are *selection* figures; the frozen set is scored once, by the model trained on everything else,
 which is the model that ships.
 
-PyTorch is needed here only (the ``train`` extra); the aircraft runs the exported arrays in numpy.
+PyTorch is needed here only (the ``cnn`` extra); the aircraft runs the exported arrays in numpy.
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def _torch():
     try:
         import torch
     except ImportError:
-        raise TrainingUnavailable("training the CNN needs PyTorch: pip install 'soarguide[train]' "
+        raise TrainingUnavailable("training the CNN needs PyTorch: pip install 'soarguide[cnn]' "
                                   "(torch==2.13.0, the CPU build)") from None
     return torch
 

@@ -70,28 +70,27 @@ async def _body(request: web.Request) -> dict[str, Any]:
     return body
 
 
-async def set_label(request: web.Request) -> web.Response:
+async def _write(request: web.Request, action) -> web.Response:
+    """Run ``action(session, body)`` (which writes the labels file) and answer in JSON: 400 for a bad request,
+    500 when the file cannot be written."""
     session = request.app[SESSION_KEY]
     try:
         body = await _body(request)
-        session.set(str(body.get("frame")), body.get("row"), body.get("col"), body.get("label"))
+        await asyncio.get_running_loop().run_in_executor(None, action, session, body)
     except LabelError as exc:
         return web.json_response({"error": str(exc)}, status=400)
     except OSError as exc:
         return web.json_response({"error": f"cannot write {session.out}: {exc.strerror or exc}"}, status=500)
     return web.json_response({"ok": True, "labelled_tiles": session.tile_count()})
+
+
+async def set_label(request: web.Request) -> web.Response:
+    return await _write(request, lambda session, body: session.set(
+        str(body.get("frame")), body.get("row"), body.get("col"), body.get("label")))
 
 
 async def accept(request: web.Request) -> web.Response:
-    session = request.app[SESSION_KEY]
-    try:
-        body = await _body(request)
-        await asyncio.get_running_loop().run_in_executor(None, session.accept, str(body.get("frame")))
-    except LabelError as exc:
-        return web.json_response({"error": str(exc)}, status=400)
-    except OSError as exc:
-        return web.json_response({"error": f"cannot write {session.out}: {exc.strerror or exc}"}, status=500)
-    return web.json_response({"ok": True, "labelled_tiles": session.tile_count()})
+    return await _write(request, lambda session, body: session.accept(str(body.get("frame"))))
 
 
 async def favicon(_request: web.Request) -> web.FileResponse:

@@ -18,7 +18,7 @@ from soarguide.detector.frames import FrameError
 from soarguide.detector.grid import Grid
 from soarguide.detector.tile_classifier import TileClassifierDetector
 from soarguide.detector.tile_cnn import TileCnn, TileCnnDetector
-from soarguide.detector.tile_model import ModelError, load_model
+from soarguide.detector.tile_model import ModelError, load_model, read_model_doc
 from soarguide.resources import shipped_path
 from soarguide.settings import DetectorSettings
 
@@ -55,34 +55,21 @@ def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -
     """The configured detector; ``smoothing`` (paper method only) overrides ``detector.smoothing.enabled``."""
     if settings.method == "canny_hough":
         return CannyHoughDetector(settings, smoothing=smoothing)
-    if settings.method == "tile_classifier":
-        path = resolve_model_path(settings.classifier.model)
-        try:
-            return TileClassifierDetector(settings, load_model(path), source=str(path))
-        except ModelError as exc:
-            log.warning("event=detector_fallback detector=tile_classifier error=%r using=canny_hough", str(exc))
-            fallback = CannyHoughDetector(settings, smoothing=smoothing)
-            fallback.fallback_reason = str(exc)
-            return fallback
-    if settings.method == "tile_cnn":
-        path = resolve_model_path(settings.classifier.cnn_model)
-        try:
-            return TileCnnDetector(settings, load_cnn(path), source=str(path))
-        except ModelError as exc:
-            log.warning("event=detector_fallback detector=tile_cnn error=%r using=canny_hough", str(exc))
-            fallback = CannyHoughDetector(settings, smoothing=smoothing)
-            fallback.fallback_reason = str(exc)
-            return fallback
-    raise ValueError(f"detector.method: unknown detector {settings.method!r}")
+    learned = {"tile_classifier": (settings.classifier.model, load_model, TileClassifierDetector),
+               "tile_cnn": (settings.classifier.cnn_model, load_cnn, TileCnnDetector)}
+    if settings.method not in learned:
+        raise ValueError(f"detector.method: unknown detector {settings.method!r}")
+    name, load, detector_class = learned[settings.method]
+    path = resolve_model_path(name)
+    try:
+        return detector_class(settings, load(path), source=str(path))
+    except ModelError as exc:
+        log.warning("event=detector_fallback detector=%s error=%r using=canny_hough", settings.method, str(exc))
+        fallback = CannyHoughDetector(settings, smoothing=smoothing)
+        fallback.fallback_reason = str(exc)
+        return fallback
 
 
 def load_cnn(path: Path) -> TileCnn:
     """A tile CNN model file, checked (format, shapes, self-check logits); ModelError naming the file."""
-    import json
-    try:
-        doc = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ModelError(f"{path}: model file not found") from None
-    except (OSError, ValueError) as exc:
-        raise ModelError(f"{path}: unreadable model file: {exc}") from None
-    return TileCnn.from_doc(doc, str(path))
+    return TileCnn.from_doc(read_model_doc(path), str(path))

@@ -101,8 +101,8 @@ def _vector(doc: dict[str, Any], key: str, n: int, path: Path) -> np.ndarray:
     return arr
 
 
-def load_model(path: Path) -> TileModel:
-    """Read and check a model file; every problem is a ``ModelError`` naming the file."""
+def read_model_doc(path: Path) -> dict[str, Any]:
+    """A model file's JSON object (either kind of model); a ``ModelError`` naming the file otherwise."""
     try:
         doc = json.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -111,7 +111,15 @@ def load_model(path: Path) -> TileModel:
         raise ModelError(f"{path}: cannot be read ({exc})") from None
     except json.JSONDecodeError as exc:
         raise ModelError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
-    if not isinstance(doc, dict) or doc.get("format") != MODEL_FORMAT:
+    if not isinstance(doc, dict):
+        raise ModelError(f"{path}: not a model (a JSON object expected)")
+    return doc
+
+
+def load_model(path: Path) -> TileModel:
+    """Read and check a model file; every problem is a ``ModelError`` naming the file."""
+    doc = read_model_doc(path)
+    if doc.get("format") != MODEL_FORMAT:
         raise ModelError(f"{path}: not a soarguide tile-classifier model (format {MODEL_FORMAT!r} expected)")
     if doc.get("version") != MODEL_VERSION:
         raise ModelError(f"{path}: model version {doc.get('version')!r}, this soarguide reads version {MODEL_VERSION}; "

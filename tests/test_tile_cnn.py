@@ -110,3 +110,27 @@ def test_camera_transforms_flip_few_cnn_decisions_on_the_shared_frames(shared_sk
     r = flip_shares(det.detect, [cv2.imread(str(f.path)) for f in frames])
     assert r.overall < 0.05, r.to_dict()
     assert r.per_transform["cool white balance"] < 0.03   # white balance cancels by construction
+
+
+def test_eval_on_the_photos_a_cnn_was_trained_on_is_called_a_fit(tmp_path, capsys):
+    from soarguide.cli import main
+    from soarguide.synthetic import sample_scenes
+    root = tmp_path / "photos"
+    for cls, name in (("Cu", "cumulus"), ("Ci", "veil")):
+        (root / cls).mkdir(parents=True)
+        for k in range(3):
+            cv2.imwrite(str(root / cls / f"{cls}-{k}.jpg"), sample_scenes()[name])
+    model, check = _tiny_model()
+    model.trained_on = {"ccsn_dataset": str(root)}
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(model.to_doc(check)))
+    args = ["eval", str(root), "--json", "--set", "detector.method=tile_cnn",
+            "--set", f"detector.classifier.cnn_model={str(path)!r}"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert doc["held_out"] is False and "frozen" in doc and "a fit" in captured.err
+    model.trained_on = {"ccsn_dataset": str(tmp_path / "elsewhere")}
+    path.write_text(json.dumps(model.to_doc(check)))
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out)["held_out"] is True

@@ -91,6 +91,18 @@ def run_class_folders(args: argparse.Namespace, settings: Settings) -> int:
     cum, not_cum = class_roles(ds.root, split(args.cumuliform), split(args.not_cumuliform), list(ds.classes))
     rep = report(photos, cum, not_cum, args.rule_share, duplicates)
     doc = rep.to_dict()
+    trained = getattr(getattr(det, "model", None), "trained_on", {}).get("ccsn_dataset")
+    fitted = bool(trained) and Path(trained).resolve() == Path(ds.root).resolve()
+    doc["held_out"] = not fitted
+    if fitted:
+        # Trained on this folder, except its frozen groups: those alone give a held-out figure.
+        from soarguide.evaluation.cnn_train import ccsn_groups, frozen_group
+        groups = ccsn_groups(ds.root, [p.path for p in photos])
+        frozen = report([p for p in photos if frozen_group(groups[p.path])], cum, not_cum, args.rule_share)
+        doc["frozen"] = {k: frozen.to_dict()[k] for k in ("auc", "tpr", "tnr", "ba")}
+        print(f"soarguide: note: the model ({det.source}) was trained on this folder's photos except a frozen "
+              f"fifth of the groups, so the figures over all photos are a fit; on the frozen groups alone: AUC "
+              f"{doc['frozen']['auc']}, rule BA {doc['frozen']['ba']}", file=sys.stderr)
     for name, c in doc["classes"].items():
         c.update(table8[name])
     for name in table8.keys() - doc["classes"].keys():      # a class whose every photo was skipped

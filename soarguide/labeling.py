@@ -119,7 +119,8 @@ class LabelSession:
     def set(self, frame: str, row: int, col: int, label: int) -> None:
         """One tile, from a click or a script: saved with the frame's other tiles as shown."""
         self._check_frame(frame)
-        if not (isinstance(row, int) and isinstance(col, int) and 0 <= row < self.rows and 0 <= col < self.cols):
+        integers = all(isinstance(v, int) and not isinstance(v, bool) for v in (row, col))
+        if not (integers and 0 <= row < self.rows and 0 <= col < self.cols):
             raise LabelError(f"tile ({row}, {col}) is outside the {self.rows} x {self.cols} grid")
         if label not in (0, 1) or isinstance(label, bool):
             raise LabelError(f"label must be 0 or 1, got {label!r}")

@@ -63,6 +63,13 @@ def test_session_writes_as_it_goes_and_resumes(frames_dir):
         again.set("CAM_0001_00001.jpg", 0, 0, 2)
     with pytest.raises(LabelError, match="no frame"):
         again.set("../labels.csv", 0, 0, 1)
+    with pytest.raises(LabelError, match="outside"):
+        again.set("CAM_0001_00001.jpg", True, 0, 1)          # JSON true is not a row
+
+
+def test_label_refuses_to_serve_beyond_this_machine(frames_dir):
+    from soarguide.cli import main
+    assert main(["label", str(frames_dir), "--set", "web.host='0.0.0.0'"]) == 2
 
 
 def test_votes_of_untouched_tiles_are_kept(frames_dir):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import ipaddress
 import signal
 import socket
 import sys
@@ -62,6 +63,11 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         print(f"soarguide: {exc}", file=sys.stderr)
         return 2
     w = settings.web
+    if not _is_loopback(w.host):
+        # The page writes files and has no login: it stays on this machine (reach it by an SSH tunnel).
+        print(f"soarguide: label serves only on a loopback address (web.host is {w.host}); use an SSH tunnel "
+              "(ssh -L 8080:127.0.0.1:8080 ...) to label from another machine", file=sys.stderr)
+        return 2
     with socket.socket() as probe:
         try:
             probe.bind((w.host, w.port))
@@ -75,6 +81,16 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
     asyncio.run(_serve(session, w.host, w.port))
     print(f"soarguide: {session.tile_count()} tiles of {len(session.labels)} frames in {session.out}", file=sys.stderr)
     return 0
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:          # a name: what it resolves to
+        try:
+            return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+        except OSError:
+            return False
 
 
 async def _serve(session: LabelSession, host: str, port: int) -> None:

@@ -17,6 +17,7 @@ from soarguide.evaluation.datasets import (DatasetError, LabelGrid, is_tile_data
 from soarguide.evaluation.evaluate import build_table, condition_masks, confusion_at, subset_masks
 from soarguide.evaluation.features import extract_many
 from soarguide.evaluation.report import markdown_report, metrics_table, write_plots, write_tiles_csv
+from soarguide.commands import bad_input
 from soarguide.settings import Settings
 from soarguide.sources import read_image
 
@@ -275,12 +276,8 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
             d = settings.detector.decision
             threshold, line_weight, circle_weight = d.threshold, d.line_weight, d.circle_weight
         masks = subset_masks(table, args.subsets)
-    except DatasetError as exc:
-        print(f"soarguide: dataset error: {exc}", file=sys.stderr)
-        return 2
-    except TrainingUnavailable as exc:
-        print(f"soarguide: {exc}", file=sys.stderr)
-        return 2
+    except (DatasetError, TrainingUnavailable) as exc:
+        return bad_input(exc)
     learned = isinstance(det, (TileClassifierDetector, TileCnnDetector))
     method = det.name if learned else "canny_hough"
     fitted = training_overlap(det, ds) if learned else []

@@ -15,6 +15,7 @@ from soarguide.evaluation.metrics import Confusion
 from soarguide.evaluation.report import metrics_table
 from soarguide.evaluation.train import (C_GRID, COLOUR_FEATURES, TrainingUnavailable, collect, cross_validate,
                                         train)
+from soarguide.commands import bad_input
 from soarguide.settings import Settings
 
 
@@ -121,12 +122,8 @@ def run_cnn(args: argparse.Namespace, settings: Settings) -> int:
         say = lambda m: print(f"soarguide: {m}", file=sys.stderr, flush=True)  # noqa: E731
         cv = cnn_train.cross_validate(samples, args.cv_folds, args.seed, say) if args.cv_folds > 1 else {}
         net, frozen = cnn_train.train_and_score_frozen(samples, args.seed, say)
-    except DatasetError as exc:
-        print(f"soarguide: dataset error: {exc}", file=sys.stderr)
-        return 2
-    except TrainingUnavailable as exc:
-        print(f"soarguide: {exc}", file=sys.stderr)
-        return 2
+    except (DatasetError, TrainingUnavailable) as exc:
+        return bad_input(exc)
     model, check = cnn_train.export(net)
     model.trained_on = cnn_train.provenance(samples, args.dataset, args.ccsn)
     model.cross_validation = {"selection": cv, "frozen": frozen}
@@ -168,12 +165,8 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         features = FEATURE_NAMES if args.with_counts else COLOUR_FEATURES
         cv = cross_validate(table, args.c, features=features)
         model = train(ds, table, settings.detector, args.dataset, args.c, cv=cv, features=features)
-    except DatasetError as exc:
-        print(f"soarguide: dataset error: {exc}", file=sys.stderr)
-        return 2
-    except TrainingUnavailable as exc:
-        print(f"soarguide: {exc}", file=sys.stderr)
-        return 2
+    except (DatasetError, TrainingUnavailable) as exc:
+        return bad_input(exc)
     try:
         model.save(out)
     except OSError as exc:

@@ -43,6 +43,7 @@ class LabelSession:
     labels: dict[str, np.ndarray] = field(default_factory=dict)     # saved, (rows, cols) int8
     votes: dict[tuple[str, int, int], str] = field(default_factory=dict)
     _guesses: dict[str, np.ndarray] = field(default_factory=dict)
+    _heights: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def open(cls, frames_dir: str | Path, out: str | Path | None, rows: int, cols: int,
@@ -105,7 +106,9 @@ class LabelSession:
     def grid_height(self, frame: str) -> float:
         """The share of the frame's height (from the top) that the analysed rows cover, 0..1."""
         self._check_frame(frame)
-        return 1.0 if self.coverage is None else float(self.coverage(self.frames_dir / frame))
+        if frame not in self._heights:     # reads the image: once per frame
+            self._heights[frame] = 1.0 if self.coverage is None else float(self.coverage(self.frames_dir / frame))
+        return self._heights[frame]
 
     def summary(self) -> dict:
         return {"frames": [{"name": f, "labelled": f in self.labels} for f in self.frames],

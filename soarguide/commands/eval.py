@@ -226,7 +226,8 @@ def cnn_table(args: argparse.Namespace, det: TileCnnDetector, ds):
 def robustness_of(det, ds, progress=None) -> dict:
     """Share of tile decisions that flip under camera-like transforms of the data set's frames."""
     from soarguide.evaluation.robustness import flip_shares
-    images = [img for img in (read_image(f.path) for f in ds.frames) if img is not None]
+    # One frame in memory at a time (a data set's frames can be hundreds of megabytes).
+    images = (img for img in (read_image(f.path) for f in ds.frames) if img is not None)
     return flip_shares(det.detect, images, progress=progress).to_dict()
 
 

@@ -26,6 +26,8 @@ import numpy as np
 
 from soarguide.detector.canny_hough import FrameResult, prepare_frame
 from soarguide.detector.grid import Grid
+from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
+from soarguide.detector.tile_features import FEATURE_NAMES, tile_features
 from soarguide.detector.tile_model import ModelError
 
 TILE_H, TILE_W = 24, 40          # network input per tile, pixels (the drone tiles' 16:9, reduced 6x)
@@ -84,7 +86,6 @@ class TileCnn:
 
     def standardise(self, features: np.ndarray) -> np.ndarray:
         """(T, len(FEATURE_NAMES)) raw tile features -> (T, F) network inputs."""
-        from soarguide.detector.tile_features import FEATURE_NAMES
         cols = [FEATURE_NAMES.index(n) for n in self.features]
         return ((np.log1p(np.maximum(features[:, cols], 0.0)) - self.feature_mean) / self.feature_scale).astype(np.float32)
 
@@ -127,7 +128,6 @@ class TileCnn:
                         dict(doc.get("cross_validation", {})), list(doc.get("features", [])),
                         np.asarray(doc.get("feature_mean", []), np.float32),
                         np.asarray(doc.get("feature_scale", []), np.float32))
-            from soarguide.detector.tile_features import FEATURE_NAMES
             unknown = [n for n in model.features if n not in FEATURE_NAMES]
             if unknown or len(model.feature_mean) != len(model.features) != len(model.feature_scale):
                 raise ValueError(f"features {unknown or 'and their constants'} do not fit this code")
@@ -173,7 +173,6 @@ class TileCnnDetector:
         """Nothing carries over between frames."""
 
     def detect(self, image: np.ndarray) -> FrameResult:
-        from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
         t0 = time.perf_counter()
         bgr, grid, analysed_h = prepare_frame(image, self.settings)
         rows = grid.analysed_rows
@@ -181,7 +180,6 @@ class TileCnnDetector:
         score = np.zeros(excluded.shape)
         features = None
         if self.model.features:
-            from soarguide.detector.tile_features import tile_features
             zeros = np.zeros((rows, grid.cols))
             raw = tile_features(bgr[:analysed_h], grid, zeros, zeros, 4).reshape(rows * grid.cols, -1)
             features = self.model.standardise(raw)

@@ -11,7 +11,7 @@ decisions (cumuliform or not) that differ.  No labels are needed, so the check r
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -110,7 +110,7 @@ class Robustness:
                 "per_transform": {k: round(v, 4) for k, v in self.per_transform.items()}, "tiles": self.tiles}
 
 
-def flip_shares(detect: Callable[[np.ndarray], object], images: list[np.ndarray],
+def flip_shares(detect: Callable[[np.ndarray], object], images: Iterable[np.ndarray],
                 transforms: dict[str, Transform] | None = None, seed: int = 0,
                 progress: Callable[[int], None] | None = None) -> Robustness:
     """Share of analysed tile decisions that differ between each frame and its transformed copy.

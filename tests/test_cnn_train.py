@@ -68,3 +68,21 @@ def test_without_pytorch_train_cnn_says_what_to_install(tmp_path, capsys, monkey
     data = make_tile_dataset(tmp_path / "drone")
     assert main(["train", str(data), "--model", "cnn", "--out", str(tmp_path / "m.json")]) == 2
     assert "soarguide[cnn]" in capsys.readouterr().err and not (tmp_path / "m.json").exists()
+
+
+def test_figures_per_domain():
+    """Drone BA per video (a one-class video by the rate it has); CCSN photos by their share of flagged tiles."""
+    n = 8
+    s = cnn_train.Samples(
+        x=np.zeros((n, 24, 40, 3), np.float16), f=np.zeros((n, 1), np.float32),
+        label=np.array([1, 0, 1, 1, 0, 0, -1, -1]), weight=np.ones(n, np.float32),
+        bag=np.array([-1, -1, -1, -1, -1, -1, 0, 0]),
+        domain=np.array(["drone"] * 4 + ["ccsn"] * 4, dtype=object),
+        group=np.array(["A", "A", "B", "B", "g1", "g1", "g2", "g2"], dtype=object),
+        copy=np.zeros(n, np.int16), frozen=np.zeros(n, bool),
+        source=np.array(["a", "a", "b", "b", "neg.jpg", "neg.jpg", "pos.jpg", "pos.jpg"], dtype=object))
+    prob = np.array([0.9, 0.8, 0.9, 0.2, 0.1, 0.1, 0.9, 0.1])
+    out = cnn_train.figures(s, prob, np.ones(n, bool))
+    assert out["drone"]["videos"] == {"A": 0.5, "B": 0.5}           # B has positives only: its TPR
+    assert out["drone"]["tpr"] == pytest.approx(2 / 3, abs=1e-4) and out["drone"]["tnr"] == 0.0
+    assert out["ccsn"]["photos"] == 2 and out["ccsn"]["auc"] == 1.0 and out["ccsn"]["ba"] == 1.0

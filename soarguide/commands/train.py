@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from soarguide.detector.tile_features import FEATURE_NAMES
@@ -17,6 +18,7 @@ from soarguide.evaluation.train import (C_GRID, COLOUR_FEATURES, TrainingUnavail
                                         train)
 from soarguide.commands import bad_input
 from soarguide.settings import Settings
+from soarguide.sources import read_image
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,8 +53,6 @@ def run_rethreshold(args: argparse.Namespace, settings: Settings) -> int:
     from soarguide.detector import (TileClassifierDetector, TileCnnDetector, create_detector,
                                     resolve_model_path)
     from soarguide.evaluation.rethreshold import leave_one_video_out
-    from soarguide.sources import read_image
-    import numpy as np
     g = settings.detector.grid
     det = create_detector(settings.detector, smoothing=False)
     if not isinstance(det, (TileClassifierDetector, TileCnnDetector)):

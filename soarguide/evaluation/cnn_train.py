@@ -39,7 +39,8 @@ from soarguide.detector.tile_cnn import (TILE_H, TILE_W, TileCnn, frame_tiles, s
                                          self_check_input)
 from soarguide.detector.tile_features import FEATURE_NAMES, tile_features
 from soarguide.evaluation.datasets import TileDataset, load_class_dataset
-from soarguide.evaluation.photos import CCSN_CLASSES, auc
+from soarguide.evaluation.photos import CCSN_CLASSES, PhotoScore, report
+from soarguide.evaluation.rethreshold import balanced_accuracy
 from soarguide.evaluation.train import TrainingUnavailable, agreement_weights
 from soarguide.settings import DetectorSettings
 from soarguide.sources import read_image
@@ -251,7 +252,6 @@ def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
     """A network trained on the tiles where ``train`` is True (augmented copies included)."""
     torch = _torch()
     torch.manual_seed(seed)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     rng = np.random.default_rng(seed)
     net = make_network(torch, len(WIDE_FEATURES))
     net.feature_mean, net.feature_scale = feature_constants(s, train) if WIDE_FEATURES else (np.zeros(0), np.ones(0))
@@ -344,37 +344,32 @@ def predict(net, s: Samples, mask: np.ndarray) -> np.ndarray:
 def figures(s: Samples, prob: np.ndarray, mask: np.ndarray, threshold: float = 0.5,
             rule_share: float = 0.25) -> dict[str, Any]:
     """Per-domain figures over the original (copy 0) tiles where ``mask``: drone tile BA pooled and per
-    video; CCSN photo AUC of the share flagged and the fixed rule's BA."""
+    video (a one-class video by the rate it has); CCSN photo AUC of the share flagged and the fixed
+    rule's BA (``photos.report``, the same figures ``soarguide eval`` gives on class folders)."""
     out: dict[str, Any] = {}
     d = mask & (s.copy == 0) & (s.domain == "drone")
     if d.any():
-        def ba(m):
-            pos, neg = m & (s.label == 1), m & (s.label == 0)
-            # A video with one class only is scored by the rate it has (BA needs both).
-            rates = [float((prob[pos] > threshold).mean())] if pos.any() else []
-            rates += [float((prob[neg] <= threshold).mean())] if neg.any() else []
-            tpr = round(float((prob[pos] > threshold).mean()), 4) if pos.any() else None
-            tnr = round(float((prob[neg] <= threshold).mean()), 4) if neg.any() else None
-            return round(float(np.mean(rates)), 4), tpr, tnr
-        pooled = ba(d)
-        videos = {str(v): ba(d & (s.group == v))[0] for v in sorted(set(s.group[d]))}
+        def rate(m, label, flagged):
+            m = m & (s.label == label)
+            return round(float(((prob[m] > threshold) == flagged).mean()), 4) if m.any() else None
+        videos = {str(v): round(balanced_accuracy(prob[m], s.label[m], threshold), 4)
+                  for v in sorted(set(s.group[d])) for m in [d & (s.group == v)]}
         worst = min(videos, key=videos.get)
-        out["drone"] = {"tiles": int(d.sum()), "ba": pooled[0], "tpr": pooled[1], "tnr": pooled[2],
+        out["drone"] = {"tiles": int(d.sum()), "ba": round(balanced_accuracy(prob[d], s.label[d], threshold), 4),
+                        "tpr": rate(d, 1, True), "tnr": rate(d, 0, False),
                         "videos": videos, "worst_video": {"video": worst, "ba": videos[worst]}}
     c = mask & (s.copy == 0) & (s.domain == "ccsn")
     if c.any():
-        photos: dict[str, list] = {}
+        flags: dict[str, tuple[bool, list[bool]]] = {}
         for src, p, bag in zip(s.source[c], prob[c], s.bag[c]):
-            photos.setdefault(src, [bag >= 0, []])[1].append(p > threshold)
-        share = {k: float(np.mean(v[1])) for k, v in photos.items()}
-        pos = np.array([share[k] for k, v in photos.items() if v[0]])
-        neg = np.array([share[k] for k, v in photos.items() if not v[0]])
-        tpr = float((pos >= rule_share).mean()) if pos.size else float("nan")
-        tnr = float((neg < rule_share).mean()) if neg.size else float("nan")
-        a = auc(pos, neg)
-        out["ccsn"] = {"photos": len(photos), "cumuliform_photos": int(pos.size),
-                       "auc": None if a is None else round(a, 4), "rule_share": rule_share,
-                       "ba": round((tpr + tnr) / 2, 4), "tpr": round(tpr, 4), "tnr": round(tnr, 4)}
+            flags.setdefault(src, (bag >= 0, []))[1].append(p > threshold)
+        scored = [PhotoScore(Path(src), "cu" if positive else "other", float(np.mean(f)), 0.0)
+                  for src, (positive, f) in flags.items()]
+        rep = report(scored, ["cu"], ["other"], rule_share)
+        r4 = lambda x: None if x is None else round(x, 4)  # noqa: E731
+        out["ccsn"] = {"photos": len(scored), "cumuliform_photos": sum(p.cls == "cu" for p in scored),
+                       "auc": r4(rep.auc_share), "rule_share": rule_share, "ba": r4(rep.ba),
+                       "tpr": r4(rep.tpr), "tnr": r4(rep.tnr)}
     return out
 
 

@@ -62,10 +62,12 @@ class QuadrantAngles:
     right: np.ndarray
     elevation: np.ndarray
     elevation_low: np.ndarray   # at the middle of the cell's bottom edge: the farthest it can hold
+    elevation_high: np.ndarray  # at the middle of the cell's top edge: the nearest it can hold
 
     def absolute(self, heading_deg: float) -> "QuadrantAngles":
         return QuadrantAngles(wrap360(self.left + heading_deg), wrap360(self.centre + heading_deg),
-                              wrap360(self.right + heading_deg), self.elevation, self.elevation_low)
+                              wrap360(self.right + heading_deg), self.elevation, self.elevation_low,
+                              self.elevation_high)
 
 
 class CameraModel:
@@ -111,4 +113,5 @@ class CameraModel:
         centre, elevation = self.ray_angles((cc + 0.5) * cw, vc, pitch_deg, roll_deg)
         right, _ = self.ray_angles((cc + 1.0) * cw, vc, pitch_deg, roll_deg)
         _, low = self.ray_angles((cc + 0.5) * cw, (rr + 1.0) * ch, pitch_deg, roll_deg)
-        return QuadrantAngles(left, centre, right, elevation, np.minimum(low, elevation))
+        _, high = self.ray_angles((cc + 0.5) * cw, rr * ch, pitch_deg, roll_deg)
+        return QuadrantAngles(left, centre, right, elevation, np.minimum(low, elevation), np.maximum(high, elevation))

@@ -59,6 +59,7 @@ class SkyMap:
         self.evidence = np.zeros((self.n_el, self.n_az))
         self.elevation = np.zeros((self.n_el, self.n_az))
         self.elevation_low = np.zeros((self.n_el, self.n_az))
+        self.elevation_high = np.zeros((self.n_el, self.n_az))
         self.last_seen = np.full((self.n_el, self.n_az), -np.inf)
         self.az_last_seen = np.full(self.n_az, -np.inf)
         self.origin = np.zeros((3, self.n_el, self.n_az))   # north_m, east_m, alt_m of the viewpoint
@@ -105,56 +106,89 @@ class SkyMap:
         return True
 
     def add_with_pose(self, obs: Observation, pose: Pose) -> None:
+        """Place one frame seen from ``pose``.
+
+        Each analysed quadrant covers an azimuth span (its left to right edge)
+        and an elevation span (its bottom to top edge).  It updates every
+        (band, bin) cell in proportion to the share of the cell it covers:
+        azimuth overlap / bin width times elevation overlap / band height, so
+        a band the frame saw only partly keeps the rest of what it held (a
+        cloud just above the frame's top is not wiped by a frame that never
+        saw it).  The quadrant's evidence is split between bands by the share
+        of its elevation span in each, and each band records the elevations
+        of the part it received (its middle and its lower edge).
+        """
         rows, cols = obs.score.shape
         ang = self._angles(rows, cols, pose.pitch_deg, pose.roll_deg)
         self.advance(obs.t)
         sel = obs.analysed.ravel()
         left = ang.left.ravel()[sel] + pose.heading_deg
         right = ang.right.ravel()[sel] + pose.heading_deg
-        elev = ang.elevation.ravel()[sel]
-        elev_low = ang.elevation_low.ravel()[sel]
+        q_low = ang.elevation_low.ravel()[sel]
+        q_high = ang.elevation_high.ravel()[sel]
         score = np.maximum(obs.score.ravel()[sel], 0.0)
         lo = np.minimum(left, right)
         hi = np.maximum(left, right)
         width = np.maximum(hi - lo, 1e-9)
-        band = np.searchsorted(self.band_edges, elev, side="right") - 1
-        ok = (band >= 0) & (band < self.n_el)
-        lo, hi, width, elev, score, band = lo[ok], hi[ok], width[ok], elev[ok], score[ok], band[ok]
-        elev_low = elev_low[ok]
+        q_height = np.maximum(q_high - q_low, 1e-9)
         # Overlap of each quadrant's azimuth span with every bin, over an
         # unwrapped axis (two turns) so spans crossing north are exact.
         edges = np.arange(-self.n_az, 2 * self.n_az + 1) * self.bin_deg
         base = np.floor(lo.min() / 360.0) * 360.0 if len(lo) else 0.0
-        lo, hi = lo - base, hi - base
-        overlap = np.clip(np.minimum(hi[:, None], edges[None, 1:]) - np.maximum(lo[:, None], edges[None, :-1]), 0, None)
-        n_unwrapped = overlap.shape[1]
-        bins = np.arange(n_unwrapped) % self.n_az
-        cover = np.zeros((self.n_el, self.n_az))
+        overlap = np.clip(np.minimum((hi - base)[:, None], edges[None, 1:]) -
+                          np.maximum((lo - base)[:, None], edges[None, :-1]), 0, None)
+        bins = np.arange(overlap.shape[1]) % self.n_az
+        az_cover = np.zeros((self.n_el, self.n_az))
         obs_ev = np.zeros((self.n_el, self.n_az))
-        obs_el = np.zeros((self.n_el, self.n_az))
-        obs_low = np.zeros((self.n_el, self.n_az))
-        for b in np.unique(band):  # at most n_el iterations
-            m = band == b
+        seen_lo = np.zeros((self.n_el, self.n_az))
+        seen_hi = np.zeros((self.n_el, self.n_az))
+        ev_lo = np.zeros((self.n_el, self.n_az))
+        ev_hi = np.zeros((self.n_el, self.n_az))
+        for b in range(self.n_el):
+            b0, b1 = self.band_edges[b], self.band_edges[b + 1]
+            part_lo, part_hi = np.maximum(q_low, b0), np.minimum(q_high, b1)
+            m = part_hi > part_lo
+            if not m.any():
+                continue
             ov = overlap[m]
+            ev_share = (part_hi[m] - part_lo[m]) / q_height[m]   # the quadrant's evidence that falls in this band
             cov = np.bincount(bins, weights=ov.sum(0), minlength=self.n_az) / self.bin_deg
-            ev = np.bincount(bins, weights=(ov * (score[m] / width[m])[:, None]).sum(0), minlength=self.n_az)
-            el = np.bincount(bins, weights=(ov * elev[m][:, None]).sum(0), minlength=self.n_az)
-            el_low = np.bincount(bins, weights=(ov * elev_low[m][:, None]).sum(0), minlength=self.n_az)
-            cover[b] = cov
-            obs_ev[b] = ev
+            az_cover[b] = cov
+            obs_ev[b] = np.bincount(bins, weights=(ov * (score[m] * ev_share / width[m])[:, None]).sum(0),
+                                    minlength=self.n_az)
+            # Seen: the union of the parts of the quadrants over each bin.  The evidence's own span: the
+            # evidence-weighted mean of those parts (the seen span where there is no evidence).
+            qi, bi = np.nonzero(ov > 0)
+            lo_u, hi_u = np.full(self.n_az, np.inf), np.full(self.n_az, -np.inf)
+            np.minimum.at(lo_u, bins[bi], part_lo[m][qi])
+            np.maximum.at(hi_u, bins[bi], part_hi[m][qi])
+            seen_lo[b], seen_hi[b] = np.where(cov > 0, lo_u, 0.0), np.where(cov > 0, hi_u, 0.0)
+            wq = ov * (score[m] * ev_share)[:, None]
+            wsum = np.bincount(bins, weights=wq.sum(0), minlength=self.n_az)
             with np.errstate(invalid="ignore", divide="ignore"):
-                obs_el[b] = np.where(cov > 0, el / (cov * self.bin_deg), 0.0)
-                obs_low[b] = np.where(cov > 0, el_low / (cov * self.bin_deg), 0.0)
-        w = np.clip(cover, 0.0, 1.0)
-        seen = w > 0
-        # Full cover replaces, partial cover blends; ev is already the
-        # evidence of the covered part, so it is added, not weighted again.
-        self.evidence = self.evidence * (1.0 - w) + obs_ev
-        self.elevation = np.where(seen, self.elevation * (1.0 - w) + obs_el * w, self.elevation)
-        self.elevation_low = np.where(seen, self.elevation_low * (1.0 - w) + obs_low * w, self.elevation_low)
+                for out, part in ((ev_lo, part_lo[m]), (ev_hi, part_hi[m])):
+                    acc = np.bincount(bins, weights=(wq * part[:, None]).sum(0), minlength=self.n_az)
+                    out[b] = np.where(wsum > 0, acc / wsum, seen_lo[b] if out is ev_lo else seen_hi[b])
+        seen = az_cover > 0
+        # What a cell forgets: the share of its evidence's own elevation span that this frame saw, times the
+        # azimuth share of the cell it covered.  Full cover replaces, partial cover blends; obs_ev is already
+        # the evidence of the covered part, so it is added, not weighted again.
+        e_lo, e_hi = self.elevation_low, self.elevation_high
+        span = e_hi - e_lo
+        overlap_el = np.clip(np.minimum(seen_hi, e_hi) - np.maximum(seen_lo, e_lo), 0.0, None)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            el_share = np.where(span > 1e-6, overlap_el / span, (seen_lo <= e_lo) & (e_lo <= seen_hi))
+        w = np.where(seen, np.clip(az_cover, 0.0, 1.0) * np.clip(el_share, 0.0, 1.0), 0.0)
+        kept = self.evidence * (1.0 - w)
+        self.evidence = kept + obs_ev
+        # The cell's elevations (and viewpoint) describe whichever evidence now dominates it.
+        take = seen & ((obs_ev >= kept) | (kept <= 1e-9))
+        self.elevation = np.where(take, 0.5 * (ev_lo + ev_hi), self.elevation)
+        self.elevation_low = np.where(take, ev_lo, self.elevation_low)
+        self.elevation_high = np.where(take, ev_hi, self.elevation_high)
         self.last_seen[seen] = obs.t
         self.az_last_seen[seen.any(axis=0)] = obs.t
-        self.origin[:, seen] = np.array([pose.north_m, pose.east_m, pose.alt_m])[:, None]
+        self.origin[:, take] = np.array([pose.north_m, pose.east_m, pose.alt_m])[:, None]
         self.frames_used += 1
 
     def add_sightings(self, t: float, view_left_deg: float, view_right_deg: float, bearings: np.ndarray,
@@ -188,6 +222,7 @@ class SkyMap:
             self.evidence[band] += score * w
             self.elevation[band] = np.where(w > 0, elev, self.elevation[band])
             self.elevation_low[band] = np.where(w > 0, elev, self.elevation_low[band])
+            self.elevation_high[band] = np.where(w > 0, elev, self.elevation_high[band])
         self.frames_used += 1
 
     # -------------------------------------------------------------- snapshot

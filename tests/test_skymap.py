@@ -174,3 +174,28 @@ def test_snapshot_of_an_empty_map_warns_nothing():
         warnings.simplefilter("error")          # a RuntimeWarning would fail here
         snap = sky.snapshot()
     assert snap["t"] is None and all(a == -1.0 for row in snap["age_s"] for a in row)
+
+
+def test_a_frame_forgets_only_the_elevations_it_saw():
+    """A cloud seen at 31-40 deg (nose up) is not wiped by a level frame whose top row ends at 30 deg."""
+    sky = make_map()
+    s = np.zeros((4, 4))
+    s[0, 1] = 10.0
+    sky.add_with_pose(obs(0.0, s), Pose(0.0, 0.0, pitch_deg=10.0))
+    before = sky.evidence.sum()
+    assert before == pytest.approx(10.0)
+    assert sky.evidence[4].sum() > 0 and sky.evidence[3].sum() > 0   # split between 20-35 and 35-90
+    sky.add_with_pose(obs(0.1), Pose(0.1, 0.0, pitch_deg=0.0))      # level: the top row spans 21-30 deg
+    assert sky.evidence.sum() == pytest.approx(before, rel=2e-3)   # edge columns reach a little higher
+    sky.add_with_pose(obs(0.2), Pose(0.2, 0.0, pitch_deg=10.0))     # the same view again, cloud gone
+    assert sky.evidence.sum() == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_quadrant_reaching_below_6_deg_fills_the_lowest_band():
+    sky = make_map()
+    s = np.zeros((4, 4))
+    s[2, 1] = 10.0
+    sky.add_with_pose(obs(0.0, s), Pose(0.0, 0.0))   # row 2 spans about 3-12 deg with the 12 deg mount
+    assert sky.evidence[0].sum() > 0 and sky.evidence[1].sum() > 0
+    assert sky.evidence.sum() == pytest.approx(10.0)
+    assert np.isfinite(sky.last_seen[0]).any()

@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rule-share", type=float, default=0.25,
                         help="class folders: a photo is called cumuliform when at least this share of its "
                              "analysed quadrants is flagged (fixed in advance, not tuned)")
+    parser.add_argument("--score-distributions", metavar="FILE", default=None,
+                        help="write the evidence the detector gave cumuliform and other tiles (quantiles, with "
+                             "provenance) for the flight simulation's detector model (tile data sets)")
     parser.add_argument("--no-robustness", action="store_true",
                         help="skip the camera-robustness check (the share of tile decisions that flip when each "
                              "frame is re-rendered as another camera would see it)")
@@ -183,12 +186,31 @@ def run_classifier_cv(args: argparse.Namespace, settings: Settings, ds) -> int:
     else:
         print_cv(cv.summary(), cv.pooled, cv.videos)
         print("\nHeld out, by condition\n" + metrics_table(conditions, "Condition"))
+    save_distributions(args, table, threshold, "tile_classifier", True,
+                       "leave-one-video-out (each video scored by a model trained on the others)", True)
     if args.out:
         summary = {"dataset": args.dataset, "method": "tile_classifier", "protocol": "leave-one-video-out "
                    "(each video scored by a model trained on the others)", "threshold": threshold,
                    "smooth": False, "frames": len(ds.frames)}
         write_report(Path(args.out), table, threshold, summary, cv.pooled, cv.videos, conditions)
     return 0
+
+
+def save_distributions(args: argparse.Namespace, table, threshold: float, method: str, learned: bool,
+                       protocol: str, held_out: bool) -> None:
+    """--score-distributions: the measured evidence per class, for the simulation's detector model."""
+    if not args.score_distributions:
+        return
+    from soarguide.evaluation import score_distribution as sd
+    evidence = sd.tile_evidence(table.score if learned else table.weighted_score(
+        args.line_weight, args.circle_weight), threshold, learned)
+    keys = list(zip(table.video.tolist(), table.row.tolist(), table.col.tolist()))
+    corr = sd.frame_to_frame_correlation(evidence, table.label, keys, table.index)
+    dist = sd.distribution(evidence, table.label, dataset=str(args.dataset), method=method, protocol=protocol,
+                           held_out=held_out, threshold_evidence=float(sd.tile_evidence(threshold, threshold, learned)),
+                           frame_to_frame=corr)
+    sd.write(args.score_distributions, dist)
+    print(f"soarguide: score distributions written to {args.score_distributions}", file=sys.stderr)
 
 
 def write_report(out: Path, table, threshold: float, summary: dict, overall, subsets: dict, conditions: dict) -> None:
@@ -247,6 +269,8 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         if not Path(args.dataset).is_dir():
             raise DatasetError(f"{args.dataset}: not a folder")
         if not is_tile_dataset(args.dataset):
+            if args.score_distributions:
+                raise DatasetError("--score-distributions needs a tile-labelled data set (frames/ + labels.csv)")
             return run_class_folders(args, settings)
         g = settings.detector.grid
         ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
@@ -276,6 +300,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
             table = build_table(ds, features, settings.detector, smooth=args.smooth)
             d = settings.detector.decision
             threshold, line_weight, circle_weight = d.threshold, d.line_weight, d.circle_weight
+        args.line_weight, args.circle_weight = line_weight, circle_weight
         masks = subset_masks(table, args.subsets)
     except (DatasetError, TrainingUnavailable) as exc:
         return bad_input(exc)
@@ -291,6 +316,8 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
     overall = conf()
     subsets = {name: conf(m) for name, m in masks.items()}
     conditions = {name: conf(m) for name, m in condition_masks(table).items() if m.any()}
+    save_distributions(args, table, threshold, method, learned,
+                       "the model as shipped" if not fitted else "fit: trained on " + ", ".join(fitted), not fitted)
     robust = None
     if not args.no_robustness:
         with _progress(len(ds.frames), "robustness") as bar:

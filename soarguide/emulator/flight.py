@@ -40,7 +40,10 @@ from soarguide.geo import GeoOrigin
 from soarguide.simvehicle.glider import Demand, GliderPhysics, GliderState
 
 CENTRING_TAU_S = 15.0
-VARIO_TAU_S = 3.0
+# ArduSoar's netto filter: filtered_reading = TE_FILT x reading + (1 - TE_FILT) x filtered_reading with
+# TE_FILT 0.03 (libraries/AP_Soaring/Variometer.h), run at 50 Hz (ArduPlane/Plane.cpp SCHED_TASK
+# update_soaring, 50): a first-order lag of 0.02 x 0.97 / 0.03 = 0.65 s.
+VARIO_TAU_S = 0.65
 SEV_INFO, SEV_NOTICE, SEV_WARNING, SEV_CRITICAL = (mav.MAV_SEVERITY_INFO, mav.MAV_SEVERITY_NOTICE,
                                                    mav.MAV_SEVERITY_WARNING, mav.MAV_SEVERITY_CRITICAL)
 
@@ -90,6 +93,8 @@ class FlightCore:
         self.netto_filtered = 0.0
         self.cruise_since = 0.0
         self.mission_finished = False
+        self._leg_seq: tuple[int, float, float] | None = None   # the item (index, position) the leg flies to
+        self._leg_start: tuple[float, float] | None = None
         self.statustexts: list[tuple[int, str]] = []       # drained by the MAVLink side
         self.reached: list[int] = []                       # MISSION_ITEM_REACHED seqs, drained likewise
         self.log = FlightLog(max_alt_m=state.alt_m)
@@ -200,11 +205,53 @@ class FlightCore:
         item = self.mission.item(self.mission.current)
         if item is not None and item.command in (NAV_LOITER_UNLIM, NAV_LAND):
             return Demand(centre=(tn, te), radius_m=self._loiter_radius())
-        if math.hypot(tn - self.s.north_m, te - self.s.east_m) < self.pers.wp_radius_m:
+        leg = (self.mission.current, round(tn, 1), round(te, 1))
+        if self._leg_seq != leg:   # a new leg (also after an upload that put another item at this index)
+            self._leg_seq, self._leg_start = leg, (self.s.north_m, self.s.east_m)
+        dist = math.hypot(tn - self.s.north_m, te - self.s.east_m)
+        if dist <= self._acceptance_m(item, tn, te) or self._passed(tn, te):
             self._reach(self.mission.current)
             self.mission.current += 1
             return self._mission_demand()
         return Demand(heading_deg=math.degrees(math.atan2(te - self.s.east_m, tn - self.s.north_m)) % 360.0)
+
+    def _acceptance_m(self, item, tn: float, te: float) -> float:
+        """When a waypoint counts as reached.
+
+        ArduPlane (``commands_logic.cpp`` verify_nav_wp): the item's own acceptance radius when set
+        (MAVLink param2, kept in the low byte of p1 by AP_Mission), else L1's turn_distance(WP_RADIUS,
+        next turn angle): WP_RADIUS x angle / 90 below 90 deg, so a waypoint on a straight line is flown
+        up to.  PX4: its acceptance radius.
+        """
+        if self.pers.name != "ardupilot":
+            return self.pers.wp_radius_m
+        acp = int(item.param2) & 0xFF if item is not None and item.param2 > 0 else 0
+        if acp > 0:
+            return float(acp)
+        wp_radius = abs(self.soar_param("WP_RADIUS", self.pers.wp_radius_m))
+        nxt = self._next_nav_position()
+        if nxt is None:
+            return wp_radius
+        inbound = math.atan2(te - self.s.east_m, tn - self.s.north_m)
+        outbound = math.atan2(nxt[1] - te, nxt[0] - tn)
+        angle = abs(math.degrees((outbound - inbound + math.pi) % (2 * math.pi) - math.pi))
+        return wp_radius * min(1.0, angle / 90.0)
+
+    def _next_nav_position(self) -> tuple[float, float] | None:
+        for seq in range(self.mission.current + 1, self.mission.count()):
+            item = self.mission.item(seq)
+            if item is not None and item.is_nav() and item.command not in (NAV_RETURN_TO_LAUNCH,):
+                return self.home.to_local(item.x / 1e7, item.y / 1e7)
+        return None
+
+    def _passed(self, tn: float, te: float) -> bool:
+        """ArduPlane's past_interval_finish_line: beyond the line through the waypoint square to the leg."""
+        if self.pers.name != "ardupilot" or self._leg_start is None:
+            return False
+        ln, le = tn - self._leg_start[0], te - self._leg_start[1]
+        if ln * ln + le * le < 1.0:
+            return False
+        return (self.s.north_m - tn) * ln + (self.s.east_m - te) * le > 0.0
 
     def _loiter_radius(self) -> float:
         name = "WP_LOITER_RAD" if self.pers.name == "ardupilot" else "NAV_LOITER_RAD"
@@ -219,8 +266,7 @@ class FlightCore:
         return self.s.speed_mps ** 2 / (9.81 * math.tan(bank))
 
     def _expected_thermal_sink(self) -> float:
-        bank = math.radians(self.soar_param("SOAR_THML_BANK", 30.0))
-        return self.physics.sink_mps / math.cos(bank) ** 1.5
+        return self.physics.sink_at_bank(self.soar_param("SOAR_THML_BANK", 30.0))
 
     def _soaring_tick(self, dt: float) -> None:
         if not self.soaring_enabled():
@@ -250,7 +296,7 @@ class FlightCore:
                 self.log.thermals_entered += 1
         elif self.mode == "THERMAL" and self.thermal is not None:
             th = self.thermal
-            core = self._nearest_core()
+            core = self.physics.nearest_core()
             if core is not None:
                 k = min(1.0, dt / CENTRING_TAU_S)
                 th.centre = (th.centre[0] + k * (core[0] - th.centre[0]), th.centre[1] + k * (core[1] - th.centre[1]))
@@ -266,14 +312,6 @@ class FlightCore:
                 # mode_thermal.cpp restore_mode(): back to the mode it came from.
                 self.text(SEV_INFO, f"Soaring: {reason}, restoring {th.previous_mode}")
                 self.set_mode(th.previous_mode, f"soaring: {reason.lower()}")
-
-    def _nearest_core(self) -> tuple[float, float] | None:
-        best, best_d = None, math.inf
-        for t in self.physics.world.thermals:
-            d = math.hypot(t.y - self.s.north_m, t.x - self.s.east_m)
-            if d < 2.0 * t.radius_m and d < best_d:
-                best, best_d = (t.y, t.x), d
-        return best
 
     # ---------------------------------------------------------------------- tick
     def demand(self) -> Demand:
@@ -300,7 +338,7 @@ class FlightCore:
         if self.flight_over:
             return
         self.physics.step(dt, self.demand())
-        a = min(1.0, dt / VARIO_TAU_S)
+        a = 1.0 - math.exp(-dt / VARIO_TAU_S)   # exact for any step (the MC steps 1 s, fly-sim 0.1 s)
         self.netto_filtered += a * (self.s.air_mps - self.netto_filtered)
         self._soaring_tick(dt)
         if self.motor_on:

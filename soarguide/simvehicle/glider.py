@@ -6,8 +6,12 @@
   core climbs at the thermal's stated rate.  The updraft tapers to zero over
   the top ``THERMAL_TAPER_M`` below the thermal's top: above the top there is
   no lift at all, so a glider that arrives high simply glides on through.
+- Or, for the Monte Carlo, any ``Air`` (``soarguide.simulation.atmosphere``:
+  Allen's updrafts, lean, life cycles) with a uniform wind that carries the
+  aircraft.
 - Airframe: constant airspeed and a still-air sink rate that grows with bank
-  as ``sink / cos(bank)^1.5`` (the load factor on a parabolic polar);
+  as ``sink / cos(bank)^1.5`` (the load factor on a parabolic polar), or a
+  speed polar in ArduSoar's form (``soarguide.simulation.airframe``);
   bank-limited coordinated turns (turn rate ``g tan(bank) / V``) with a
   finite roll rate; an optional motor that climbs at a fixed rate.
 
@@ -19,8 +23,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 from soarguide.angles import angle_diff
+from soarguide.simulation.airframe import Polar
 from soarguide.simulation.world import World
 
 G = 9.81
@@ -67,12 +73,42 @@ def updraft(world: World, north_m: float, east_m: float, alt_m: float, sink_mps:
     return w
 
 
+class Air(Protocol):
+    def vertical_wind_mps(self, north_m: float, east_m: float, z_m: float, t_s: float) -> float: ...
+
+    def nearest_core(self, north_m: float, east_m: float, z_m: float, t_s: float) -> tuple[float, float] | None: ...
+
+
 class GliderPhysics:
-    def __init__(self, world: World, sink_mps: float, motor_climb_mps: float, state: GliderState) -> None:
+    def __init__(self, world: World, sink_mps: float, motor_climb_mps: float, state: GliderState,
+                 air: Air | None = None, polar: Polar | None = None,
+                 wind_ne_mps: tuple[float, float] = (0.0, 0.0)) -> None:
         self.world = world
-        self.sink_mps = sink_mps
+        self.sink_mps = polar.sink_mps(state.speed_mps) if polar is not None else sink_mps
         self.motor_climb_mps = motor_climb_mps
         self.state = state
+        self.air = air
+        self.polar = polar
+        self.wind_ne_mps = wind_ne_mps
+        self.t = 0.0
+
+    def sink_at_bank(self, bank_deg: float) -> float:
+        """Still-air sink (m/s, down positive) at the current airspeed and a bank."""
+        if self.polar is not None:
+            return self.polar.sink_mps(self.state.speed_mps, bank_deg)
+        return self.sink_mps / max(math.cos(math.radians(bank_deg)), 0.2) ** 1.5
+
+    def nearest_core(self) -> tuple[float, float] | None:
+        """Where the lift's centre is near the aircraft (what ArduSoar's estimator converges to), or None."""
+        s = self.state
+        if self.air is not None:
+            return self.air.nearest_core(s.north_m, s.east_m, s.alt_m, self.t)
+        best, best_d = None, math.inf
+        for t in self.world.thermals:
+            d = math.hypot(t.y - s.north_m, t.x - s.east_m)
+            if d < 2.0 * t.radius_m and d < best_d:
+                best, best_d = (t.y, t.x), d
+        return best
 
     def _circle_heading(self, d: Demand) -> float:
         s = self.state
@@ -106,10 +142,14 @@ class GliderPhysics:
         turn = math.degrees(G * math.tan(math.radians(s.roll_deg)) / v)
         s.heading_deg = (s.heading_deg + turn * dt) % 360.0
         h = math.radians(s.heading_deg)
-        s.north_m += v * math.cos(h) * dt
-        s.east_m += v * math.sin(h) * dt
-        s.air_mps = updraft(self.world, s.north_m, s.east_m, s.alt_m, self.sink_mps)
-        sink = self.sink_mps / max(math.cos(math.radians(s.roll_deg)), 0.2) ** 1.5
+        s.north_m += (v * math.cos(h) + self.wind_ne_mps[0]) * dt
+        s.east_m += (v * math.sin(h) + self.wind_ne_mps[1]) * dt
+        self.t += dt
+        if self.air is not None:
+            s.air_mps = self.air.vertical_wind_mps(s.north_m, s.east_m, s.alt_m, self.t)
+        else:
+            s.air_mps = updraft(self.world, s.north_m, s.east_m, s.alt_m, self.sink_mps)
+        sink = self.sink_at_bank(s.roll_deg)
         s.climb_mps = s.air_mps - sink + (self.motor_climb_mps + sink if d.motor else 0.0)
         s.alt_m += s.climb_mps * dt
         s.pitch_deg = math.degrees(math.atan2(s.climb_mps - s.air_mps, v)) if not d.motor else 6.0

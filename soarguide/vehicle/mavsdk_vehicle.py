@@ -91,6 +91,7 @@ def normalise_url(url: str) -> str:
 COMMAND_TIMEOUT_S = 8.0
 EFFECT_TIMEOUT_S = 5.0    # wall seconds for an accepted command's effect to show in the telemetry
 HOME_WAIT_S = 10.0        # wall seconds to wait for HOME_POSITION before falling back to the first position
+DIVERT_ACCEPTANCE_M = 15.0  # ArduPilot divert waypoint's acceptance radius (NAV_WAYPOINT param2), m
 SOAR_REREAD_S = 30.0      # wall seconds between reads of SOAR_* on ArduPilot
 # Outcomes worth another try; every other refusal (DENIED, UNSUPPORTED, INVALID_ARGUMENT, ...) is final.
 RETRYABLE_RESULTS = {"BUSY", "TIMEOUT", "CONNECTION_ERROR", "NO_SYSTEM", "TEMPORARILY_REJECTED", "UNKNOWN"}
@@ -550,7 +551,9 @@ class MavsdkVehicle:
             return MissionItem(seq, orig.frame, orig.command, 0, orig.autocontinue, p1, orig.param2,
                                orig.param3, orig.param4, orig.x, orig.y, orig.z, orig.mission_type)
 
-        divert = MissionItem(at, 6, 16, 1, 1, 0.0, 0.0, 0.0, 0.0, int(round(lat_deg * 1e7)),
+        # param2: an acceptance radius, so ArduPlane flies over the cloud estimate instead of turning for
+        # the next item up to WP_RADIUS short of it (commands_logic.cpp verify_nav_wp).
+        divert = MissionItem(at, 6, 16, 1, 1, 0.0, DIVERT_ACCEPTANCE_M, 0.0, 0.0, int(round(lat_deg * 1e7)),
                              int(round(lon_deg * 1e7)), float(alt_rel_m), 0)   # frame 6: GLOBAL_RELATIVE_ALT_INT
         items = [renumbered(o, i) for i, o in enumerate(original[:at])] + [divert] + [
             renumbered(o, i + 1) for i, o in enumerate(original[at:], start=at)]

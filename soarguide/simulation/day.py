@@ -1,0 +1,222 @@
+"""Soaring-day scenarios (sky regimes) and the random days the Monte Carlo draws from them.
+
+A day scenario file (``config/scenarios/<name>.toml`` with ``model =
+"soaring-day"``) gives every figure with its unit; each file's comments say
+where its numbers come from.  Each Monte Carlo flight draws one day: cloud
+base, w*, wind, forecast error, and the thermal columns (Poisson in space
+and in birth time, so the sky is in steady state at release), then flies
+it once per strategy (a paired comparison: every strategy meets the same
+sky and the same aircraft).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from soarguide.resources import resolve_user_path
+from soarguide.settings import ConfigError, build, param, read_toml
+from soarguide.simulation.airframe import POLARS, Polar
+from soarguide.simulation.atmosphere import Atmosphere, Columns, environment_sink_mps, mean_updraft_mps
+from soarguide.simulation.scenario import SCENARIO_DIR
+
+STRATEGIES = ("direct", "heading-only", "ranked", "scan-first", "oracle")
+# Release bands: (SOAR_ALT_CUTOFF = release, SOAR_ALT_MIN = floor, SOAR_ALT_MAX = thermalling ceiling), m.
+RELEASE_BANDS = {
+    "ardusoar": (250.0, 50.0, 350.0),   # libraries/AP_Soaring/AP_Soaring.cpp defaults
+    "paper": (185.0, 100.0, 1000.0),    # the paper's section 6.2 (release 185 m, floor 100 m; its 1000 m ceiling)
+}
+
+
+@dataclass(frozen=True)
+class AirParams:
+    cloud_base_min_m: float = param(1000.0, "m", "cloud base (= convective layer depth zi) drawn from here ...",
+                                    min=100.0, max=5000.0)
+    cloud_base_max_m: float = param(2000.0, "m", "... to here, uniformly", min=100.0, max=5000.0)
+    wstar_min_mps: float = param(1.5, "m/s", "convective velocity scale w* drawn from here ...", min=0.0, max=10.0)
+    wstar_max_mps: float = param(2.5, "m/s", "... to here, uniformly", min=0.0, max=10.0)
+    wind_min_mps: float = param(0.0, "m/s", "wind speed drawn from here ...", min=0.0, max=30.0)
+    wind_max_mps: float = param(5.0, "m/s", "... to here, uniformly, from a uniform direction", min=0.0, max=30.0)
+    rise_mps: float = param(2.5, "m/s", "a column's rise speed, for its downwind lean (SITL uses the thermal "
+                            "strength)", min=0.1, max=20.0)
+    forecast_error_sd: float = param(0.1, "-", "relative error of the cloud base the operator configures "
+                                     "(ranking.cloud_base_agl_m) against the truth", min=0.0, max=1.0)
+
+    def check(self) -> None:
+        for lo, hi in (("cloud_base_min_m", "cloud_base_max_m"), ("wstar_min_mps", "wstar_max_mps"),
+                       ("wind_min_mps", "wind_max_mps")):
+            if getattr(self, lo) > getattr(self, hi):
+                raise ConfigError(f"air.{lo}: must not exceed air.{hi}")
+
+
+@dataclass(frozen=True)
+class ColumnParams:
+    thermal_density_per_km2: float = param(0.2, "1/km^2", "thermal columns lifting at any moment per km^2",
+                                           min=0.0, max=20.0)
+    cloud_share: float = param(0.8, "-", "share of columns that reach the condensation level and make a cumulus "
+                               "(0: a blue day)", min=0.0, max=1.0)
+    lifetime_median_s: float = param(1200.0, "s", "median life of a column and its cloud (log-normal)",
+                                     min=60.0, max=36000.0)
+    lifetime_sigma: float = param(0.5, "-", "log-normal sigma of the life", min=0.0, max=3.0)
+    lift_share: float = param(0.7, "-", "share of the life with lift (the cloud is passive after it)",
+                              min=0.05, max=1.0)
+    cloud_on_share: float = param(0.2, "-", "share of the life before the cloud forms", min=0.0, max=0.95)
+    cloud_diameter_median_m: float = param(800.0, "m", "median cloud diameter (log-normal, sigma 0.4)",
+                                           min=50.0, max=20000.0)
+    wgain_min: float = param(0.7, "-", "per-column strength multiplier, uniform from here ...", min=0.0, max=5.0)
+    wgain_max: float = param(1.3, "-", "... to here (NREL/SSRS's choice)", min=0.0, max=5.0)
+    rgain_min: float = param(0.8, "-", "per-column radius multiplier, uniform from here ...", min=0.1, max=5.0)
+    rgain_max: float = param(1.2, "-", "... to here (NREL/SSRS's choice)", min=0.1, max=5.0)
+    dead_cloud_density_per_km2: float = param(0.0, "1/km^2", "extra passive clouds with no lift (an "
+                                              "overdeveloped sky's remnants)", min=0.0, max=20.0)
+
+    def check(self) -> None:
+        if self.cloud_on_share >= self.lift_share and self.cloud_share > 0:
+            raise ConfigError("columns.cloud_on_share: must be below columns.lift_share (a cloud forms while "
+                              "its column lifts)")
+        if self.wgain_min > self.wgain_max or self.rgain_min > self.rgain_max:
+            raise ConfigError("columns.wgain_min/rgain_min: must not exceed the matching _max")
+
+
+@dataclass(frozen=True)
+class AirframeParams:
+    polar: str = param("sitl-soaring", "-", "speed polar (SOAR_POLAR_CD0/B/K): " + ", ".join(POLARS),
+                       choices=tuple(POLARS))
+    cruise_speed_mps: float = param(10.0, "m/s", "airspeed while gliding and thermalling (AIRSPEED_CRUISE)",
+                                    min=3.0, max=60.0)
+    thermal_bank_deg: float = param(30.0, "deg", "SOAR_THML_BANK (ArduSoar default 30)", min=10.0, max=60.0)
+    sink_spread: float = param(0.05, "-", "per-flight relative spread of the sink (airframe, trim, payload)",
+                               min=0.0, max=0.5)
+
+    def polar_params(self) -> Polar:
+        return POLARS[self.polar]
+
+
+@dataclass(frozen=True)
+class DayScenario:
+    name: str = param("", "-", "scenario name", required=True)
+    model: str = param("soaring-day", "-", "marks a soaring-day scenario", choices=("soaring-day",))
+    description: str = param("", "-", "what the regime is")
+    finish_north_m: float = param(10000.0, "m", "the operator's mission waypoint F, north of the start S",
+                                  min=-1e6, max=1e6)
+    finish_east_m: float = param(0.0, "m", "F, east of S", min=-1e6, max=1e6)
+    release: str = param("ardusoar", "-", "release band: " + ", ".join(
+        f"{k} (cutoff {v[0]:.0f} m, floor {v[1]:.0f} m, max {v[2]:.0f} m)" for k, v in RELEASE_BANDS.items()),
+        choices=tuple(RELEASE_BANDS))
+    firmware: str = param("ardupilot", "-", "autopilot personality flown (ArduSoar thermals on ardupilot only)",
+                          choices=("ardupilot", "px4"))
+    max_flight_s: float = param(3600.0, "s", "flights end here (the figures are capped at it)", min=60.0, max=86400.0)
+    margin_m: float = param(8000.0, "m", "the sky is drawn this far around S and F", min=1000.0, max=1e5)
+    step_s: float = param(1.0, "s", "physics and autopilot step", min=0.05, max=5.0)
+    frame_interval_s: float = param(3.0, "s", "one camera frame into the sky map this often", min=0.1, max=60.0)
+    guidance_interval_s: float = param(3.0, "s", "one guidance tick this often", min=0.1, max=60.0)
+    detector: str = param("", "-", "score distribution of the simulated detector: a name in config/perception "
+                          "or a path; empty: the configured detector.method's")
+    air: AirParams = field(default_factory=AirParams)
+    columns: ColumnParams = field(default_factory=ColumnParams)
+    airframe: AirframeParams = field(default_factory=AirframeParams)
+
+    @property
+    def band(self) -> tuple[float, float, float]:
+        return RELEASE_BANDS[self.release]
+
+
+def is_day_scenario(name_or_path: str) -> bool:
+    path = _scenario_path(name_or_path)
+    if path is None:
+        return False
+    try:
+        return read_toml(path).get("model") == "soaring-day"
+    except ConfigError:
+        return False
+
+
+def _scenario_path(name_or_path: str):
+    path = resolve_user_path(name_or_path)
+    if not path.suffix:
+        candidate = SCENARIO_DIR / f"{name_or_path}.toml"
+        if candidate.exists() or not path.exists():
+            path = candidate
+    return path if path.exists() else None
+
+
+def load_day(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> DayScenario:
+    """A day scenario by name or path, with ``KEY=VALUE`` overrides; errors name the field."""
+    from soarguide.settings import merge_override, parse_override
+    path = _scenario_path(name_or_path)
+    if path is None:
+        known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
+        raise ConfigError(f"scenario {name_or_path!r} not found (known: {known})")
+    raw = read_toml(path)
+    for text in overrides:
+        p, v = parse_override(text)
+        merge_override(raw, p, v)
+    try:
+        return build(DayScenario, raw)
+    except ConfigError as exc:
+        raise ConfigError(f"{path.name}: {exc}") from None
+
+
+@dataclass
+class Day:
+    """One drawn day: the air, the configured (forecast) cloud base and the aircraft's sink factor."""
+
+    atmosphere: Atmosphere
+    forecast_cloud_base_m: float
+    sink_factor: float
+    wind_from_deg: float
+    wind_mps: float
+
+
+def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
+    a, c = sc.air, sc.columns
+    zi = rng.uniform(a.cloud_base_min_m, a.cloud_base_max_m)
+    wstar = rng.uniform(a.wstar_min_mps, a.wstar_max_mps)
+    wind = rng.uniform(a.wind_min_mps, a.wind_max_mps)
+    wind_from = rng.uniform(0.0, 360.0)
+    to = math.radians(wind_from + 180.0)
+    wind_n, wind_e = wind * math.cos(to), wind * math.sin(to)
+    n0, n1 = min(0.0, sc.finish_north_m) - sc.margin_m, max(0.0, sc.finish_north_m) + sc.margin_m
+    e0, e1 = min(0.0, sc.finish_east_m) - sc.margin_m, max(0.0, sc.finish_east_m) + sc.margin_m
+    area_km2 = (n1 - n0) * (e1 - e0) / 1e6
+    # Steady state: columns are born at a constant rate so that thermal_density lift at any moment;
+    # births span one longest life before release to the end of the longest flight.
+    mean_life = c.lifetime_median_s * math.exp(c.lifetime_sigma ** 2 / 2.0)
+    lift_life = mean_life * c.lift_share
+    t0, t1 = -4.0 * mean_life, sc.max_flight_s
+    rate = c.thermal_density_per_km2 * area_km2 / lift_life          # births per second
+    n = rng.poisson(rate * (t1 - t0))
+    life = c.lifetime_median_s * np.exp(c.lifetime_sigma * rng.standard_normal(n))
+    cloudy = rng.random(n) < c.cloud_share
+    cols = dict(
+        trigger_n=rng.uniform(n0, n1, n), trigger_e=rng.uniform(e0, e1, n), born_s=rng.uniform(t0, t1, n),
+        life_s=life, lift_share=np.full(n, c.lift_share),
+        cloud_on_share=np.where(cloudy, c.cloud_on_share, np.inf),
+        wgain=rng.uniform(c.wgain_min, c.wgain_max, n), rgain=rng.uniform(c.rgain_min, c.rgain_max, n),
+        cloud_diameter_m=c.cloud_diameter_median_m * np.exp(0.4 * rng.standard_normal(n)))
+    # Dead clouds: remnants with no column under them, present through the flight, drifting.
+    m = rng.poisson(c.dead_cloud_density_per_km2 * area_km2)
+    if m:
+        dead_life = sc.max_flight_s + 4.0 * mean_life
+        extra = dict(trigger_n=rng.uniform(n0, n1, m), trigger_e=rng.uniform(e0, e1, m),
+                     born_s=np.full(m, -2.0 * mean_life), life_s=np.full(m, dead_life), lift_share=np.full(m, 1e-9),
+                     cloud_on_share=np.zeros(m), wgain=np.zeros(m), rgain=np.ones(m),
+                     cloud_diameter_m=c.cloud_diameter_median_m * np.exp(0.4 * rng.standard_normal(m)))
+        cols = {k: np.concatenate([cols[k], extra[k]]) for k in cols}
+    columns = Columns(**cols)
+    # Allen's environment sink at the glider's heights, for the day's column density.
+    release, floor, _ = sc.band
+    env = environment_sink_mps(0.5 * (release + floor), zi, wstar, c.thermal_density_per_km2) \
+        if c.thermal_density_per_km2 > 0 else 0.0
+    atmosphere = Atmosphere(zi, wstar, wind_n, wind_e, columns, env_sink_mps=env, rise_mps=a.rise_mps)
+    forecast = zi * max(0.3, 1.0 + a.forecast_error_sd * rng.standard_normal())
+    sink_factor = max(0.5, 1.0 + sc.airframe.sink_spread * rng.standard_normal())
+    return Day(atmosphere, forecast, sink_factor, wind_from, wind)
+
+
+def mean_climb_hint(day: Day, z_m: float) -> float:
+    """Allen's mean updraft at z for the day (what a pilot's forecast would call the thermal strength)."""
+    a = day.atmosphere
+    return float(mean_updraft_mps(z_m, a.zi_m, a.wstar_mps))

@@ -1,0 +1,124 @@
+"""The simulated detector: what the configured camera and grid would report about the day's clouds.
+
+Each frame, every cloud is an angular box seen from the aircraft: its flat
+base at cloud base (``zi``), ``DEPTH_PER_DIAMETER`` of its diameter tall,
+spanning the bearings of its width and the elevations from its far base
+edge to its near top.  Each analysed tile of the configured grid (the app's
+``CameraModel`` with the aircraft's heading, pitch and roll, so a pitched
+camera sees what its pose allows) counts as cumuliform when a cloud covers
+at least ``COVER_FOR_CUMULIFORM`` of it.  A tile's evidence is then drawn
+from the distribution ``soarguide eval --score-distributions`` measured on
+real frames for that class (``config/perception/<detector>.json``), so a
+better detector moves the Monte Carlo through its real numbers.
+
+Persistence: a detector's hits and misses are not independent from frame to
+frame (the same cloud looks the same a second later).  Each cloud, and
+each patch of other sky (``BACKGROUND_PATCH_DEG`` of azimuth per grid
+row), has a latent look drawn once per flight; a tile's draw is the
+quantile ``Phi(rho * look + sqrt(1 - rho^2) * noise)`` where rho is the
+frame-to-frame rank correlation measured with the distribution.  Passive
+(decaying) clouds look cumuliform to the camera too: telling them apart is
+what the detector cannot do, and the overdeveloped regime tests it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy.special import ndtr as _phi   # the standard normal CDF (scipy comes with filterpy)
+
+from soarguide.camera import CameraModel
+from soarguide.pose import Pose
+from soarguide.settings import Settings
+from soarguide.simulation.atmosphere import Atmosphere
+from soarguide.skymap import Observation, SkyMap
+
+DEPTH_PER_DIAMETER = 0.5        # cumulus humilis to mediocris: about half as tall as wide (an assumption, stated)
+COVER_FOR_CUMULIFORM = 0.15     # share of a tile a cloud must cover for the tile to count as cumuliform
+BACKGROUND_PATCH_DEG = 15.0
+VISIBILITY_M = 20000.0
+DEFAULT_CORRELATION = 0.8
+
+
+class SimulatedDetector:
+    def __init__(self, settings: Settings, distribution: dict[str, Any], rng: np.random.Generator,
+                 n_columns: int) -> None:
+        self.camera = CameraModel(settings.camera)
+        g = settings.detector.grid
+        self.rows, self.cols = g.rows, g.cols
+        self.analysed = np.zeros((self.rows, self.cols), bool)
+        self.analysed[: self.rows - g.excluded_bottom_rows] = True
+        self.q_pos = np.asarray(distribution["cumuliform"]["quantiles"], dtype=np.float64)
+        self.q_neg = np.asarray(distribution["other"]["quantiles"], dtype=np.float64)
+        rho = distribution.get("frame_to_frame_rank_correlation")
+        self.rho = float(rho) if isinstance(rho, (int, float)) and np.isfinite(rho) else DEFAULT_CORRELATION
+        self.rng = rng
+        self.cloud_look = rng.standard_normal(n_columns)
+        self.background_look = rng.standard_normal((int(round(360 / BACKGROUND_PATCH_DEG)), self.rows))
+        self._angles: dict[tuple[float, float], Any] = {}
+        self.half_view_deg = settings.camera.hfov_deg / 2.0 + abs(settings.camera.mount_yaw_deg) + 30.0
+        self.frames = 0
+
+    def _grid(self, pitch: float, roll: float):
+        key = (round(pitch * 2) / 2, round(roll * 2) / 2)
+        a = self._angles.get(key)
+        if a is None:
+            if len(self._angles) > 2048:
+                self._angles.clear()
+            a = self.camera.quadrant_angles(self.rows, self.cols, key[0], key[1])
+            self._angles[key] = a
+        return a
+
+    def _draw(self, quantiles: np.ndarray, look: np.ndarray) -> np.ndarray:
+        z = self.rho * look + math.sqrt(max(0.0, 1.0 - self.rho ** 2)) * self.rng.standard_normal(look.shape)
+        u = _phi(z)
+        return np.interp(u, np.linspace(0.0, 1.0, len(quantiles)), quantiles)
+
+    def frame(self, atmosphere: Atmosphere, t: float, north_m: float, east_m: float, alt_m: float,
+              heading_deg: float, pitch_deg: float, roll_deg: float) -> tuple[np.ndarray, np.ndarray]:
+        """(evidence, cumuliform truth), each (rows, cols): one frame from this pose."""
+        a = self._grid(pitch_deg, roll_deg)
+        cn, ce, size, _active, col = atmosphere.clouds(t)
+        truth = np.zeros((self.rows, self.cols), bool)
+        best_look = np.full((self.rows, self.cols), -np.inf)
+        if len(cn):
+            dn, de = cn - north_m, ce - east_m
+            d = np.hypot(dn, de)
+            rel = (np.degrees(np.arctan2(de, dn)) - heading_deg + 180.0) % 360.0 - 180.0
+            half = np.degrees(np.arctan2(size / 2.0, np.maximum(d, 1.0)))
+            # Only clouds that can reach into the frame (a margin for roll).
+            in_view = (d < VISIBILITY_M) & (size > 0) & (np.abs(rel) - half < self.half_view_deg)
+            rel, half, d, size, col = rel[in_view], half[in_view], d[in_view], size[in_view], col[in_view]
+            up = atmosphere.zi_m - alt_m
+            el_lo = np.degrees(np.arctan2(up, d + size / 2.0))
+            el_hi = np.degrees(np.arctan2(up + DEPTH_PER_DIAMETER * size, np.maximum(d - size / 2.0, 1.0)))
+            t_lo = np.minimum(a.left, a.right)[..., None]
+            t_hi = np.maximum(a.left, a.right)[..., None]
+            e_lo, e_hi = a.elevation_low[..., None], a.elevation_high[..., None]
+            az = np.clip(np.minimum(t_hi, rel + half) - np.maximum(t_lo, rel - half), 0.0, None)
+            el = np.clip(np.minimum(e_hi, el_hi) - np.maximum(e_lo, el_lo), 0.0, None)
+            share = az * el / np.maximum((t_hi - t_lo) * (e_hi - e_lo), 1e-9)       # (rows, cols, clouds)
+            covers = share >= COVER_FOR_CUMULIFORM
+            truth = covers.any(axis=2)
+            if truth.any():
+                looks = np.where(covers, self.cloud_look[col][None, None, :], -np.inf)
+                best_look = looks.max(axis=2)
+        evidence = np.zeros((self.rows, self.cols))
+        m = self.analysed & truth
+        if m.any():
+            evidence[m] = self._draw(self.q_pos, best_look[m])
+        m = self.analysed & ~truth
+        if m.any():
+            absolute = (heading_deg + a.centre) % 360.0
+            patch = (absolute // BACKGROUND_PATCH_DEG).astype(int) % self.background_look.shape[0]
+            rows = np.broadcast_to(np.arange(self.rows)[:, None], patch.shape)
+            evidence[m] = self._draw(self.q_neg, self.background_look[patch[m], rows[m]])
+        self.frames += 1
+        return evidence, truth
+
+    def observe(self, sky: SkyMap, atmosphere: Atmosphere, t: float, pose: Pose) -> None:
+        evidence, _ = self.frame(atmosphere, t, pose.north_m, pose.east_m, pose.alt_m, pose.heading_deg,
+                                 pose.pitch_deg, pose.roll_deg)
+        sky.add_with_pose(Observation(t, evidence, self.analysed), pose)

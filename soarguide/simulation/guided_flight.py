@@ -1,0 +1,323 @@
+"""One Monte Carlo flight: the firmware model, the day's air, and the app's own guidance.
+
+Nothing here decides where to fly except the code the service runs:
+
+- the autopilot is the emulator's ``FlightCore`` (ArduPlane's AUTO mission,
+  ArduSoar's THERMAL entry and exit rules, PX4's Hold), with the day's
+  ``Atmosphere`` (Allen's updrafts, lean, drift, life cycles), the
+  scenario's speed polar and a wind that carries the aircraft;
+- the camera is the configured ``CameraModel`` and detector grid, and the
+  detector draws each tile's evidence from the distribution ``soarguide
+  eval`` measured (``SimulatedDetector``);
+- guidance is the app's ``GuidanceMachine`` on the app's ``SkyMap`` and
+  ``Ranker``, with the configured ``[guidance]``, ``[ranking]`` and
+  ``[skymap]`` settings, gated by the app's ``CommandAuthority``;
+- its intents become firmware changes the way ``SoarguideApp.execute``
+  sends them (``SimCommandLink``): on ArduPilot a waypoint inserted into
+  the AUTO mission (so ArduSoar may thermal on the way) and the operator's
+  mission put back on resume; on PX4 a reposition into Hold and MISSION
+  on resume.
+
+Strategies are settings of that one policy: ``direct`` runs no guidance
+(ArduSoar alone); ``heading-only`` ranks by evidence alone, reach
+ignored (the paper's idea, its situation (b)); ``ranked`` is the
+configured ranking; ``scan-first`` asks for a 360 deg overview at release,
+then ranks; ``oracle`` knows every lifting core and diverts to the best
+reachable one through the same command link: the upper bound no camera
+can beat.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from soarguide.camera import CameraModel
+from soarguide.emulator.flight import FlightCore
+from soarguide.emulator.mission import MissionItem, MissionStore
+from soarguide.emulator.personality import make_personality, param_table
+from soarguide.geo import GeoOrigin
+from soarguide.guidance import GuidanceMachine, Inputs, State
+from soarguide.plugins import Intent
+from soarguide.pose import Pose
+from soarguide.settings import RankingSettings, Settings
+from soarguide.simulation.airframe import Polar
+from soarguide.simulation.atmosphere import updraft_mps
+from soarguide.simulation.day import Day, DayScenario
+from soarguide.simulation.detector_model import SimulatedDetector
+from soarguide.simulation.world import World
+from soarguide.simvehicle.glider import GliderPhysics, GliderState
+from soarguide.skymap import SkyMap
+from soarguide.vehicle.authority import CommandAuthority
+from soarguide.vehicle.mavsdk_vehicle import DIVERT_ACCEPTANCE_M
+
+HOME = GeoOrigin(47.3977, 8.5456, 488.0)
+ORACLE_MIN_CLIMB_MPS = 0.2
+
+
+@dataclass
+class FlightOutcome:
+    flight: int
+    strategy: str
+    flight_time_s: float
+    reached_finish: bool
+    thermals: int
+    climb_s: float
+    diversions: int
+    max_alt_m: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+class SimCommandLink:
+    """Intents to firmware changes, as ``SoarguideApp.execute`` sends them (no MAVLink in between)."""
+
+    def __init__(self, core: FlightCore, authority: CommandAuthority) -> None:
+        self.core = core
+        self.authority = authority
+        self.firmware = core.pers.name
+        self._original: list[MissionItem] | None = None
+        self._original_current = 1
+
+    def _reaim(self, north_m: float, east_m: float) -> bool:
+        """ArduPilot: a waypoint inserted before the operator's current item (MavsdkVehicle.reaim_mission)."""
+        m = self.core.mission
+        if self._original is None:
+            self._original = m.listing()
+            self._original_current = max(1, m.current)
+        original = self._original
+        at = min(max(1, self._original_current), len(original))
+        lat, lon = HOME.to_global(north_m, east_m)
+        divert = MissionItem(at, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0,
+                             DIVERT_ACCEPTANCE_M,
+                             0.0, 0.0, int(round(lat * 1e7)), int(round(lon * 1e7)), float(self.core.s.alt_m))
+        m.replace_all(original[:at] + [divert] + original[at:])
+        return m.set_current(at)
+
+    def _restore(self) -> bool:
+        if self._original is None:
+            return True
+        m = self.core.mission
+        m.replace_all(self._original)
+        m.set_current(min(max(1, self._original_current), max(1, len(self._original) - 1)))
+        self._original = None
+        return True
+
+    def execute(self, intent: Intent) -> bool:
+        a, core = self.authority, self.core
+        t = core.t
+        if intent.kind == "restore":
+            return self._restore()
+        permission = a.may_divert() if intent.kind in ("divert", "orbit") else a.may_hand_back()
+        if not permission.ok:
+            return False
+        if intent.kind in ("divert", "orbit"):
+            if a.held_mode is None and a.operator_mode is None:
+                a.operator_mode = a.mode
+            if self.firmware == "ardupilot" and intent.kind == "divert":
+                a.expect(("AUTO",), t)
+                return self._reaim(intent.north_m, intent.east_m)
+            held = "LOITER" if self.firmware == "px4" else "GUIDED"
+            a.expect((held,), t)
+            core.reposition(intent.north_m, intent.east_m, None, None)
+            if core.mode != held and not core.set_mode(held, "reposition"):
+                return False
+            a.held_mode = held
+            return True
+        if intent.kind == "resume":
+            ok = self._restore()
+            if a.held_mode is not None or self.firmware == "px4":
+                back = a.operator_mode or ("AUTO" if self.firmware == "ardupilot" else "MISSION")
+                a.expect((back,), t)
+                ok = ok and core.set_mode(back, "mission start")
+            a.held_mode, a.operator_mode = None, None
+            return ok
+        return False
+
+
+def ranking_for(strategy: str, settings: Settings, day: Day, floor_m: float, glide_ratio: float) -> RankingSettings:
+    """The ranking the strategy flies: the configured one, with what the operator would set for this
+    aircraft and day (its glide ratio, the release band's floor, the forecast cloud base)."""
+    r = replace(settings.ranking, cloud_base_agl_m=day.forecast_cloud_base_m, alt_min_m=floor_m,
+                glide_ratio=min(200.0, glide_ratio))
+    if strategy == "heading-only":
+        # The paper's idea: toward the strongest cloud seen, its distance and the reach ignored.
+        r = replace(r, glide_ratio=200.0, safety_margin=1.0, distance_weight=0.0, elevation_weight=0.0,
+                    destination_weight=0.0)
+    return r
+
+
+def build_core(sc: DayScenario, day: Day, polar: Polar) -> FlightCore:
+    release, floor, ceiling = sc.band
+    pers = make_personality(sc.firmware, floor, ceiling, release)
+    params = param_table(pers)
+    for name, value in (("SOAR_POLAR_CD0", polar.cd0), ("SOAR_POLAR_B", polar.b), ("SOAR_POLAR_K", polar.k),
+                        ("SOAR_THML_BANK", sc.airframe.thermal_bank_deg),
+                        ("AIRSPEED_CRUISE", sc.airframe.cruise_speed_mps)):
+        if name in params:
+            params.set(name, value)
+    mission = MissionStore(pers.home_item_zero)
+    lat, lon = HOME.to_global(sc.finish_north_m, sc.finish_east_m)
+    wp = MissionItem(0, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                     int(round(lat * 1e7)), int(round(lon * 1e7)), release)
+    home_item = MissionItem(0, mav.MAV_FRAME_GLOBAL, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                            int(round(HOME.lat_deg * 1e7)), int(round(HOME.lon_deg * 1e7)), HOME.alt_amsl_m)
+    mission.home_item = home_item
+    mission.replace_all([home_item, wp] if pers.home_item_zero else [wp])
+    heading = math.degrees(math.atan2(sc.finish_east_m, sc.finish_north_m)) % 360.0
+    state = GliderState(alt_m=release, speed_mps=sc.airframe.cruise_speed_mps, heading_deg=heading)
+    wind = (day.atmosphere.wind_n_mps, day.atmosphere.wind_e_mps)
+    physics = GliderPhysics(World((sc.finish_east_m, sc.finish_north_m), day.atmosphere.zi_m), 0.0, 0.0, state,
+                            air=day.atmosphere, polar=polar, wind_ne_mps=wind)
+    return FlightCore(pers, params, mission, HOME, state, physics, has_motor=False, floor_m=floor)
+
+
+class Oracle:
+    """Knows every lifting core: diverts to the reachable one with the best climb on arrival."""
+
+    def __init__(self, sc: DayScenario, day: Day, polar: Polar) -> None:
+        self.sc, self.day, self.polar = sc, day, polar
+        self.target: int | None = None
+        self.used: set[int] = set()
+        self.vspeed = 0.7
+
+    def choose(self, core: FlightCore) -> tuple[int, float, float] | None:
+        s, atm = core.s, self.day.atmosphere
+        _, floor, ceiling = self.sc.band
+        if s.alt_m >= ceiling - 5.0:
+            return None
+        v = s.speed_mps
+        sink = self.polar.sink_mps(v)
+        bank = self.sc.airframe.thermal_bank_deg
+        radius = self.polar.turn_radius_m(v, bank)
+        thermal_sink = self.polar.sink_mps(v, bank)
+        cn, ce, idx = atm.lifting_cores(core.t, s.alt_m)
+        if len(idx) == 0:
+            return None
+        dn, de = cn - s.north_m, ce - s.east_m
+        d = np.hypot(dn, de)
+        # Ground speed along each track: the airspeed's along-track part plus the wind's.
+        with np.errstate(invalid="ignore", divide="ignore"):
+            un, ue = np.where(d > 0, dn / d, 0.0), np.where(d > 0, de / d, 0.0)
+        along = atm.wind_n_mps * un + atm.wind_e_mps * ue
+        cross = np.abs(atm.wind_n_mps * ue - atm.wind_e_mps * un)
+        vg = np.sqrt(np.maximum(v * v - cross * cross, 0.0)) + along
+        ok = vg > 1.0
+        t_arr = np.where(ok, d / np.maximum(vg, 1.0), np.inf)
+        z_arr = s.alt_m - sink * t_arr
+        lift_end = atm.columns.lift_end_s[idx]
+        live_on_arrival = lift_end > core.t + t_arr + 120.0
+        reach = ok & (z_arr > floor + 15.0) & live_on_arrival
+        reach &= np.array([i not in self.used for i in idx], dtype=bool)
+        if not reach.any():
+            return None
+        c = atm.columns
+        z = np.maximum(z_arr, 1.0)
+        climb = updraft_mps(np.full(len(idx), radius), z, atm.zi_m, atm.wstar_mps,
+                            c.wgain[idx], c.rgain[idx], atm.env_sink_mps) - thermal_sink
+        # ArduSoar must take it: the core's netto beats the thermalling sink by SOAR_VSPEED (with a margin,
+        # since the vario's filter does not see the full peak on one pass).
+        core_w = updraft_mps(np.zeros(len(idx)), z, atm.zi_m, atm.wstar_mps, c.wgain[idx], c.rgain[idx],
+                             atm.env_sink_mps)
+        triggers = core_w - thermal_sink > self.vspeed + 0.2
+        gain = np.where(reach & triggers & (climb > ORACLE_MIN_CLIMB_MPS), climb, -np.inf)
+        k = int(np.argmax(gain))
+        if not np.isfinite(gain[k]):
+            return None
+        return int(idx[k]), float(cn[k]), float(ce[k])
+
+
+def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distribution: dict[str, Any],
+            seed: int, flight: int = 0) -> FlightOutcome:
+    """Fly one strategy through one day; deterministic for a seed."""
+    rng = np.random.default_rng(seed)
+    base = sc.airframe.polar_params()
+    polar = Polar(base.cd0 * day.sink_factor, base.b * day.sink_factor, base.k)
+    core = build_core(sc, day, polar)
+    _, floor, _ = sc.band
+    guided = strategy in ("heading-only", "ranked", "scan-first")
+    authority = CommandAuthority({"px4": settings.vehicle.takeover_modes_px4,
+                                  "ardupilot": settings.vehicle.takeover_modes_ardupilot},
+                                 settings.vehicle.override_clear_s)
+    link = SimCommandLink(core, authority)
+    machine: GuidanceMachine | None = None
+    detector: SimulatedDetector | None = None
+    oracle = Oracle(sc, day, polar) if strategy == "oracle" else None
+    if oracle is not None:
+        oracle.vspeed = core.soar_param("SOAR_VSPEED", 0.7)
+    if guided:
+        sky = SkyMap(settings.skymap, CameraModel(settings.camera))
+        ranking = ranking_for(strategy, settings, day, floor, base.glide_ratio(sc.airframe.cruise_speed_mps))
+        machine = GuidanceMachine(settings.guidance, ranking, sky)
+        detector = SimulatedDetector(settings, distribution, rng, len(day.atmosphere.columns))
+    dest = (sc.finish_north_m, sc.finish_east_m)
+    next_frame = next_tick = 0.0
+    scan_pending = strategy == "scan-first"
+    climb_s = 0.0
+    reached = False
+    dt = sc.step_s
+    while core.t < sc.max_flight_s and not core.flight_over:
+        core.step(dt)
+        s = core.s
+        authority.update(core.t, core.pers.name, core.mode, True, True, core.t)
+        core.reached.clear()
+        if not reached and math.hypot(s.north_m - dest[0], s.east_m - dest[1]) <= core.pers.wp_radius_m:
+            reached = True
+        core.statustexts.clear()
+        if s.climb_mps > 0:
+            climb_s += dt
+        if detector is not None and machine is not None and core.t >= next_frame:
+            next_frame = core.t + sc.frame_interval_s
+            detector.observe(machine.sky, day.atmosphere, core.t,
+                             Pose(core.t, s.heading_deg, s.pitch_deg, s.roll_deg, s.alt_m, s.north_m, s.east_m))
+        if core.t < next_tick:
+            continue
+        next_tick = core.t + sc.guidance_interval_s
+        if machine is not None:
+            inputs = Inputs(t=core.t, north_m=s.north_m, east_m=s.east_m, alt_m=s.alt_m, heading_deg=s.heading_deg,
+                            climb_mps=s.climb_mps, detection_age_s=0.0, enabled=authority.may_divert().ok,
+                            scan_requested=scan_pending, link_ok=True, destination=dest)
+            scan_pending = False
+            for intent in machine.tick(inputs):
+                ok = link.execute(intent)
+                machine.command_result(core.t, intent, ok)
+        elif oracle is not None:
+            _oracle_tick(oracle, core, link, authority)
+    return FlightOutcome(flight, strategy, round(min(core.t, sc.max_flight_s), 1), reached,
+                         core.log.thermals_entered, round(climb_s, 1),
+                         machine.diversions if machine is not None else 0, round(core.log.max_alt_m, 1))
+
+
+def _oracle_tick(oracle: Oracle, core: FlightCore, link: SimCommandLink, authority: CommandAuthority) -> None:
+    if core.mode == "THERMAL":
+        if oracle.target is not None:
+            oracle.used.add(oracle.target)
+        return
+    if not authority.may_divert().ok and oracle.target is None:
+        return
+    pick = oracle.choose(core)
+    if pick is None:
+        if oracle.target is not None:
+            link.execute(Intent("resume", "oracle: nothing reachable"))
+            oracle.target = None
+        return
+    i, n, e = pick
+    near = math.hypot(n - core.s.north_m, e - core.s.east_m) < DIVERT_ACCEPTANCE_M + 10.0
+    if near and oracle.target == i:
+        # Over the core without ArduSoar taking it (too weak to trigger): set it aside.
+        oracle.used.add(i)
+        oracle.target = None
+        link.execute(Intent("resume", "oracle: core passed"))
+        return
+    if oracle.target != i or core.t % 20.0 < 1.0:
+        if link.execute(Intent("divert", "oracle", n, e)):
+            oracle.target = i
+
+
+__all__ = ["FlightOutcome", "fly_day", "State"]

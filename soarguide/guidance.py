@@ -257,7 +257,9 @@ class GuidanceMachine:
         self.target = best
         self.target_pos = self._position_of(best, x.north_m, x.east_m)
         b = math.radians(best.bearing_deg)
-        far = min(best.distance_far_m, self.settings.max_diversion_m)
+        # The far point lies one arrival radius beyond the farthest the base can be, so that "arrived"
+        # there means the whole span the sighting allows has been flown.
+        far = min(best.distance_far_m + self.settings.arrival_radius_m, self.settings.max_diversion_m)
         self._far_point = (x.north_m + far * math.cos(b), x.east_m + far * math.sin(b))
         if self.state != State.DIVERTING:
             self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")

@@ -9,14 +9,21 @@ primitive count), taken at local maxima in azimuth.  For each candidate:
   the aircraft was when it saw the cloud and re-projected to where it is now.  Below
   ``min_elevation_deg`` (or at/above the cloud base) the distance cannot be
   told and ``fallback_distance_m`` is used, flagged ``distance_known=False``;
-- **reachability** judged by the *far* end of the distance the seeing
-  quadrant allows (its lowest elevation), against the still-air glide range ``(alt - alt_min) * glide_ratio *
-  safety_margin`` (paper: 13.6 m/s at 0.367 m/s sink, about 37:1).  A target
-  beyond it is never chosen: the paper's situation (b) chases a cloud it
-  cannot reach and lands short;
+- **the cloud's base**: peaks of several bands at one bearing are one cloud
+  seen over several rows; its distance comes from the lowest band holding
+  a good share of its evidence (its base), not from its body higher up;
+- **reachability** as a chance, not a hard rule: the base lies anywhere in
+  its band's elevation span, so its distance is uncertain by what a
+  quadrant row allows; the share of that span within the still-air glide
+  range ``(alt - alt_min) * glide_ratio * safety_margin`` (paper: 13.6 m/s
+  at 0.367 m/s sink, about 37:1) is the chance of arriving above the floor.
+  Below ``min_reach_probability`` a target is never chosen: the paper's
+  situation (b) chases a cloud it cannot reach and lands short;
 - **score** = evidence x (1 + w_e * elevation/45 deg, capped) x
   (1 - w_d * distance/range) x (1 + w_dest * cos(angle off the destination),
-  when a destination is set and the candidate lies toward it).  Higher in
+  when a destination is set and the candidate lies toward it) x the chance
+  of reaching it (an expected value: a likely-reachable cloud beats a
+  slightly stronger doubtful one).  Higher in
   the image means nearer and gets priority (paper section 6.1).
 
 ``Ranker`` adds hysteresis: the chosen target changes only when a new one
@@ -36,6 +43,8 @@ from soarguide.settings import RankingSettings
 from soarguide.skymap import SkyMap
 
 TARGET_MATCH_DEG = 12.0   # a candidate this close to the current target is the same cloud
+BASE_SHARE = 0.3          # a band with this share of a cloud's strongest band's evidence can hold its base
+REACH_SAMPLES = 9         # elevations sampled across a base band's span for the chance of reaching it
 
 
 @dataclass
@@ -50,6 +59,7 @@ class Candidate:
     reason: str
     chosen: bool = False
     distance_far_m: float = 0.0     # the farthest the seeing quadrant allows (its lowest elevation)
+    reach_probability: float = 1.0  # chance the base lies within the glide range (its elevation span)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -79,14 +89,29 @@ def glide_range_m(alt_m: float, s: RankingSettings) -> float:
     return max(0.0, alt_m - s.alt_min_m) * s.glide_ratio * s.safety_margin
 
 
-def find_candidates(sky: SkyMap, quadrant_width_deg: float) -> list[tuple[float, float, float, tuple[float, float, float], float]]:
-    """(bearing, elevation, evidence, viewpoint, lowest elevation) at local azimuth maxima of windowed
-    evidence, per band.
+@dataclass(frozen=True)
+class Sighting:
+    """One cloud in the sky map: an azimuth peak, placed by the lowest band that holds its base."""
 
-    The window is one quadrant wide, so a candidate's evidence reads as a
-    primitive count.  Peaks are found on a triangular-weighted window (so a
-    plateau of the flat window peaks in its middle); a candidate's bearing is
-    the evidence-weighted circular mean over its window (sub-bin accurate).
+    bearing_deg: float
+    evidence: float                  # the strongest band's windowed evidence (primitive-equivalents)
+    elevation_deg: float             # the base band's evidence elevation (middle of what it covered)
+    elevation_low_deg: float         # ... its lowest: the farthest the base can be
+    elevation_high_deg: float        # ... its highest: the nearest
+    viewpoint: tuple[float, float, float]
+
+
+def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = BASE_SHARE) -> list[Sighting]:
+    """Clouds at local azimuth maxima of windowed evidence.
+
+    The window is one quadrant wide, so evidence reads as a primitive count.
+    Peaks are found per band on a triangular-weighted window (so a plateau
+    peaks in its middle); a peak's bearing is the evidence-weighted circular
+    mean over its window (sub-bin accurate).  Peaks of different bands
+    within half a quadrant of each other are one cloud seen over several
+    rows: its distance comes from its *base*, the lowest band holding at
+    least ``base_share`` of the strongest band's evidence, not from the
+    cloud's body higher in the frame.
     """
     half = max(0, int(round(quadrant_width_deg / sky.bin_deg / 2)))
     ev = sky.evidence
@@ -104,10 +129,41 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float) -> list[tuple[float,
     ang = np.radians(sky.bin_centres()[idx[bins]])
     bearing = np.degrees(np.arctan2((w * np.sin(ang)).sum(1), (w * np.cos(ang)).sum(1))) % 360.0
     wsum = np.maximum(w.sum(1), 1e-12)
-    elev = (w * sky.elevation[bands[:, None], idx[bins]]).sum(1) / wsum
-    elev_low = (w * sky.elevation_low[bands[:, None], idx[bins]]).sum(1) / wsum
-    origins = [tuple(v) for v in sky.origin[:, bands, bins].T.tolist()]
-    return list(zip(bearing.tolist(), elev.tolist(), window[bands, bins].tolist(), origins, elev_low.tolist()))
+
+    def mean_of(cells: np.ndarray) -> np.ndarray:
+        return (w * cells[bands[:, None], idx[bins]]).sum(1) / wsum
+
+    elev, low, high = mean_of(sky.elevation), mean_of(sky.elevation_low), mean_of(sky.elevation_high)
+    strength = window[bands, bins]
+    out: list[Sighting] = []
+    used = np.zeros(len(bands), bool)
+    for k in np.argsort(-strength):            # strongest first; its neighbours in azimuth join it
+        if used[k]:
+            continue
+        group = np.nonzero(~used & (np.abs((bearing - bearing[k] + 180.0) % 360.0 - 180.0)
+                                    <= quadrant_width_deg / 2.0))[0]
+        used[group] = True
+        solid = group[strength[group] >= base_share * strength[k]]
+        base = solid[np.argmin(bands[solid])]
+        vp = tuple(float(v) for v in sky.origin[:, bands[base], bins[base]])
+        out.append(Sighting(float(bearing[base]), float(strength[k]), float(elev[base]), float(low[base]),
+                            float(high[base]), vp))  # type: ignore[arg-type]
+    return out
+
+
+def reach_probability(sighting: Sighting, aircraft: AircraftState, s: RankingSettings, reach_m: float) -> float:
+    """Chance the cloud's base lies within ``reach_m``: the base is anywhere in its band's elevation span
+    (uniform in elevation), so the distance is uncertain by what one quadrant row allows."""
+    lo, hi = sighting.elevation_low_deg, max(sighting.elevation_high_deg, sighting.elevation_low_deg)
+    if hi - lo < 1e-6:
+        _, d, known = reproject(sighting.bearing_deg, lo, sighting.viewpoint, aircraft, s)
+        return 1.0 if known and d <= reach_m else 0.0
+    grid = np.linspace(lo, hi, REACH_SAMPLES)
+    inside = 0
+    for e in grid:
+        _, d, known = reproject(sighting.bearing_deg, float(e), sighting.viewpoint, aircraft, s)
+        inside += known and d <= reach_m
+    return inside / REACH_SAMPLES
 
 
 def reproject(bearing_deg: float, elevation_deg: float, viewpoint: tuple[float, float, float],
@@ -138,29 +194,33 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
     """
     reach = glide_range_m(aircraft.alt_m, s)
     out: list[Candidate] = []
-    for bearing0, elev, evidence, viewpoint, elev_low in find_candidates(sky, quadrant_width_deg):
+    for sight in find_candidates(sky, quadrant_width_deg):
+        evidence, elev = sight.evidence, sight.elevation_deg
         if evidence < s.min_evidence:
             continue
-        bearing, dist, known = reproject(bearing0, elev, viewpoint, aircraft, s)
-        # Reachability by the far end of what the quadrant could hold: never bet on the near end.
-        _, far, far_known = reproject(bearing0, elev_low, viewpoint, aircraft, s)
-        reachable = known and far_known and max(dist, far) <= reach
+        bearing, dist, known = reproject(sight.bearing_deg, elev, sight.viewpoint, aircraft, s)
+        _, far, far_known = reproject(sight.bearing_deg, sight.elevation_low_deg, sight.viewpoint, aircraft, s)
+        # The risk of arriving too low: the chance the base lies within the (safety-margined) glide range.
+        p_reach = reach_probability(sight, aircraft, s, reach) if known else 0.0
+        reachable = known and p_reach >= s.min_reach_probability
         elev_term = 1.0 + s.elevation_weight * min(max(elev, 0.0) / 45.0, 1.0)
         dist_term = max(0.0, 1.0 - s.distance_weight * min(dist / reach, 1.0)) if reach > 0 else 0.0
         dest_term = 1.0
         if aircraft.destination_bearing_deg is not None:
             off = math.cos(math.radians(angle_diff(bearing, aircraft.destination_bearing_deg)))
             dest_term += s.destination_weight * max(0.0, off)
-        score = evidence * elev_term * dist_term * dest_term
+        score = evidence * elev_term * dist_term * dest_term * p_reach
+        far_m = max(dist, far) if far_known else dist
         if not known:
             reason = f"elevation {elev:.1f} deg too low to tell the distance (assumed {dist:.0f} m)"
         elif not reachable:
-            reason = f"{dist:.0f} m away (up to {max(dist, far):.0f} m), beyond the {reach:.0f} m glide range"
+            reason = (f"{dist:.0f} m away (up to {far_m:.0f} m): {p_reach:.0%} chance within the {reach:.0f} m "
+                      "glide range")
         else:
-            reason = (f"evidence {evidence:.1f} primitive-equivalents at {elev:.1f} deg elevation, {dist:.0f} m away, "
-                      f"{reach:.0f} m glide range")
-        cand = Candidate(bearing, elev, dist, known, reachable, evidence, score, reason,
-                         distance_far_m=max(dist, far) if far_known else dist)
+            reason = (f"evidence {evidence:.1f} primitive-equivalents, base at {elev:.1f} deg elevation, {dist:.0f} m "
+                      f"away (up to {far_m:.0f} m, {p_reach:.0%} within the {reach:.0f} m glide range)")
+        cand = Candidate(bearing, elev, dist, known, reachable, evidence, score, reason, distance_far_m=far_m,
+                         reach_probability=round(p_reach, 3))
         if exclude is not None and exclude(cand):
             continue
         out.append(cand)

@@ -210,6 +210,9 @@ class RankingSettings:
     glide_ratio: float = param(13.6 / 0.367, "-", "distance per height lost (paper: 13.6 m/s at 0.367 m/s sink)", min=1.0, max=200.0)
     safety_margin: float = param(0.8, "-", "share of the still-air glide range that may be used", min=0.05, max=1.0)
     alt_min_m: float = param(100.0, "m", "safe floor above the ground (SOAR_ALT_MIN)", min=0.0, max=10000.0)
+    min_reach_probability: float = param(0.8, "-", "a cloud is a target only when at least this share of the "
+                                         "distances its base's elevation span allows lies within the glide "
+                                         "range (the risk of arriving too low)", min=0.0, max=1.0)
     min_evidence: float = param(7.0, "primitives", "candidates below this evidence are ignored (the paper's count "
                                 "threshold; the tile classifier's probability threshold reads as 7)",
                                 min=0.0, max=1e6)

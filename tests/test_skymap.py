@@ -135,7 +135,7 @@ def test_an_unreachable_strong_cloud_loses_to_a_reachable_weaker_one():
     s = RankingSettings(cloud_base_agl_m=1000.0)
     cands = rank(sky, AircraftState(alt_m=300.0), s)
     strong = max(cands, key=lambda c: c.evidence)
-    assert not strong.reachable and "beyond" in strong.reason
+    assert not strong.reachable and "0% chance within" in strong.reason
     best = cands[0]
     assert best.reachable and 170 <= best.bearing_deg <= 180
     assert best.evidence < strong.evidence
@@ -199,3 +199,33 @@ def test_a_quadrant_reaching_below_6_deg_fills_the_lowest_band():
     assert sky.evidence[0].sum() > 0 and sky.evidence[1].sum() > 0
     assert sky.evidence.sum() == pytest.approx(10.0)
     assert np.isfinite(sky.last_seen[0]).any()
+
+
+def test_a_cloud_seen_over_two_rows_is_placed_by_its_base():
+    """The body in the row above must not pull the distance in: the lower row holds the base."""
+    sky = make_map()
+    s = np.zeros((4, 4))
+    s[0, 1] = 12.0     # the cloud's body, 21-30 deg
+    s[1, 1] = 10.0     # its base, 12-21 deg
+    sky.add_with_pose(obs(0.0, s), Pose(0.0, 0.0, alt_m=250.0))
+    st = RankingSettings(cloud_base_agl_m=1000.0)
+    cands = rank(sky, AircraftState(alt_m=250.0), st)
+    assert len(cands) == 1
+    c = cands[0]
+    assert c.elevation_deg < 20.0
+    assert c.distance_m == pytest.approx(750.0 / np.tan(np.radians(c.elevation_deg)))
+
+
+def test_reachability_is_the_chance_the_base_lies_within_the_glide_range():
+    sky = make_map()
+    s = np.zeros((4, 4))
+    s[1, 1] = 10.0     # 12-21 deg: the base 1.95-3.5 km away for 750 m above the aircraft
+    sky.add_with_pose(obs(0.0, s), Pose(0.0, 0.0, alt_m=250.0))
+    probs = []
+    for ratio in (10.0, 22.0, 40.0):   # glide ranges (250 - 100) x ratio x 0.8: 1.2, 2.6 and 4.8 km
+        st = RankingSettings(cloud_base_agl_m=1000.0, glide_ratio=ratio, min_reach_probability=0.5)
+        c = rank(sky, AircraftState(alt_m=250.0), st)[0]
+        probs.append(c.reach_probability)
+    assert probs[0] == 0.0 and 0.0 < probs[1] < 1.0 and probs[2] == 1.0
+    st = RankingSettings(cloud_base_agl_m=1000.0, glide_ratio=22.0, min_reach_probability=1.0)
+    assert not rank(sky, AircraftState(alt_m=250.0), st)[0].reachable

@@ -377,7 +377,8 @@ class App:
                     a.operator_mode = a.mode
                 if mission_style and intent.kind == "divert":
                     a.expect(("AUTO",), t)
-                    ok = await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m)
+                    ok = await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m,
+                                                          intent.data.get("search_radius_m"))
                 else:
                     a.expect(("LOITER", "HOLD", "GUIDED"), t)
                     ok = await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
@@ -386,6 +387,11 @@ class App:
             elif intent.kind == "resume":
                 if mission_style:
                     ok = await self.vehicle.restore_mission()
+                    if ok and a.held_mode is not None:
+                        # An overview orbit put the aircraft in GUIDED, where no mission flies: AUTO back at the
+                        # operator's current item (ArduPlane's AUTO resumes the mission, MIS_RESTART 0).
+                        a.expect((a.operator_mode or "AUTO",), t)
+                        ok = await self.vehicle.resume_mission()
                 else:
                     a.expect((a.operator_mode or "MISSION",), t)
                     ok = await self.vehicle.resume_mission()

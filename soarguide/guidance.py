@@ -64,6 +64,7 @@ class Inputs:
     scan_requested: bool = False
     link_ok: bool = True
     destination: tuple[float, float] | None = None   # (north, east)
+    wind_ne_mps: tuple[float, float] | None = None     # the autopilot's wind estimate (blowing toward), if any
 
 
 @dataclass
@@ -93,6 +94,8 @@ class GuidanceMachine:
     _far_point: tuple[float, float] | None = None   # where the target could still be, if not at the aim point
     _climb_since: float | None = None
     _sink_since: float | None = None
+    _search_since: float | None = None    # when the search circle around the far estimate began
+    _cloud_pos: tuple[float, float] | None = None   # the target cloud's own position (the aim may lie upwind)
 
     def __post_init__(self) -> None:
         self.ranker = Ranker(self.ranking)
@@ -165,6 +168,7 @@ class GuidanceMachine:
         elif self.state == State.DIVERTING:
             assert self.target_pos is not None
             dist = math.hypot(self.target_pos[0] - x.north_m, self.target_pos[1] - x.east_m)
+            searching = s.search_radius_m > 0 and s.search_time_s > 0
             reason = None
             if self.climbing(x.t):
                 self.thermals += 1
@@ -182,12 +186,19 @@ class GuidanceMachine:
                 # The distance came from a quadrant's centre elevation; the cloud may
                 # be as far as the quadrant's lower edge implies.  Search on to there.
                 self.target_pos, self._far_point = self._far_point, None
+                data = {"search_radius_m": s.search_radius_m} if s.search_radius_m > 0 else {}
                 out.append(Intent("divert", "no lift at the estimated distance: searching on under the cloud",
-                                  *self.target_pos))
+                                  *self.target_pos, data=data))
                 self._record(Transition(x.t, "DIVERTING", "DIVERTING", "searching on to the far estimate"))
-            elif dist < s.arrival_radius_m:
-                self.visited.append(self.target_pos)
-                reason = "reached the target without lift (remembered as visited)"
+            elif self._at_far_end(s) and dist < s.arrival_radius_m + (s.search_radius_m if searching else 0.0):
+                if searching and self._search_since is None:
+                    # At the far end without lift: circle there once (a thermal's core is narrower than what
+                    # one quadrant can place), then give up on this cloud.
+                    self._search_since = x.t
+                    self._record(Transition(x.t, "DIVERTING", "DIVERTING", "searching around the far estimate"))
+                elif not searching or x.t - self._search_since >= s.search_time_s:
+                    self.visited.append(self._cloud_pos or self.target_pos)
+                    reason = "reached the target without lift (remembered as visited)"
             elif best is not None:
                 # Committed: a forward camera loses a cloud as it comes overhead, so
                 # its fading evidence is no reason to turn away.  Only a clearly
@@ -197,23 +208,34 @@ class GuidanceMachine:
                 self._go(State.RESUMING, x.t, reason)
                 out.append(Intent("resume", reason))
         elif self.state == State.THERMALLING:
-            if self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s:
+            if (self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s
+                    and self._search_since is not None and x.t - self._search_since < s.search_time_s
+                    and self.target_pos is not None):
+                # Weak lift met on the search circle, then sink: the circle is still flying, search on.
+                self._go(State.DIVERTING, x.t, "weak lift passed: searching on around the far estimate")
+            elif self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s:
                 if self.target_pos is not None:
-                    self.visited.append(self.target_pos)
+                    self.visited.append(self._cloud_pos or self.target_pos)
                 self.visited.append((x.north_m, x.east_m))
                 self._go(State.RESUMING, x.t, "lift ended")
                 out.append(Intent("resume", "lift ended"))
         elif self.state == State.RESUMING:
+            self._search_since = None
             self.target, self.target_pos = None, None
             self.ranker.target = None
             self._go(State.IDLE, x.t, "mission handed back")
         return out
 
+    def _at_far_end(self, s: GuidanceSettings) -> bool:
+        """The aim is the farthest the sighting allows (no far estimate left to search on to)."""
+        return self._far_point is None or (self.target_pos is not None and
+                                           math.dist(self._far_point, self.target_pos) <= s.arrival_radius_m)
+
     def abandon(self, t: float, reason: str) -> None:
         """Hands off at once (an operator override): back to IDLE, no intent, nothing handed back."""
         if self.state != State.IDLE:
             self._go(State.IDLE, t, reason)
-        self.target, self.target_pos, self._far_point = None, None, None
+        self.target, self.target_pos, self._far_point, self._cloud_pos = None, None, None, None
         self.ranker.target = None
 
     def command_result(self, t: float, intent: Intent, ok: bool) -> None:
@@ -237,30 +259,44 @@ class GuidanceMachine:
         assert self.target_pos is not None
         here = (x.north_m, x.east_m)
         best_pos = self._position_of(best, *here)
-        if math.dist(best_pos, self.target_pos) >= VISITED_RADIUS_M:
+        ref = self._cloud_pos or self.target_pos          # compare clouds with clouds, not with an upwind aim
+        if math.dist(best_pos, ref) >= VISITED_RADIUS_M:
             committed = self.target.score if self.target is not None else 0.0
             if best.score > committed * (1.0 + self.ranking.hysteresis_margin):
                 self._divert(best, x, out, "a clearly better cloud")
             return
-        nearer = best.distance_m < math.dist(here, self.target_pos) - self.settings.arrival_radius_m
-        if nearer and self._far_point is not None and math.dist(best_pos, self.target_pos) > self.settings.arrival_radius_m:
+        nearer = best.distance_m < math.dist(here, ref) - self.settings.arrival_radius_m
+        if nearer and self._far_point is not None and math.dist(best_pos, ref) > self.settings.arrival_radius_m:
             # Same cloud, seen nearer than we thought.  Estimates that push it
             # farther away are not taken: a cloud coming overhead leaves the top
             # of the frame and its last quadrant underestimates its elevation.
             score = max(best.score, self.target.score if self.target else 0.0)
+            self._cloud_pos = best_pos
+            best_pos = self._upwind(best_pos, x)
             self.target, self.target_pos = best, best_pos
             self.target.score = score
             out.append(Intent("divert", f"refined aim: {best.reason}", *best_pos,
                               data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m)}))
 
+    def _upwind(self, pos: tuple[float, float], x: Inputs) -> tuple[float, float]:
+        """Where the lift is at the aircraft's height under a cloud at ``pos``: upwind of it, by the wind times
+        the rise time from here to cloud base (a thermal leans downwind with height; FAA Glider Flying
+        Handbook: the lower and the windier, the further upwind).  Unchanged without a wind estimate."""
+        if x.wind_ne_mps is None or self.settings.thermal_rise_mps <= 0:
+            return pos
+        rise_s = max(0.0, self.ranking.cloud_base_agl_m - x.alt_m) / self.settings.thermal_rise_mps
+        return pos[0] - x.wind_ne_mps[0] * rise_s, pos[1] - x.wind_ne_mps[1] * rise_s
+
     def _divert(self, best: Candidate, x: Inputs, out: list[Intent], why: str) -> None:
+        self._search_since = None
         self.target = best
-        self.target_pos = self._position_of(best, x.north_m, x.east_m)
+        self._cloud_pos = self._position_of(best, x.north_m, x.east_m)
+        self.target_pos = self._upwind(self._cloud_pos, x)
         b = math.radians(best.bearing_deg)
         # The far point lies one arrival radius beyond the farthest the base can be, so that "arrived"
         # there means the whole span the sighting allows has been flown.
         far = min(best.distance_far_m + self.settings.arrival_radius_m, self.settings.max_diversion_m)
-        self._far_point = (x.north_m + far * math.cos(b), x.east_m + far * math.sin(b))
+        self._far_point = self._upwind((x.north_m + far * math.cos(b), x.east_m + far * math.sin(b)), x)
         if self.state != State.DIVERTING:
             self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")
         else:

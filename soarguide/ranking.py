@@ -43,6 +43,7 @@ from soarguide.settings import RankingSettings
 from soarguide.skymap import SkyMap
 
 TARGET_MATCH_DEG = 12.0   # a candidate this close to the current target is the same cloud
+BLOB_SHARE = 0.3         # bins with this share of a peak's densest bin belong to its cloud (for its bearing)
 BASE_SHARE = 0.3          # a band with this share of a cloud's strongest band's evidence can hold its base
 REACH_SAMPLES = 9         # elevations sampled across a base band's span for the chance of reaching it
 
@@ -101,6 +102,25 @@ class Sighting:
     viewpoint: tuple[float, float, float]
 
 
+def _blob_bearing(row: np.ndarray, peak: int, half: int) -> float:
+    """Bearing of the evidence blob around ``peak`` in one band: the evidence-weighted circular mean over
+    the contiguous bins holding at least BLOB_SHARE of the peak window's densest bin (up to two quadrant
+    widths each way).  A cloud filling two quadrants is a plateau; its middle, not the plateau's first
+    window, is its bearing."""
+    n = len(row)
+    core = row[(peak + np.arange(-half, half + 1)) % n]
+    floor = BLOB_SHARE * float(core.max())
+    lo = hi = 0
+    while lo < 4 * half + 1 and row[(peak - lo - 1) % n] >= floor and row[(peak - lo - 1) % n] > 0:
+        lo += 1
+    while hi < 4 * half + 1 and row[(peak + hi + 1) % n] >= floor and row[(peak + hi + 1) % n] > 0:
+        hi += 1
+    k = (peak + np.arange(-lo, hi + 1)) % n
+    wk = row[k]
+    a = np.radians((k + 0.5) * 360.0 / n)
+    return float(np.degrees(np.arctan2((wk * np.sin(a)).sum(), (wk * np.cos(a)).sum())) % 360.0)
+
+
 def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = BASE_SHARE) -> list[Sighting]:
     """Clouds at local azimuth maxima of windowed evidence.
 
@@ -126,9 +146,8 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = 
     if len(bands) == 0:
         return []
     w = gathered[bands, bins]                                      # (P, window)
-    ang = np.radians(sky.bin_centres()[idx[bins]])
-    bearing = np.degrees(np.arctan2((w * np.sin(ang)).sum(1), (w * np.cos(ang)).sum(1))) % 360.0
     wsum = np.maximum(w.sum(1), 1e-12)
+    bearing = np.array([_blob_bearing(ev[b], int(k), half) for b, k in zip(bands, bins)])
 
     def mean_of(cells: np.ndarray) -> np.ndarray:
         return (w * cells[bands[:, None], idx[bins]]).sum(1) / wsum

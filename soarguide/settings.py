@@ -259,6 +259,14 @@ class GuidanceSettings:
     thermal_confirm_s: float = param(4.0, "s", "climb must last this long (flight time) to count", min=0.0, max=600.0)
     thermal_exit_s: float = param(12.0, "s", "sink for this long after thermalling ends the climb", min=0.0, max=600.0)
     divert_timeout_s: float = param(400.0, "s", "give up a diversion after this much flight time", min=10.0, max=36000.0)
+    search_radius_m: float = param(150.0, "m", "at the far estimate without lift, circle this radius once (ArduPilot: a "
+                                   "NAV_LOITER_TURNS item in the mission; PX4: its Hold loiter); 0: no search",
+                                   min=0.0, max=2000.0)
+    search_time_s: float = param(120.0, "s", "flight time spent searching around the far estimate before the cloud "
+                                 "is given up", min=0.0, max=3600.0)
+    thermal_rise_mps: float = param(2.5, "m/s", "rise speed of a thermal, for how far upwind of its cloud the lift "
+                                    "is at the aircraft's height (used when a wind estimate is available; 0: aim "
+                                    "at the cloud)", min=0.0, max=20.0)
     arrival_radius_m: float = param(200.0, "m", "at the target without lift: mark it visited and resume", min=10.0, max=5000.0)
     max_diversion_m: float = param(6000.0, "m", "never divert to a target farther than this", min=100.0, max=1e6)
     max_data_age_s: float = param(5.0, "s", "stop diverting on detections older than this (wall time)", min=0.1, max=600.0)

@@ -38,3 +38,39 @@ class FakeVehicle:
         self.commands.append(("resume",))
         self.commands_acked += int(self.accept)
         return self.accept
+
+
+class FakeArduPilot(FakeVehicle):
+    """Mission-style diverts (ArduPilot): mode changes are applied as the firmware would make them."""
+
+    divert_method = "mission"
+    has_mission_edit = True
+
+    def __init__(self, accept: bool = True) -> None:
+        super().__init__(accept)
+        self.state.firmware, self.state.firmware_mode, self.state.flight_mode = "ardupilot", "AUTO", "MISSION"
+        self.state.autopilot = "ARDUPILOT"
+
+    def _set(self, mode: str) -> None:
+        if self.accept:
+            self.state.firmware_mode = mode
+
+    async def reposition(self, lat, lon, alt):
+        ok = await super().reposition(lat, lon, alt)
+        self._set("GUIDED")
+        return ok
+
+    async def resume_mission(self):
+        ok = await super().resume_mission()
+        self._set("AUTO")
+        return ok
+
+    async def reaim_mission(self, lat, lon, alt, search_radius_m=None):
+        self.commands_sent += 1
+        self.commands.append(("reaim", lat, lon, alt, search_radius_m))
+        self.commands_acked += int(self.accept)
+        return self.accept
+
+    async def restore_mission(self):
+        self.commands.append(("restore",))
+        return True

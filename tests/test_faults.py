@@ -336,3 +336,31 @@ def test_a_missing_camera_is_one_soarguide_line(tmp_path, capfd, source):
     assert not app.frame_source_ok
     err = capfd.readouterr().err
     assert "WARN:" not in err and "ERROR:" not in err and "global " not in err, err
+
+
+def test_an_overview_orbit_on_ardupilot_is_handed_back_to_auto(tmp_path):
+    """The orbit puts ArduPilot in GUIDED; resuming must fly the mission again, not only restore it."""
+    from fakes import FakeArduPilot
+    from soarguide.plugins import Intent
+    s = load_settings(None, ["app.plugins=['cloud_divert']"])
+    vehicle = FakeArduPilot()
+    app = App(s, vehicle)
+
+    async def go():
+        assert await app.execute(Intent("orbit", "360 deg overview", 100.0, 0.0))
+        assert vehicle.state.firmware_mode == "GUIDED"
+        assert await app.execute(Intent("resume", "overview done"))
+    asyncio.run(go())
+    kinds = [c[0] for c in vehicle.commands]
+    assert kinds == ["reposition", "restore", "resume"]
+    assert vehicle.state.firmware_mode == "AUTO"
+    assert app.authority.override is None          # its own change, not taken for an operator's
+
+
+def test_a_search_divert_on_ardupilot_carries_its_radius(tmp_path):
+    from fakes import FakeArduPilot
+    from soarguide.plugins import Intent
+    vehicle = FakeArduPilot()
+    app = App(load_settings(None, ["app.plugins=['cloud_divert']"]), vehicle)
+    asyncio.run(app.execute(Intent("divert", "search", 500.0, 0.0, data={"search_radius_m": 150.0})))
+    assert vehicle.commands[0][0] == "reaim" and vehicle.commands[0][-1] == 150.0

@@ -67,19 +67,49 @@ def test_stale_detections_end_a_diversion():
     assert out and out[0].kind == "resume" and "stale" in out[0].reason
 
 
-def test_no_lift_at_the_estimate_searches_on_then_marks_the_cloud_visited():
-    m = machine(sky_with_cloud())
+def test_no_lift_at_the_estimate_searches_on_circles_then_marks_the_cloud_visited():
+    m = machine(sky_with_cloud(), search_time_s=60.0)
     m.tick(inputs(0.0))
     near = m.target_pos
     out = m.tick(inputs(100.0, north_m=near[0], east_m=near[1]))
-    # The quadrant's lower edge allows a farther cloud: search on along the same bearing.
+    # The quadrant's lower edge allows a farther cloud: search on along the same bearing, with a circle.
     assert out[0].kind == "divert" and "searching on" in out[0].reason
+    assert out[0].data["search_radius_m"] == m.settings.search_radius_m
     tn, te = m.target_pos
     assert math.hypot(tn, te) > math.hypot(*near) + 200
-    out = m.tick(inputs(200.0, north_m=tn, east_m=te))
+    assert m.tick(inputs(200.0, north_m=tn, east_m=te)) == []            # circling there: no give-up yet
+    assert m.state == State.DIVERTING and "searching around" in m.transitions[-1].reason
+    assert m.tick(inputs(250.0, north_m=tn + 150.0, east_m=te)) == []    # still within the search time
+    out = m.tick(inputs(261.0, north_m=tn, east_m=te))
     assert out[0].kind == "resume" and "visited" in out[0].reason
-    m.tick(inputs(101.0, north_m=tn, east_m=te))
-    assert m.tick(inputs(102.0, north_m=tn, east_m=te)) == []  # the visited cloud is not chosen again
+    m.tick(inputs(262.0, north_m=tn, east_m=te))
+    assert m.tick(inputs(263.0, north_m=tn, east_m=te)) == []  # the visited cloud is not chosen again
+
+
+def test_weak_lift_on_the_search_circle_does_not_end_the_search():
+    m = machine(sky_with_cloud(), search_time_s=100.0, thermal_confirm_s=2.0, thermal_exit_s=5.0)
+    m.tick(inputs(0.0))
+    near = m.target_pos
+    m.tick(inputs(100.0, north_m=near[0], east_m=near[1]))
+    tn, te = m.target_pos
+    m.tick(inputs(110.0, north_m=tn, east_m=te))                         # the search begins
+    m.tick(inputs(111.0, north_m=tn, east_m=te, climb=0.4))
+    m.tick(inputs(114.0, north_m=tn, east_m=te, climb=0.4))
+    assert m.state == State.THERMALLING
+    m.tick(inputs(115.0, north_m=tn, east_m=te))
+    out = m.tick(inputs(121.0, north_m=tn, east_m=te))
+    assert out == [] and m.state == State.DIVERTING                       # back to the circle, nothing sent
+
+
+def test_with_a_wind_estimate_the_aim_lies_upwind_of_the_cloud():
+    calm = machine(sky_with_cloud())
+    calm.tick(inputs(0.0))
+    windy = machine(sky_with_cloud(), thermal_rise_mps=2.0)
+    windy.tick(inputs(0.0, wind_ne_mps=(0.0, 3.0)))                       # blowing toward the east
+    (cn, ce), (wn, we) = calm.target_pos, windy.target_pos
+    rise_s = (1000.0 - 400.0) / 2.0
+    assert wn == pytest.approx(cn) and we == pytest.approx(ce - 3.0 * rise_s)
+    assert windy._cloud_pos == pytest.approx(calm.target_pos)
 
 
 def test_floor_and_unreachable_clouds_are_respected():

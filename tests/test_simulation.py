@@ -1,4 +1,4 @@
-"""The paper's flight simulation (Table 10), strategies, Monte Carlo and scenario files."""
+"""The paper's flight simulation (Table 10), its strategies and scenario files (the Monte Carlo: test_soaring_day)."""
 
 import json
 
@@ -7,7 +7,6 @@ import pytest
 from soarguide.cli import main
 from soarguide.settings import ConfigError, build
 from soarguide.simulation.flight import fly
-from soarguide.simulation.montecarlo import run_monte_carlo, summarise
 from soarguide.simulation.scenario import Scenario, load_scenario
 
 # (total flight time s, distance to F m) from Table 10.
@@ -78,23 +77,10 @@ def test_scan_first_finds_a_thermal_behind():
     assert fly(sc, "ranked").thermals_entered == 0  # behind the camera: never seen
 
 
-def test_monte_carlo_is_reproducible_for_a_seed():
-    sc = load_scenario("monte-carlo")
-    a = summarise(run_monte_carlo(sc, 12, seed=7, workers=1))
-    b = summarise(run_monte_carlo(sc, 12, seed=7, workers=1))
-    c = summarise(run_monte_carlo(sc, 12, seed=8, workers=1))
-    assert a == b
-    assert a != c
-
-
-def test_monte_carlo_json(capsys):
-    assert main(["simulate", "--monte-carlo", "6", "--seed", "3", "--json", "--workers", "1"]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert out["flights"] == 6 and out["seed"] == 3
-    for name in ("direct", "heading-only", "ranked", "scan-first"):
-        keys = {"mean_flight_time_s", "median_flight_time_s", "p10_flight_time_s", "p90_flight_time_s",
-                "reached_finish_share", "mean_distance_m"}
-        assert keys <= set(out["strategies"][name])
+def test_the_paper_flights_are_not_a_monte_carlo(capsys):
+    assert main(["simulate", "--scenario", "paper-c", "--monte-carlo", "3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a sky regime" in err[0] and "cumulus-day" in err[0]
 
 
 @pytest.mark.parametrize("text, field", [

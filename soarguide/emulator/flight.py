@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from soarguide.emulator.mission import (DO_JUMP, NAV_LAND, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF,
+from soarguide.emulator.mission import (DO_JUMP, NAV_LAND, NAV_LOITER_TURNS, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF,
                                         MissionStore)
 from soarguide.emulator.params import ParamTable
 from soarguide.emulator import personality as P
@@ -95,6 +95,9 @@ class FlightCore:
         self.mission_finished = False
         self._leg_seq: tuple[int, float, float] | None = None   # the item (index, position) the leg flies to
         self._leg_start: tuple[float, float] | None = None
+        self._turns_key: tuple[int, float, float] | None = None   # NAV_LOITER_TURNS progress
+        self._turns_swept = 0.0
+        self._turns_last: float | None = None
         self.statustexts: list[tuple[int, str]] = []       # drained by the MAVLink side
         self.reached: list[int] = []                       # MISSION_ITEM_REACHED seqs, drained likewise
         self.log = FlightLog(max_alt_m=state.alt_m)
@@ -205,6 +208,8 @@ class FlightCore:
         item = self.mission.item(self.mission.current)
         if item is not None and item.command in (NAV_LOITER_UNLIM, NAV_LAND):
             return Demand(centre=(tn, te), radius_m=self._loiter_radius())
+        if item is not None and item.command == NAV_LOITER_TURNS:
+            return self._loiter_turns_demand(item, tn, te)
         leg = (self.mission.current, round(tn, 1), round(te, 1))
         if self._leg_seq != leg:   # a new leg (also after an upload that put another item at this index)
             self._leg_seq, self._leg_start = leg, (self.s.north_m, self.s.east_m)
@@ -214,6 +219,25 @@ class FlightCore:
             self.mission.current += 1
             return self._mission_demand()
         return Demand(heading_deg=math.degrees(math.atan2(te - self.s.east_m, tn - self.s.north_m)) % 360.0)
+
+    def _loiter_turns_demand(self, item, tn: float, te: float) -> Demand:
+        """NAV_LOITER_TURNS (ArduPlane verify_loiter_turns): circle param3 m (WP_LOITER_RAD when 0) for param1
+        turns, counting the angle swept once on the circle, then go on to the next item."""
+        radius = abs(item.param3) or self._loiter_radius()
+        key = (self.mission.current, round(tn, 1), round(te, 1))
+        if self._turns_key != key:
+            self._turns_key, self._turns_swept, self._turns_last = key, 0.0, None
+        dn, de = self.s.north_m - tn, self.s.east_m - te
+        if math.hypot(dn, de) < radius + 30.0:
+            bearing = math.degrees(math.atan2(de, dn))
+            if self._turns_last is not None:
+                self._turns_swept += abs((bearing - self._turns_last + 180.0) % 360.0 - 180.0)
+            self._turns_last = bearing
+        if self._turns_swept >= 360.0 * max(1.0, item.param1):
+            self._reach(self.mission.current)
+            self.mission.current += 1
+            return self._mission_demand()
+        return Demand(centre=(tn, te), radius_m=radius, ccw=item.param3 < 0)
 
     def _acceptance_m(self, item, tn: float, te: float) -> float:
         """When a waypoint counts as reached.

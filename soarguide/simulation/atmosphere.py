@@ -45,6 +45,8 @@ K_SHAPE = np.array([[1.5352, 2.5826, -0.0113, -0.1950],
                     [0.8816, 13.9720, 0.3404, -0.0216],
                     [0.7067, 23.9940, 0.5689, -0.0099],
                     [0.6189, 42.7965, 0.7157, -0.0033]])
+_SHAPE_MIDS = 0.5 * (R1R2_SHAPE[1:] + R1R2_SHAPE[:-1])
+_SHAPE_ROWS = [tuple(float(v) for v in row) for row in K_SHAPE]
 RAMP_S = 60.0          # lift fades in and out over a minute (a modelling choice, stated)
 MIN_RADIUS_M = 10.0    # Allen: "limit small updrafts to 20 m diameter"
 NEARBY_REFRESH_S = 10.0   # the flight model's cache of nearby columns (a speed-up, no effect on the air)
@@ -73,6 +75,8 @@ def updraft_mps(r_m: np.ndarray, z_m: np.ndarray | float, zi_m: float, wstar_mps
     environment sink between updrafts (``environment_sink_mps``); Allen
     stretches the updraft to blend with it outside the core.
     """
+    if all(isinstance(v, (float, int)) for v in (r_m, z_m, wgain, rgain)):
+        return _updraft_point(float(r_m), float(z_m), zi_m, wstar_mps, float(wgain), float(rgain), env_sink_mps)
     r = np.asarray(r_m, dtype=np.float64)
     z = np.asarray(z_m, dtype=np.float64)
     zzi = z / zi_m
@@ -93,6 +97,35 @@ def updraft_mps(r_m: np.ndarray, z_m: np.ndarray | float, zi_m: float, wstar_mps
     with np.errstate(invalid="ignore", divide="ignore"):
         stretched = np.where(wc > 0, w2 * (1.0 - env_sink_mps / wc) + env_sink_mps, env_sink_mps)
     return np.where(r > r1, stretched, w2)
+
+
+def _updraft_point(r: float, z: float, zi: float, wstar: float, wgain: float, rgain: float, env: float) -> float:
+    """``updraft_mps`` for one point in plain floats (the flight model's every step): the same equations."""
+    zzi = max(z / zi, 0.0)
+    cz = zzi ** (1.0 / 3.0)
+    r2 = max(max(0.102 * max(cz, 1e-2) * (1.0 - 0.25 * zzi) * zi, MIN_RADIUS_M) * rgain, MIN_RADIUS_M)
+    r1r2 = 0.0011 * r2 + 0.14 if r2 < 600.0 else 0.8
+    r1 = r1r2 * r2
+    wt = max(cz * (1.0 - 1.1 * zzi) * wstar, 0.0) * wgain
+    wc = 3.0 * wt * (r2 ** 3 - r2 ** 2 * r1) / (r2 ** 3 - r1 ** 3)
+    ka, kb, kc, kd = _SHAPE_ROWS[int(np.searchsorted(_SHAPE_MIDS, r1r2))]
+    rr2 = r / r2
+    ws = max(1.0 / (1.0 + (ka * abs(rr2 + kc)) ** kb) + kd * rr2, 0.0) if zzi < 1.0 else 0.0
+    ring = (math.pi / 6.0) * math.sin(math.pi * rr2) if (r > r1 and rr2 < 2.0) else 0.0
+    swd = 2.5 * (zzi - 0.5) if 0.5 < zzi <= 0.9 else 0.0
+    w2 = ws * wc + min(swd * ring, 0.0) * wt
+    if r <= r1:
+        return w2
+    return w2 * (1.0 - env / wc) + env if wc > 0 else env
+
+
+def cloud_size_factor(t_s: np.ndarray | float, cloud_on_s: np.ndarray, lift_end_s: np.ndarray,
+                      end_s: np.ndarray) -> np.ndarray:
+    """A cloud's diameter over its full size at time t: it grows from 0.3 to 1 while its column lifts, then
+    its area shrinks linearly to nothing (a passive cloud evaporating)."""
+    grow = np.clip((t_s - cloud_on_s) / np.maximum(lift_end_s - cloud_on_s, 1.0), 0.3, 1.0)
+    decay = np.clip((end_s - t_s) / np.maximum(end_s - lift_end_s, 1.0), 0.0, 1.0)
+    return np.where(t_s < lift_end_s, grow, np.sqrt(decay))
 
 
 def environment_sink_mps(z_m: float, zi_m: float, wstar_mps: float, thermals_per_km2: float) -> float:
@@ -152,8 +185,8 @@ class Atmosphere:
         self._end = c.end_s
         self._cloud_on = c.born_s + c.cloud_on_share * c.life_s
         self._rise = self.rise_mps * np.maximum(c.wgain, 0.3)
-        self._nearby_key: tuple[float, float, float] | None = None
-        self._nearby_idx = np.zeros(0, dtype=np.int64)
+        self._nearby_key: dict[float, tuple[float, float, float]] = {}
+        self._nearby_idx: dict[float, np.ndarray] = {}
 
     # ------------------------------------------------------------ geometry
     def core_at(self, z_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -168,23 +201,24 @@ class Atmosphere:
         down = np.clip((self._lift_end - t_s) / RAMP_S, 0.0, 1.0)
         return np.minimum(up, down)
 
-    def _nearby(self, north_m: float, east_m: float, t_s: float) -> np.ndarray:
-        """Columns that may lift near the point within the next ``NEARBY_REFRESH_S`` (cached).
+    def _nearby(self, north_m: float, east_m: float, t_s: float, radius_m: float = NEARBY_RADIUS_M) -> np.ndarray:
+        """Columns that may lift within ``radius_m`` of the point in the next ``NEARBY_REFRESH_S`` (cached per
+        radius).
 
         The flight model asks every step; the set only changes as the aircraft moves a few hundred
         metres or a column is born or dies, so it is rebuilt every NEARBY_REFRESH_S or NEARBY_MOVE_M.
         """
-        key = self._nearby_key
+        key = self._nearby_key.get(radius_m)
         if key is not None and t_s < key[0] + NEARBY_REFRESH_S and math.hypot(north_m - key[1], east_m - key[2]) < NEARBY_MOVE_M:
-            return self._nearby_idx
+            return self._nearby_idx[radius_m]
         c = self.columns
         live = (c.born_s <= t_s + NEARBY_REFRESH_S) & (self._lift_end >= t_s)
         lean = self.zi_m / self._rise
-        reach = NEARBY_RADIUS_M + np.hypot(self.wind_n_mps, self.wind_e_mps) * lean
+        reach = radius_m + NEARBY_MOVE_M + np.hypot(self.wind_n_mps, self.wind_e_mps) * lean
         near = live & (np.hypot(c.trigger_n - north_m, c.trigger_e - east_m) < reach)
-        self._nearby_idx = np.nonzero(near)[0]
-        self._nearby_key = (t_s, north_m, east_m)
-        return self._nearby_idx
+        self._nearby_idx[radius_m] = np.nonzero(near)[0]
+        self._nearby_key[radius_m] = (t_s, north_m, east_m)
+        return self._nearby_idx[radius_m]
 
     def vertical_wind_mps(self, north_m: float, east_m: float, z_m: float, t_s: float) -> float:
         """Air's vertical speed at a point (m/s, up positive): the nearest lifting column, Allen's profile."""
@@ -196,12 +230,8 @@ class Atmosphere:
         if len(idx) == 0:
             return env
         c = self.columns
-        born, end = c.born_s[idx], self._lift_end[idx]
-        ramp = np.minimum(np.clip((t_s - born) / RAMP_S, 0.0, 1.0), np.clip((end - t_s) / RAMP_S, 0.0, 1.0))
-        lean = z_m / self._rise[idx]
-        d2 = (c.trigger_n[idx] + self.wind_n_mps * lean - north_m) ** 2 + \
-             (c.trigger_e[idx] + self.wind_e_mps * lean - east_m) ** 2
-        d2 = np.where(ramp > 0.0, d2, np.inf)
+        cn, ce, ramp = self._cores(idx, z_m, t_s)
+        d2 = np.where(ramp > 0.0, (cn - north_m) ** 2 + (ce - east_m) ** 2, np.inf)
         k = int(np.argmin(d2))
         if not np.isfinite(d2[k]):
             return env
@@ -212,15 +242,22 @@ class Atmosphere:
     def nearest_core(self, north_m: float, east_m: float, z_m: float, t_s: float,
                      within_r2: float = 2.0) -> tuple[float, float] | None:
         """The core (north, east) of the nearest lifting column within ``within_r2`` outer radii, or None."""
-        live = self.lifting(t_s) > 0.0
-        if not live.any():
+        idx = self._nearby(north_m, east_m, t_s)
+        if len(idx) == 0:
             return None
-        cn, ce = self.core_at(z_m)
-        d = np.hypot(cn - north_m, ce - east_m)
-        d = np.where(live, d, np.inf)
-        i = int(np.argmin(d))
-        r2 = float(mean_radius_m(z_m, self.zi_m)) * self.columns.rgain[i]
-        return (float(cn[i]), float(ce[i])) if d[i] < within_r2 * r2 else None
+        cn, ce, live = self._cores(idx, z_m, t_s)
+        d = np.where(live > 0.0, np.hypot(cn - north_m, ce - east_m), np.inf)
+        k = int(np.argmin(d))
+        r2 = float(mean_radius_m(z_m, self.zi_m)) * self.columns.rgain[idx[k]]
+        return (float(cn[k]), float(ce[k])) if d[k] < within_r2 * r2 else None
+
+    def _cores(self, idx: np.ndarray, z_m: float, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(north, east, lift envelope) of columns ``idx`` at height z and time t."""
+        c = self.columns
+        lean = z_m / self._rise[idx]
+        ramp = np.minimum(np.clip((t_s - c.born_s[idx]) / RAMP_S, 0.0, 1.0),
+                          np.clip((self._lift_end[idx] - t_s) / RAMP_S, 0.0, 1.0))
+        return c.trigger_n[idx] + self.wind_n_mps * lean, c.trigger_e[idx] + self.wind_e_mps * lean, ramp
 
     def clouds(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Clouds in the sky at time t: (north, east, diameter m, active?, column index).
@@ -237,16 +274,21 @@ class Atmosphere:
         drift_s = np.maximum(t_s - self._lift_end[idx], 0.0)
         n = tn[idx] + self.wind_n_mps * drift_s
         e = te[idx] + self.wind_e_mps * drift_s
-        grow = np.clip((t_s - self._cloud_on[idx]) / np.maximum(self._lift_end[idx] - self._cloud_on[idx], 1.0), 0.3, 1.0)
-        decay = np.clip((self._end[idx] - t_s) / np.maximum(self._end[idx] - self._lift_end[idx], 1.0), 0.0, 1.0)
-        size = c.cloud_diameter_m[idx] * np.where(active, grow, np.sqrt(decay))
+        size = c.cloud_diameter_m[idx] * cloud_size_factor(t_s, self._cloud_on[idx], self._lift_end[idx], self._end[idx])
         return n, e, size, active, idx
 
-    def lifting_cores(self, t_s: float, z_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(north, east, column index) of the cores lifting at time t, at height z: what an oracle knows."""
-        live = np.nonzero(self.lifting(t_s) > 0.0)[0]
-        cn, ce = self.core_at(z_m)
-        return cn[live], ce[live], live
+    def lifting_cores(self, t_s: float, z_m: float, near: tuple[float, float] | None = None,
+                      radius_m: float = 5000.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(north, east, column index) of the cores lifting at time t, at height z (within ``radius_m`` of
+        ``near`` when given): what an oracle knows."""
+        if near is None:
+            live = np.nonzero(self.lifting(t_s) > 0.0)[0]
+            cn, ce = self.core_at(z_m)
+            return cn[live], ce[live], live
+        idx = self._nearby(near[0], near[1], t_s, radius_m)
+        cn, ce, ramp = self._cores(idx, z_m, t_s)
+        m = ramp > 0.0
+        return cn[m], ce[m], idx[m]
 
     def core_climb_mps(self, i: int, z_m: float, t_s: float, radius_m: float) -> float:
         """Vertical air speed on a circle of ``radius_m`` around column i's core at z (what a centred circle meets)."""

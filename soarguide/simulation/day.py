@@ -19,9 +19,11 @@ import numpy as np
 from soarguide.resources import resolve_user_path
 from soarguide.settings import ConfigError, build, param, read_toml
 from soarguide.simulation.airframe import POLARS, Polar
-from soarguide.simulation.atmosphere import Atmosphere, Columns, environment_sink_mps, mean_updraft_mps
+from soarguide.simulation.atmosphere import (Atmosphere, Columns, cloud_size_factor, environment_sink_mps,
+                                             mean_radius_m, mean_updraft_mps)
 from soarguide.simulation.scenario import SCENARIO_DIR
 
+DIAMETER_SIGMA = 0.4    # log-normal spread of cloud diameters (an assumption, stated)
 STRATEGIES = ("direct", "heading-only", "ranked", "scan-first", "oracle")
 # Release bands: (SOAR_ALT_CUTOFF = release, SOAR_ALT_MIN = floor, SOAR_ALT_MAX = thermalling ceiling), m.
 RELEASE_BANDS = {
@@ -53,10 +55,14 @@ class AirParams:
 
 @dataclass(frozen=True)
 class ColumnParams:
-    thermal_density_per_km2: float = param(0.2, "1/km^2", "thermal columns lifting at any moment per km^2",
-                                           min=0.0, max=20.0)
-    cloud_share: float = param(0.8, "-", "share of columns that reach the condensation level and make a cumulus "
-                               "(0: a blue day)", min=0.0, max=1.0)
+    thermal_density_per_km2: float = param(0.0, "1/km^2", "thermal columns lifting at any moment per km^2; 0: "
+                                           "Allen's Eq. 20, N/A = 0.6 / (zi r2), at the release band's middle "
+                                           "height", min=0.0, max=50.0)
+    density_factor: float = param(1.0, "-", "multiplies the density (a regime's weaker or stronger convection)",
+                                  min=0.0, max=10.0)
+    cumulus_cover: float = param(0.33, "-", "share of the sky covered by cumulus: the share of columns with a cloud "
+                                 "follows from it (cover / cloud area / column density); 0: a blue day",
+                                 min=0.0, max=1.0)
     lifetime_median_s: float = param(1200.0, "s", "median life of a column and its cloud (log-normal)",
                                      min=60.0, max=36000.0)
     lifetime_sigma: float = param(0.5, "-", "log-normal sigma of the life", min=0.0, max=3.0)
@@ -73,7 +79,7 @@ class ColumnParams:
                                               "overdeveloped sky's remnants)", min=0.0, max=20.0)
 
     def check(self) -> None:
-        if self.cloud_on_share >= self.lift_share and self.cloud_share > 0:
+        if self.cloud_on_share >= self.lift_share and self.cumulus_cover > 0:
             raise ConfigError("columns.cloud_on_share: must be below columns.lift_share (a cloud forms while "
                               "its column lifts)")
         if self.wgain_min > self.wgain_max or self.rgain_min > self.rgain_max:
@@ -112,6 +118,8 @@ class DayScenario:
     step_s: float = param(1.0, "s", "physics and autopilot step", min=0.05, max=5.0)
     frame_interval_s: float = param(3.0, "s", "one camera frame into the sky map this often", min=0.1, max=60.0)
     guidance_interval_s: float = param(3.0, "s", "one guidance tick this often", min=0.1, max=60.0)
+    wind_estimate: bool = param(True, "-", "guidance gets the autopilot's wind estimate (to aim upwind of a cloud); "
+                                "false: it aims at the cloud")
     detector: str = param("", "-", "score distribution of the simulated detector: a name in config/perception "
                           "or a path; empty: the configured detector.method's")
     air: AirParams = field(default_factory=AirParams)
@@ -170,6 +178,29 @@ class Day:
     wind_mps: float
 
 
+def column_density_per_km2(c: ColumnParams, zi_m: float, z_m: float) -> float:
+    """Columns lifting at any moment per km^2: the scenario's figure, or Allen's Eq. 20 at height z."""
+    base = c.thermal_density_per_km2 or 0.6 / (zi_m * float(mean_radius_m(z_m, zi_m))) * 1e6
+    return base * c.density_factor
+
+
+def cloud_share(c: ColumnParams, density_per_km2: float) -> float:
+    """Share of columns topped by a cumulus, from the cover: cover / (one cloud's area x column density),
+    counting that a cloud shows only ``1 - cloud_on_share`` of its column's life."""
+    if c.cumulus_cover <= 0 or density_per_km2 <= 0:
+        return 0.0
+    # A cloud's mean area over its visible life (it grows and decays) and over the log-normal spread of
+    # diameters (E[D^2] = median^2 exp(2 sigma^2)).
+    life = c.lifetime_median_s
+    phase_s = np.linspace(c.cloud_on_share, 1.0, 401) * life
+    size = cloud_size_factor(phase_s, np.float64(c.cloud_on_share * life), np.float64(c.lift_share * life),
+                             np.float64(life))
+    area_km2 = math.pi * (c.cloud_diameter_median_m / 2000.0) ** 2 * float(np.mean(size ** 2)) \
+        * math.exp(2.0 * DIAMETER_SIGMA ** 2)
+    visible = (1.0 - c.cloud_on_share) / c.lift_share      # cloud-visible time per lifting time
+    return min(1.0, c.cumulus_cover / (area_km2 * density_per_km2 * visible))
+
+
 def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
     a, c = sc.air, sc.columns
     zi = rng.uniform(a.cloud_base_min_m, a.cloud_base_max_m)
@@ -186,16 +217,18 @@ def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
     mean_life = c.lifetime_median_s * math.exp(c.lifetime_sigma ** 2 / 2.0)
     lift_life = mean_life * c.lift_share
     t0, t1 = -4.0 * mean_life, sc.max_flight_s
-    rate = c.thermal_density_per_km2 * area_km2 / lift_life          # births per second
+    release, floor, _ = sc.band
+    density = column_density_per_km2(c, zi, 0.5 * (release + floor))
+    rate = density * area_km2 / lift_life          # births per second
     n = rng.poisson(rate * (t1 - t0))
     life = c.lifetime_median_s * np.exp(c.lifetime_sigma * rng.standard_normal(n))
-    cloudy = rng.random(n) < c.cloud_share
+    cloudy = rng.random(n) < cloud_share(c, density)
     cols = dict(
         trigger_n=rng.uniform(n0, n1, n), trigger_e=rng.uniform(e0, e1, n), born_s=rng.uniform(t0, t1, n),
         life_s=life, lift_share=np.full(n, c.lift_share),
         cloud_on_share=np.where(cloudy, c.cloud_on_share, np.inf),
         wgain=rng.uniform(c.wgain_min, c.wgain_max, n), rgain=rng.uniform(c.rgain_min, c.rgain_max, n),
-        cloud_diameter_m=c.cloud_diameter_median_m * np.exp(0.4 * rng.standard_normal(n)))
+        cloud_diameter_m=c.cloud_diameter_median_m * np.exp(DIAMETER_SIGMA * rng.standard_normal(n)))
     # Dead clouds: remnants with no column under them, present through the flight, drifting.
     m = rng.poisson(c.dead_cloud_density_per_km2 * area_km2)
     if m:
@@ -203,13 +236,11 @@ def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
         extra = dict(trigger_n=rng.uniform(n0, n1, m), trigger_e=rng.uniform(e0, e1, m),
                      born_s=np.full(m, -2.0 * mean_life), life_s=np.full(m, dead_life), lift_share=np.full(m, 1e-9),
                      cloud_on_share=np.zeros(m), wgain=np.zeros(m), rgain=np.ones(m),
-                     cloud_diameter_m=c.cloud_diameter_median_m * np.exp(0.4 * rng.standard_normal(m)))
+                     cloud_diameter_m=c.cloud_diameter_median_m * np.exp(DIAMETER_SIGMA * rng.standard_normal(m)))
         cols = {k: np.concatenate([cols[k], extra[k]]) for k in cols}
     columns = Columns(**cols)
     # Allen's environment sink at the glider's heights, for the day's column density.
-    release, floor, _ = sc.band
-    env = environment_sink_mps(0.5 * (release + floor), zi, wstar, c.thermal_density_per_km2) \
-        if c.thermal_density_per_km2 > 0 else 0.0
+    env = environment_sink_mps(0.5 * (release + floor), zi, wstar, density) if density > 0 else 0.0
     atmosphere = Atmosphere(zi, wstar, wind_n, wind_e, columns, env_sink_mps=env, rise_mps=a.rise_mps)
     forecast = zi * max(0.3, 1.0 + a.forecast_error_sd * rng.standard_normal())
     sink_factor = max(0.5, 1.0 + sc.airframe.sink_spread * rng.standard_normal())

@@ -1,4 +1,10 @@
-"""Engine-off flight from S toward F: gliding, or climbing in a thermal.
+"""The paper's Table 10 flights (section 6.2): its idealised model and policies, kept as a check.
+
+This module reproduces the paper's own simulation so the code can be
+checked against its published figures (``tests/test_simulation.py``).  It
+is not how soarguide's benefit is estimated: the Monte Carlo
+(``soarguide.simulation.guided_flight``) flies the firmware model with the
+app's own ``GuidanceMachine``; nothing here is used by it.
 
 The model is the paper's (section 6.2): constant speed and sink while
 gliding, a constant climb rate while circling in a thermal up to its top (or
@@ -90,8 +96,9 @@ class FlightResult:
         return out
 
 
-class Guidance:
-    """Chooses a heading from what the camera has put into the sky map."""
+class PaperPolicy:
+    """The paper's section 6.2 policies (direct, heading-only, ranked, scan-first) for its Table 10 flights:
+    a heading from what the idealised camera has put into the sky map, re-chosen every decision."""
 
     def __init__(self, strategy: str, sc: Scenario) -> None:
         self.strategy = strategy
@@ -155,7 +162,7 @@ def fly(sc: Scenario, strategy: str | None = None, world: World | None = None,
         speed = float(np.clip(rng.normal(g.speed_mps, g.speed_sd_mps), 0.4 * g.speed_mps, 2.0 * g.speed_mps))
         sink = float(max(1e-3, rng.normal(g.sink_mps, g.sink_sd_mps)))
     perception = Perception(sc, rng)
-    guidance = Guidance(strategy, sc)
+    guidance = PaperPolicy(strategy, sc)
     t, x, y, alt = 0.0, 0.0, 0.0, g.start_alt_m
     fx, fy = world.finish
     heading = math.degrees(math.atan2(fx, fy)) % 360.0

@@ -58,6 +58,7 @@ from soarguide.vehicle.mavsdk_vehicle import DIVERT_ACCEPTANCE_M
 
 HOME = GeoOrigin(47.3977, 8.5456, 488.0)
 ORACLE_MIN_CLIMB_MPS = 0.2
+WIND_ERROR_MPS = 0.5
 
 
 @dataclass
@@ -85,7 +86,7 @@ class SimCommandLink:
         self._original: list[MissionItem] | None = None
         self._original_current = 1
 
-    def _reaim(self, north_m: float, east_m: float) -> bool:
+    def _reaim(self, north_m: float, east_m: float, search_radius_m: float | None = None) -> bool:
         """ArduPilot: a waypoint inserted before the operator's current item (MavsdkVehicle.reaim_mission)."""
         m = self.core.mission
         if self._original is None:
@@ -94,9 +95,14 @@ class SimCommandLink:
         original = self._original
         at = min(max(1, self._original_current), len(original))
         lat, lon = HOME.to_global(north_m, east_m)
-        divert = MissionItem(at, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0,
-                             DIVERT_ACCEPTANCE_M,
-                             0.0, 0.0, int(round(lat * 1e7)), int(round(lon * 1e7)), float(self.core.s.alt_m))
+        frame, x, y, z = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, int(round(lat * 1e7)), int(round(lon * 1e7)), \
+            float(self.core.s.alt_m)
+        if search_radius_m:
+            divert = MissionItem(at, frame, mav.MAV_CMD_NAV_LOITER_TURNS, 0, 1, 1.0, 0.0, float(search_radius_m), 0.0,
+                                 x, y, z)
+        else:
+            divert = MissionItem(at, frame, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, DIVERT_ACCEPTANCE_M, 0.0, 0.0,
+                                 x, y, z)
         m.replace_all(original[:at] + [divert] + original[at:])
         return m.set_current(at)
 
@@ -122,7 +128,7 @@ class SimCommandLink:
                 a.operator_mode = a.mode
             if self.firmware == "ardupilot" and intent.kind == "divert":
                 a.expect(("AUTO",), t)
-                return self._reaim(intent.north_m, intent.east_m)
+                return self._reaim(intent.north_m, intent.east_m, intent.data.get("search_radius_m"))
             held = "LOITER" if self.firmware == "px4" else "GUIDED"
             a.expect((held,), t)
             core.reposition(intent.north_m, intent.east_m, None, None)
@@ -132,7 +138,7 @@ class SimCommandLink:
             return True
         if intent.kind == "resume":
             ok = self._restore()
-            if a.held_mode is not None or self.firmware == "px4":
+            if a.held_mode is not None or self.firmware == "px4":   # as SoarguideApp.execute
                 back = a.operator_mode or ("AUTO" if self.firmware == "ardupilot" else "MISSION")
                 a.expect((back,), t)
                 ok = ok and core.set_mode(back, "mission start")
@@ -197,7 +203,9 @@ class Oracle:
         bank = self.sc.airframe.thermal_bank_deg
         radius = self.polar.turn_radius_m(v, bank)
         thermal_sink = self.polar.sink_mps(v, bank)
-        cn, ce, idx = atm.lifting_cores(core.t, s.alt_m)
+        # Still-air reach plus a tail wind's worth, in 1 km steps (the nearby-column cache is kept per radius).
+        reach_m = 1000.0 * math.ceil(((s.alt_m - floor) * v / max(sink, 1e-3) + 1000.0) / 1000.0)
+        cn, ce, idx = atm.lifting_cores(core.t, s.alt_m, (s.north_m, s.east_m), reach_m)
         if len(idx) == 0:
             return None
         dn, de = cn - s.north_m, ce - s.east_m
@@ -214,7 +222,8 @@ class Oracle:
         lift_end = atm.columns.lift_end_s[idx]
         live_on_arrival = lift_end > core.t + t_arr + 120.0
         reach = ok & (z_arr > floor + 15.0) & live_on_arrival
-        reach &= np.array([i not in self.used for i in idx], dtype=bool)
+        if self.used:
+            reach &= ~np.isin(idx, np.fromiter(self.used, dtype=np.int64))
         if not reach.any():
             return None
         c = atm.columns
@@ -257,6 +266,11 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
         machine = GuidanceMachine(settings.guidance, ranking, sky)
         detector = SimulatedDetector(settings, distribution, rng, len(day.atmosphere.columns))
     dest = (sc.finish_north_m, sc.finish_east_m)
+    # The autopilot's wind estimate (ArduPilot's EKF, sent as WIND): the true wind with an error of
+    # WIND_ERROR_MPS per component (an assumption, stated).
+    atm = day.atmosphere
+    wind_estimate = (atm.wind_n_mps + WIND_ERROR_MPS * rng.standard_normal(),
+                     atm.wind_e_mps + WIND_ERROR_MPS * rng.standard_normal()) if sc.wind_estimate else None
     next_frame = next_tick = 0.0
     scan_pending = strategy == "scan-first"
     climb_s = 0.0
@@ -281,8 +295,10 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
         next_tick = core.t + sc.guidance_interval_s
         if machine is not None:
             inputs = Inputs(t=core.t, north_m=s.north_m, east_m=s.east_m, alt_m=s.alt_m, heading_deg=s.heading_deg,
-                            climb_mps=s.climb_mps, detection_age_s=0.0, enabled=authority.may_divert().ok,
-                            scan_requested=scan_pending, link_ok=True, destination=dest)
+                            climb_mps=s.climb_mps, detection_age_s=0.0,
+                            enabled=settings.guidance.enabled and authority.may_divert().ok,   # as cloud_divert
+                            scan_requested=scan_pending, link_ok=True, destination=dest,
+                            wind_ne_mps=wind_estimate)
             scan_pending = False
             for intent in machine.tick(inputs):
                 ok = link.execute(intent)

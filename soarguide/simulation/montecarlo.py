@@ -1,10 +1,11 @@
-"""Monte Carlo: how much longer does guidance keep a glider up on random skies?
+"""Monte Carlo: how much longer does vision-guided soaring keep the aircraft up, on random days?
 
-Every flight draws one random sky and one set of the paper's speed/sink
-spreads, then flies it once per strategy (paired comparison: all
-strategies meet the same sky and the same aircraft).  Flights run in a
-process pool across the machine's cores; results are reproducible for a
-seed whatever the number of workers (each flight has its own seed).
+Every flight draws one day from the scenario (``day.random_day``) and flies
+it once per strategy (a paired comparison: every strategy meets the same
+sky, wind and airframe).  Flights run in the local process pool, or on an
+existing Dask distributed cluster (``scheduler``); results are the same
+for a seed either way, whatever the number of workers (each flight has its
+own seed sequence).
 """
 
 from __future__ import annotations
@@ -14,66 +15,117 @@ from typing import Any, Callable
 
 import numpy as np
 
+from soarguide.evaluation import score_distribution
 from soarguide.parallel import parallel_map
-from soarguide.simulation.flight import fly
-from soarguide.simulation.scenario import STRATEGIES, Scenario
-from soarguide.simulation.world import random_world
+from soarguide.resources import resolve_user_path, shipped_path
+from soarguide.settings import ConfigError, Settings
+from soarguide.simulation.day import STRATEGIES, DayScenario, random_day
+from soarguide.simulation.guided_flight import FlightOutcome, fly_day
+
+PERCEPTION_DIR = shipped_path("config/perception")
 
 
-@dataclass
-class FlightOutcome:
-    flight: int
-    strategy: str
-    flight_time_s: float
-    reached_finish: bool
-    distance_m: float
-    thermals: int
+def detector_distribution(sc: DayScenario, settings: Settings) -> dict[str, Any]:
+    """The measured score distribution the simulated detector draws from (the scenario's, or the configured
+    detector's); ConfigError naming what is missing."""
+    name = sc.detector or settings.detector.method
+    path = resolve_user_path(name)
+    if not path.suffix:
+        path = PERCEPTION_DIR / f"{name}.json"
+    if not path.exists():
+        known = ", ".join(sorted(p.stem for p in PERCEPTION_DIR.glob("*.json")))
+        raise ConfigError(f"no measured score distribution for detector {name!r} (known: {known}); make one "
+                          "with `soarguide eval DATASET --score-distributions FILE`")
+    try:
+        return score_distribution.load(path)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
-def _run_flight(args: tuple[Scenario, int, int, tuple[str, ...]]) -> list[FlightOutcome]:
-    sc, seed, index, strategies = args
-    out = []
-    world_seed, flight_seed = np.random.SeedSequence([seed, index]).spawn(2)
-    world = random_world(sc, np.random.default_rng(world_seed))
-    for strategy in strategies:
-        r = fly(sc, strategy, world, np.random.default_rng(flight_seed), record_track=False)
-        out.append(FlightOutcome(index, strategy, r.total_flight_time_s, r.reached_finish, r.distance_flown_m,
-                                 r.thermals_entered))
-    return out
+@dataclass(frozen=True)
+class FlightJob:
+    scenario: DayScenario
+    settings: Settings
+    distribution: dict[str, Any]
+    seed: int
+    index: int
+    strategies: tuple[str, ...]
 
 
-def run_monte_carlo(sc: Scenario, flights: int, seed: int, strategies: tuple[str, ...] = STRATEGIES,
-                    workers: int | None = None, progress: Callable[[int], None] | None = None) -> list[FlightOutcome]:
-    jobs = [(sc, seed, i, strategies) for i in range(flights)]
-    chunks = parallel_map(_run_flight, jobs, workers, progress, chunksize=8, min_jobs=16)
-    return [outcome for chunk in chunks for outcome in chunk]
+def run_job(job: FlightJob) -> list[FlightOutcome]:
+    """One day, every strategy (module level: pickled by name for the process pool and Dask)."""
+    day_seed, flight_seed = np.random.SeedSequence([job.seed, job.index]).spawn(2)
+    day = random_day(job.scenario, np.random.default_rng(day_seed))
+    seed = int(flight_seed.generate_state(1)[0])
+    return [fly_day(job.scenario, job.settings, day, s, job.distribution, seed, job.index) for s in job.strategies]
+
+
+def run_monte_carlo(sc: DayScenario, settings: Settings, flights: int, seed: int,
+                    strategies: tuple[str, ...] = STRATEGIES, workers: int | None = None,
+                    progress: Callable[[int], None] | None = None, scheduler: str | None = None,
+                    distribution: dict[str, Any] | None = None) -> list[FlightOutcome]:
+    dist = distribution if distribution is not None else detector_distribution(sc, settings)
+    jobs = [FlightJob(sc, settings, dist, seed, i, strategies) for i in range(flights)]
+    if scheduler:
+        from soarguide.simulation.cluster import dask_map
+        chunks = dask_map(run_job, jobs, scheduler, progress)
+    else:
+        chunks = parallel_map(run_job, jobs, workers, progress, chunksize=4, min_jobs=8)
+    return [o for chunk in chunks for o in chunk]
 
 
 def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATEGIES) -> dict[str, dict[str, Any]]:
+    """Per strategy: flight-time statistics, shares, and gains over ``direct`` paired by flight."""
+    by: dict[str, dict[int, FlightOutcome]] = {}
+    for r in results:
+        by.setdefault(r.strategy, {})[r.flight] = r
+    direct = by.get("direct", {})
+    oracle = by.get("oracle", {})
+    common = sorted(set(direct) & set(oracle))
+    oracle_gain = float(np.mean([oracle[i].flight_time_s - direct[i].flight_time_s for i in common])) if common else None
     out: dict[str, dict[str, Any]] = {}
     for s in strategies:
-        rs = [r for r in results if r.strategy == s]
+        rs = by.get(s)
         if not rs:
             continue
-        times = np.array([r.flight_time_s for r in rs])
-        out[s] = {
-            "mean_flight_time_s": round(float(times.mean()), 1),
-            "median_flight_time_s": round(float(np.median(times)), 1),
-            "p10_flight_time_s": round(float(np.percentile(times, 10)), 1),
-            "p90_flight_time_s": round(float(np.percentile(times, 90)), 1),
-            "reached_finish_share": round(float(np.mean([r.reached_finish for r in rs])), 3),
-            "mean_distance_m": round(float(np.mean([r.distance_m for r in rs])), 1),
-            "mean_thermals": round(float(np.mean([r.thermals for r in rs])), 2),
+        flights = sorted(rs)
+        t = np.array([rs[i].flight_time_s for i in flights])
+        row: dict[str, Any] = {
+            "median_flight_time_s": round(float(np.median(t)), 1),
+            "mean_flight_time_s": round(float(t.mean()), 1),
+            "p10_flight_time_s": round(float(np.percentile(t, 10)), 1),
+            "p90_flight_time_s": round(float(np.percentile(t, 90)), 1),
+            "thermal_share": round(float(np.mean([rs[i].thermals > 0 for i in flights])), 3),
+            "reached_finish_share": round(float(np.mean([rs[i].reached_finish for i in flights])), 3),
+            "mean_thermals": round(float(np.mean([rs[i].thermals for i in flights])), 2),
+            "mean_diversions": round(float(np.mean([rs[i].diversions for i in flights])), 2),
+            "flights": len(flights),
         }
+        paired = [i for i in flights if i in direct]
+        if paired:
+            gain = np.array([rs[i].flight_time_s - direct[i].flight_time_s for i in paired])
+            row["mean_gain_over_direct_s"] = round(float(gain.mean()), 1)
+            dmed = float(np.median([direct[i].flight_time_s for i in paired]))
+            row["median_ratio_to_direct"] = round(float(np.median(t)) / dmed, 3) if dmed > 0 else None
+            row["oracle_gain_captured"] = (round(float(gain.mean()) / oracle_gain, 3)
+                                           if oracle_gain is not None and oracle_gain > 1e-9 else None)
+        out[s] = row
     return out
 
 
-def markdown_table(summary: dict[str, dict[str, Any]], flights: int, seed: int) -> str:
-    lines = [f"Monte Carlo: {flights} random skies, seed {seed}", "",
-             "| strategy | mean s | median s | p10 s | p90 s | reached F | mean distance m | thermals |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+def markdown_table(summary: dict[str, dict[str, Any]], title: str) -> str:
+    lines = [title, "",
+             "| strategy | median s | mean s | p10 s | p90 s | >= 1 thermal | reached F | gain over direct s | "
+             "median / direct | oracle gain captured |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+
+    def pct(v: Any) -> str:
+        return "-" if v is None else f"{100 * v:.1f} %"
+
     for name, s in summary.items():
-        lines.append(f"| {name} | {s['mean_flight_time_s']:.0f} | {s['median_flight_time_s']:.0f} | "
-                     f"{s['p10_flight_time_s']:.0f} | {s['p90_flight_time_s']:.0f} | "
-                     f"{100 * s['reached_finish_share']:.1f} % | {s['mean_distance_m']:.0f} | {s['mean_thermals']:.2f} |")
+        ratio = s.get("median_ratio_to_direct")
+        lines.append(f"| {name} | {s['median_flight_time_s']:.0f} | {s['mean_flight_time_s']:.0f} | "
+                     f"{s['p10_flight_time_s']:.0f} | {s['p90_flight_time_s']:.0f} | {pct(s['thermal_share'])} | "
+                     f"{pct(s['reached_finish_share'])} | {s.get('mean_gain_over_direct_s', 0):.0f} | "
+                     f"{'-' if ratio is None else f'{ratio:.2f}'} | {pct(s.get('oracle_gain_captured'))} |")
     return "\n".join(lines)

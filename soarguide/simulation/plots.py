@@ -11,7 +11,8 @@ from soarguide.plotting import finish, pyplot
 from soarguide.simulation.flight import FlightResult
 from soarguide.simulation.world import World
 
-COLOURS = {"direct": "tab:red", "heading-only": "tab:orange", "ranked": "tab:green", "scan-first": "tab:blue"}
+COLOURS = {"direct": "tab:red", "heading-only": "tab:orange", "ranked": "tab:green", "scan-first": "tab:blue",
+           "oracle": "tab:purple"}
 
 
 def plot_flights(out_dir: Path, world: World, flights: list[FlightResult], title: str) -> list[Path]:
@@ -54,3 +55,18 @@ def plot_distribution(out_dir: Path, times: dict[str, np.ndarray]) -> Path:
     ax.set_yscale("log")
     return finish(fig, ax, out_dir / "flight_times.png", "flight time, s", "flights",
                   "Flight time per strategy (Monte Carlo)")
+
+
+def plot_strategy_boxes(out_dir: Path, times: dict[str, np.ndarray], title: str) -> Path:
+    """Flight-time distributions side by side: a box (quartiles, p10-p90 whiskers) and the points per strategy."""
+    plt = pyplot()
+    names = [n for n, v in times.items() if len(v)]
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.4 * len(names) + 2), 4.5))
+    ax.boxplot([times[n] for n in names], whis=(10, 90), showfliers=False)
+    rng = np.random.default_rng(0)
+    for k, n in enumerate(names, start=1):
+        v = times[n]
+        ax.scatter(k + rng.uniform(-0.18, 0.18, len(v)), v, s=4, alpha=0.35, color=COLOURS.get(n, "k"))
+    ax.set_xticks(range(1, len(names) + 1), names)
+    return finish(fig, ax, out_dir / "flight_times_by_strategy.png", "strategy", "flight time, s",
+                  title if len(title) < 80 else title[:77] + "...", legend=None)

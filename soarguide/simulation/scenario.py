@@ -61,20 +61,6 @@ class CloudSpec:
 
 
 @dataclass(frozen=True)
-class RandomSky:
-    """How Monte Carlo skies are drawn (``soarguide simulate --monte-carlo``)."""
-
-    thermal_density_per_km2: float = param(0.12, "1/km^2", "thermals per square kilometre", min=0.0, max=100.0)
-    type2_share: float = param(0.3, "-", "share of strong (type 2) thermals", min=0.0, max=1.0)
-    marked_share: float = param(0.8, "-", "share of thermals with a cumulus over them", min=0.0, max=1.0)
-    lone_cloud_density_per_km2: float = param(0.05, "1/km^2", "clouds without a thermal per square kilometre", min=0.0, max=100.0)
-    thermal_radius_m: float = param(150.0, "m", "thermal core radius", min=1.0, max=5000.0)
-    cloud_strength_mean: float = param(20.0, "primitives", "mean detector evidence of a cumulus", min=0.0, max=1000.0)
-    cloud_strength_sd: float = param(6.0, "primitives", "its standard deviation", min=0.0, max=1000.0)
-    margin_m: float = param(8000.0, "m", "the sky extends this far around S and F", min=0.0, max=1e6)
-
-
-@dataclass(frozen=True)
 class Scenario:
     name: str = param("", "-", "scenario name", required=True)
     description: str = param("", "-", "what the scenario shows")
@@ -83,12 +69,9 @@ class Scenario:
     finish_north_m: float = param(10000.0, "m", "F, north of S", min=-1e6, max=1e6, required=True)
     stop_at_finish: bool = param(True, "-", "the flight ends on reaching F (glide-on figures are reported too)")
     cloud_base_agl_m: float = param(1000.0, "m", "cloud base above the ground", min=10.0, max=10000.0)
-    perception: str = param("camera", "-",
-                            "'exact': clouds seen at their true bearing and elevation within +-hfov/2 (the paper's "
-                            "idealised simulation); 'camera': through the 4 x 4 quadrant grid with detection errors",
-                            choices=("exact", "camera"))
-    true_positive_rate: float = param(0.49, "-", "chance a cloud's quadrant is detected (camera perception)", min=0.0, max=1.0)
-    false_positive_rate: float = param(0.006, "-", "chance an empty quadrant is flagged (camera perception)", min=0.0, max=1.0)
+    perception: str = param("exact", "-", "'exact': clouds seen at their true bearing and elevation within "
+                            "+-hfov/2 (the paper's idealised simulation; the Monte Carlo's soaring-day scenarios see "
+                            "through the configured camera instead)", choices=("exact",))
     visibility_m: float = param(20000.0, "m", "clouds farther than this are not seen", min=100.0, max=1e6)
     decision_interval_s: float = param(10.0, "s", "guidance re-evaluates the target this often", min=0.5, max=3600.0)
     max_flight_s: float = param(20000.0, "s", "safety stop of the simulation", min=10.0, max=1e6)
@@ -101,7 +84,6 @@ class Scenario:
                                          "no lift, and the detector should not take them for cumulus")
     ranking: RankingSettings = field(default_factory=RankingSettings)
     skymap: SkyMapSettings = field(default_factory=SkyMapSettings)
-    sky: RandomSky = field(default_factory=RandomSky)
 
     def check(self) -> None:
         g = self.glider

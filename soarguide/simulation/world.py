@@ -64,27 +64,3 @@ def world_from_scenario(sc: Scenario, rng: np.random.Generator | None = None) ->
     for v in sc.veils:
         w.veils.append(Cloud(v.east_m, v.north_m, v.strength, None))
     return w
-
-
-def random_world(sc: Scenario, rng: np.random.Generator) -> World:
-    """A random sky around S and F: thermals of both types, most marked by a
-    cumulus, some unmarked, and some clouds with no thermal under them."""
-    sky = sc.sky
-    fx, fy = sc.finish_east_m, sc.finish_north_m
-    x0, x1 = min(0.0, fx) - sky.margin_m, max(0.0, fx) + sky.margin_m
-    y0, y1 = min(0.0, fy) - sky.margin_m, max(0.0, fy) + sky.margin_m
-    area_km2 = (x1 - x0) * (y1 - y0) / 1e6
-    w = World((fx, fy), sc.cloud_base_agl_m)
-    for _ in range(rng.poisson(sky.thermal_density_per_km2 * area_km2)):
-        kind = 2 if rng.random() < sky.type2_share else 1
-        tt = sc.thermal_type(kind)
-        x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
-        w.thermals.append(Thermal(x, y, sky.thermal_radius_m, max(0.0, rng.normal(tt.climb_mps, tt.climb_sd_mps)),
-                                  tt.top_m))
-        if rng.random() < sky.marked_share:
-            strength = max(0.0, rng.normal(sky.cloud_strength_mean, sky.cloud_strength_sd))
-            w.clouds.append(Cloud(x, y, strength, len(w.thermals) - 1))
-    for _ in range(rng.poisson(sky.lone_cloud_density_per_km2 * area_km2)):
-        strength = max(0.0, rng.normal(sky.cloud_strength_mean, sky.cloud_strength_sd))
-        w.clouds.append(Cloud(rng.uniform(x0, x1), rng.uniform(y0, y1), strength, None))
-    return w

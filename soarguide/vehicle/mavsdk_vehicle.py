@@ -512,7 +512,8 @@ class MavsdkVehicle:
         return ok and await self._effect("DO_REPOSITION", lambda: self.state.firmware_mode in ("LOITER", "GUIDED"),
                                          "the vehicle did not switch to its reposition mode")
 
-    async def reaim_mission(self, lat_deg: float, lon_deg: float, alt_rel_m: float) -> bool:
+    async def reaim_mission(self, lat_deg: float, lon_deg: float, alt_rel_m: float,
+                            search_radius_m: float | None = None) -> bool:
         """ArduPilot: a waypoint toward the cloud inserted before the operator's current item, inside AUTO.
 
         ArduPilot keeps home as item 0 (AP_Mission), so the divert goes in at the operator's current item
@@ -553,8 +554,14 @@ class MavsdkVehicle:
 
         # param2: an acceptance radius, so ArduPlane flies over the cloud estimate instead of turning for
         # the next item up to WP_RADIUS short of it (commands_logic.cpp verify_nav_wp).
-        divert = MissionItem(at, 6, 16, 1, 1, 0.0, DIVERT_ACCEPTANCE_M, 0.0, 0.0, int(round(lat_deg * 1e7)),
-                             int(round(lon_deg * 1e7)), float(alt_rel_m), 0)   # frame 6: GLOBAL_RELATIVE_ALT_INT
+        if search_radius_m:
+            # A search: one turn of NAV_LOITER_TURNS (18) around the point, in AUTO, so ArduSoar may still
+            # take a thermal met on the circle (param1 turns, param3 radius, param4 0: exit from the centre).
+            divert = MissionItem(at, 6, 18, 1, 1, 1.0, 0.0, float(search_radius_m), 0.0, int(round(lat_deg * 1e7)),
+                                 int(round(lon_deg * 1e7)), float(alt_rel_m), 0)
+        else:
+            divert = MissionItem(at, 6, 16, 1, 1, 0.0, DIVERT_ACCEPTANCE_M, 0.0, 0.0, int(round(lat_deg * 1e7)),
+                                 int(round(lon_deg * 1e7)), float(alt_rel_m), 0)   # frame 6: GLOBAL_RELATIVE_ALT_INT
         items = [renumbered(o, i) for i, o in enumerate(original[:at])] + [divert] + [
             renumbered(o, i + 1) for i, o in enumerate(original[at:], start=at)]
 

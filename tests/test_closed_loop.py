@@ -20,7 +20,7 @@ from soarguide.closedloop import (DEFAULT_WORLD, baseline_flight_time, closed_lo
 from soarguide.settings import load_settings
 from soarguide.simulation.scenario import load_scenario
 
-DURATION_S, SPEEDUP = 450.0, 40.0
+DURATION_S, SPEEDUP = 560.0, 40.0   # long enough for ArduSoar to climb to SOAR_ALT_MAX and return to AUTO
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])

@@ -45,7 +45,6 @@ from soarguide.skymap import SkyMap
 TARGET_MATCH_DEG = 12.0   # a candidate this close to the current target is the same cloud
 BLOB_SHARE = 0.3         # bins with this share of a peak's densest bin belong to its cloud (for its bearing)
 BASE_SHARE = 0.3          # a band with this share of a cloud's strongest band's evidence can hold its base
-REACH_SAMPLES = 9         # elevations sampled across a base band's span for the chance of reaching it
 
 
 @dataclass
@@ -172,17 +171,24 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = 
 
 def reach_probability(sighting: Sighting, aircraft: AircraftState, s: RankingSettings, reach_m: float) -> float:
     """Chance the cloud's base lies within ``reach_m``: the base is anywhere in its band's elevation span
-    (uniform in elevation), so the distance is uncertain by what one quadrant row allows."""
+    (uniform in elevation), so the distance is uncertain by what one quadrant row allows.  The distance
+    from here is taken piecewise linear in elevation between the span's ends and middle."""
     lo, hi = sighting.elevation_low_deg, max(sighting.elevation_high_deg, sighting.elevation_low_deg)
-    if hi - lo < 1e-6:
-        _, d, known = reproject(sighting.bearing_deg, lo, sighting.viewpoint, aircraft, s)
-        return 1.0 if known and d <= reach_m else 0.0
-    grid = np.linspace(lo, hi, REACH_SAMPLES)
-    inside = 0
-    for e in grid:
-        _, d, known = reproject(sighting.bearing_deg, float(e), sighting.viewpoint, aircraft, s)
-        inside += known and d <= reach_m
-    return inside / REACH_SAMPLES
+    elev = [lo, 0.5 * (lo + hi), hi] if hi - lo > 1e-6 else [lo]
+    dist = []
+    for e in elev:
+        _, d, known = reproject(sighting.bearing_deg, e, sighting.viewpoint, aircraft, s)
+        dist.append(d if known else math.inf)
+    if len(elev) == 1:
+        return 1.0 if dist[0] <= reach_m else 0.0
+    inside = 0.0
+    for (e0, d0), (e1, d1) in zip(zip(elev, dist), zip(elev[1:], dist[1:])):
+        if d0 <= reach_m and d1 <= reach_m:
+            inside += e1 - e0
+        elif (d0 <= reach_m) != (d1 <= reach_m) and math.isfinite(d0) and math.isfinite(d1):
+            f = (reach_m - d0) / (d1 - d0)          # where along this piece the distance crosses the reach
+            inside += (e1 - e0) * (f if d0 <= reach_m else 1.0 - f)
+    return inside / (hi - lo)
 
 
 def reproject(bearing_deg: float, elevation_deg: float, viewpoint: tuple[float, float, float],

@@ -120,7 +120,8 @@ def _blob_bearing(row: np.ndarray, peak: int, half: int) -> float:
     return float(np.degrees(np.arctan2((wk * np.sin(a)).sum(), (wk * np.cos(a)).sum())) % 360.0)
 
 
-def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = BASE_SHARE) -> list[Sighting]:
+def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = BASE_SHARE,
+                    min_evidence: float = 0.0) -> list[Sighting]:
     """Clouds at local azimuth maxima of windowed evidence.
 
     The window is one quadrant wide, so evidence reads as a primitive count.
@@ -130,7 +131,8 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = 
     within half a quadrant of each other are one cloud seen over several
     rows: its distance comes from its *base*, the lowest band holding at
     least ``base_share`` of the strongest band's evidence, not from the
-    cloud's body higher in the frame.
+    cloud's body higher in the frame.  Clouds whose strongest band is under
+    ``min_evidence`` are left out.
     """
     half = max(0, int(round(quadrant_width_deg / sky.bin_deg / 2)))
     ev = sky.evidence
@@ -146,7 +148,9 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = 
         return []
     w = gathered[bands, bins]                                      # (P, window)
     wsum = np.maximum(w.sum(1), 1e-12)
-    bearing = np.array([_blob_bearing(ev[b], int(k), half) for b, k in zip(bands, bins)])
+    ang = np.radians(sky.bin_centres()[idx[bins]])
+    # The window's mean bearing groups peaks into clouds; the blob's (dearer) places each cloud kept.
+    bearing = np.degrees(np.arctan2((w * np.sin(ang)).sum(1), (w * np.cos(ang)).sum(1))) % 360.0
 
     def mean_of(cells: np.ndarray) -> np.ndarray:
         return (w * cells[bands[:, None], idx[bins]]).sum(1) / wsum
@@ -161,11 +165,13 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = 
         group = np.nonzero(~used & (np.abs((bearing - bearing[k] + 180.0) % 360.0 - 180.0)
                                     <= quadrant_width_deg / 2.0))[0]
         used[group] = True
+        if strength[k] < min_evidence:
+            continue
         solid = group[strength[group] >= base_share * strength[k]]
         base = solid[np.argmin(bands[solid])]
         vp = tuple(float(v) for v in sky.origin[:, bands[base], bins[base]])
-        out.append(Sighting(float(bearing[base]), float(strength[k]), float(elev[base]), float(low[base]),
-                            float(high[base]), vp))  # type: ignore[arg-type]
+        out.append(Sighting(_blob_bearing(ev[bands[base]], int(bins[base]), half), float(strength[k]),
+                            float(elev[base]), float(low[base]), float(high[base]), vp))  # type: ignore[arg-type]
     return out
 
 
@@ -219,7 +225,7 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
     """
     reach = glide_range_m(aircraft.alt_m, s)
     out: list[Candidate] = []
-    for sight in find_candidates(sky, quadrant_width_deg):
+    for sight in find_candidates(sky, quadrant_width_deg, min_evidence=s.min_evidence):
         evidence, elev = sight.evidence, sight.elevation_deg
         if evidence < s.min_evidence:
             continue

@@ -141,7 +141,7 @@ def test_the_monte_carlo_flies_the_apps_own_guidance(monkeypatch):
     makes it fly exactly like direct."""
     sc = load_day("cumulus-day", SHORT)
     dist = detector_distribution(sc, load_settings(None, []))
-    day = constructed_day(one_column(900.0, 900.0, zi=1300.0))
+    day = constructed_day(one_column(985.0, 174.0, zi=900.0))      # 1 km ahead, 10 deg right, base 33 deg up
     calls = []
     real = GuidanceMachine.tick
     monkeypatch.setattr(GuidanceMachine, "tick", lambda self, x: calls.append(x.t) or real(self, x))

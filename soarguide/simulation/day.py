@@ -16,12 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from soarguide.resources import resolve_user_path
-from soarguide.settings import ConfigError, build, param, read_toml
+from soarguide.settings import ConfigError, param, read_toml
 from soarguide.simulation.airframe import POLARS, Polar
 from soarguide.simulation.atmosphere import (Atmosphere, Columns, cloud_size_factor, environment_sink_mps,
                                              mean_radius_m, mean_updraft_mps)
-from soarguide.simulation.scenario import SCENARIO_DIR
+from soarguide.simulation.scenario import load_scenario_as, scenario_path
 
 DIAMETER_SIGMA = 0.4    # log-normal spread of cloud diameters (an assumption, stated)
 STRATEGIES = ("direct", "heading-only", "ranked", "scan-first", "oracle")
@@ -132,39 +131,15 @@ class DayScenario:
 
 
 def is_day_scenario(name_or_path: str) -> bool:
-    path = _scenario_path(name_or_path)
-    if path is None:
-        return False
     try:
-        return read_toml(path).get("model") == "soaring-day"
+        return read_toml(scenario_path(name_or_path)).get("model") == "soaring-day"
     except ConfigError:
         return False
 
 
-def _scenario_path(name_or_path: str):
-    path = resolve_user_path(name_or_path)
-    if not path.suffix:
-        candidate = SCENARIO_DIR / f"{name_or_path}.toml"
-        if candidate.exists() or not path.exists():
-            path = candidate
-    return path if path.exists() else None
-
-
 def load_day(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> DayScenario:
-    """A day scenario by name or path, with ``KEY=VALUE`` overrides; errors name the field."""
-    from soarguide.settings import merge_override, parse_override
-    path = _scenario_path(name_or_path)
-    if path is None:
-        known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
-        raise ConfigError(f"scenario {name_or_path!r} not found (known: {known})")
-    raw = read_toml(path)
-    for text in overrides:
-        p, v = parse_override(text)
-        merge_override(raw, p, v)
-    try:
-        return build(DayScenario, raw)
-    except ConfigError as exc:
-        raise ConfigError(f"{path.name}: {exc}") from None
+    """A soaring-day scenario by name or path, with ``KEY=VALUE`` overrides; errors name the field."""
+    return load_scenario_as(DayScenario, name_or_path, overrides)
 
 
 @dataclass

@@ -96,9 +96,8 @@ class Scenario:
         return self.type1 if kind == 1 else self.type2
 
 
-def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
-    """A scenario by name (``config/scenarios/NAME.toml``) or by path; errors name the field."""
-    from soarguide.settings import merge_override, parse_override
+def scenario_path(name_or_path: str) -> Path:
+    """A scenario file by name (``config/scenarios/NAME.toml``) or by path; ConfigError listing the known ones."""
     path = resolve_user_path(name_or_path)
     if not path.suffix:
         candidate = SCENARIO_DIR / f"{name_or_path}.toml"
@@ -107,11 +106,23 @@ def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()
     if not path.exists():
         known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))) if SCENARIO_DIR.is_dir() else ""
         raise ConfigError(f"scenario {name_or_path!r} not found" + (f" (known: {known})" if known else ""))
+    return path
+
+
+def load_scenario_as(cls: type, name_or_path: str, overrides: list[str] | tuple[str, ...] = ()):
+    """A scenario file built as ``cls``, with ``KEY=VALUE`` overrides; errors name the file and the field."""
+    from soarguide.settings import merge_override, parse_override
+    path = scenario_path(name_or_path)
     raw = read_toml(path)
     for text in overrides:
         p, v = parse_override(text)
         merge_override(raw, p, v)
     try:
-        return build(Scenario, raw)
+        return build(cls, raw)
     except ConfigError as exc:
         raise ConfigError(f"{path.name}: {exc}") from None
+
+
+def load_scenario(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """A paper-style scenario (Table 10 flights, closed-loop worlds) by name or path."""
+    return load_scenario_as(Scenario, name_or_path, overrides)

@@ -8,15 +8,19 @@ reason):
   -> SCANNING when an overview is requested.
 - SCANNING: orbit where we are until ``scan_coverage`` of the 360 deg has
   been seen (the paper's situation (c)) or ``scan_timeout_s``; then IDLE.
-- DIVERTING: flying to the chosen cloud.  -> THERMALLING on a climb of at
-  least ``min_climb_mps`` for ``thermal_confirm_s``; -> RESUMING when the
-  target is reached without lift (it is then remembered as visited), the
-  detections go stale, the altitude floor is reached,
+- DIVERTING: flying to the chosen cloud (upwind of it when a wind estimate
+  is given: the lift leans), then on to the farthest its base can be, and
+  circling there once (``search_radius_m`` for ``search_time_s``).  ->
+  THERMALLING on a climb of at least ``min_climb_mps`` for
+  ``thermal_confirm_s``; -> RESUMING when the search ends without lift (the
+  cloud is then remembered as visited), the detections go stale, the
+  altitude floor is reached,
   guidance is paused, or ``divert_timeout_s`` passes.  A new target that is
   clearly better (the ranker's hysteresis) re-sends the divert.
 - THERMALLING: the autopilot's soaring controller (ArduSoar) or the
   thermal_loiter plugin centres the lift.  -> RESUMING after
-  ``thermal_exit_s`` without climb.
+  ``thermal_exit_s`` without climb; -> DIVERTING when the climb was weak
+  lift met on the search circle and the search time is not over.
 - RESUMING: the mission is handed back; -> IDLE when that was sent.
 
 Times are flight seconds (wall seconds times ``app.time_scale``), so the

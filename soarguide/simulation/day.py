@@ -204,13 +204,19 @@ def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
         cloud_on_share=np.where(cloudy, c.cloud_on_share, np.inf),
         wgain=rng.uniform(c.wgain_min, c.wgain_max, n), rgain=rng.uniform(c.rgain_min, c.rgain_max, n),
         cloud_diameter_m=c.cloud_diameter_median_m * np.exp(DIAMETER_SIGMA * rng.standard_normal(n)))
-    # Dead clouds: remnants with no column under them, present through the flight, drifting.
-    m = rng.poisson(c.dead_cloud_density_per_km2 * area_km2)
-    if m:
-        dead_life = sc.max_flight_s + 4.0 * mean_life
-        extra = dict(trigger_n=rng.uniform(n0, n1, m), trigger_e=rng.uniform(e0, e1, m),
-                     born_s=np.full(m, -2.0 * mean_life), life_s=np.full(m, dead_life), lift_share=np.full(m, 1e-9),
-                     cloud_on_share=np.zeros(m), wgain=np.zeros(m), rgain=np.ones(m),
+    # Dead clouds: remnants with no column under them, present from release and drifting with the wind.  They
+    # are placed over the sky plus the stretch upwind that drifts over it during the flight, so their density
+    # there stays the regime's; each trigger is set back by its lean, so the cloud itself starts at the point.
+    if c.dead_cloud_density_per_km2 > 0:
+        span_n, span_e = wind_n * sc.max_flight_s, wind_e * sc.max_flight_s
+        dn0, dn1 = n0 - max(0.0, span_n), n1 - min(0.0, span_n)
+        de0, de1 = e0 - max(0.0, span_e), e1 - min(0.0, span_e)
+        m = rng.poisson(c.dead_cloud_density_per_km2 * (dn1 - dn0) * (de1 - de0) / 1e6)
+        lean_s = zi / a.rise_mps
+        extra = dict(trigger_n=rng.uniform(dn0, dn1, m) - wind_n * lean_s,
+                     trigger_e=rng.uniform(de0, de1, m) - wind_e * lean_s,
+                     born_s=np.zeros(m), life_s=np.full(m, sc.max_flight_s + 1.0), lift_share=np.full(m, 1e-9),
+                     cloud_on_share=np.zeros(m), wgain=np.ones(m), rgain=np.ones(m),
                      cloud_diameter_m=c.cloud_diameter_median_m * np.exp(DIAMETER_SIGMA * rng.standard_normal(m)))
         cols = {k: np.concatenate([cols[k], extra[k]]) for k in cols}
     columns = Columns(**cols)

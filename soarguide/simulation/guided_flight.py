@@ -54,7 +54,7 @@ from soarguide.simulation.world import World
 from soarguide.simvehicle.glider import GliderPhysics, GliderState
 from soarguide.skymap import SkyMap
 from soarguide.vehicle.authority import CommandAuthority
-from soarguide.vehicle.mavsdk_vehicle import DIVERT_ACCEPTANCE_M
+from soarguide.vehicle.mavsdk_vehicle import DIVERT_ACCEPTANCE_M, divert_item_fields
 
 HOME = GeoOrigin(47.3977, 8.5456, 488.0)
 ORACLE_MIN_CLIMB_MPS = 0.2
@@ -95,14 +95,7 @@ class SimCommandLink:
         original = self._original
         at = min(max(1, self._original_current), len(original))
         lat, lon = HOME.to_global(north_m, east_m)
-        frame, x, y, z = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, int(round(lat * 1e7)), int(round(lon * 1e7)), \
-            float(self.core.s.alt_m)
-        if search_radius_m:
-            divert = MissionItem(at, frame, mav.MAV_CMD_NAV_LOITER_TURNS, 0, 1, 1.0, 0.0, float(search_radius_m), 0.0,
-                                 x, y, z)
-        else:
-            divert = MissionItem(at, frame, mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, DIVERT_ACCEPTANCE_M, 0.0, 0.0,
-                                 x, y, z)
+        divert = MissionItem(*divert_item_fields(at, lat, lon, float(self.core.s.alt_m), search_radius_m))
         m.replace_all(original[:at] + [divert] + original[at:])
         return m.set_current(at)
 

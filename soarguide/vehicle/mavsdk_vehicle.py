@@ -77,6 +77,26 @@ def silence_mavsdk_logs(level: int = 2) -> None:
 DEPRECATED_SCHEMES = {"udp://": "udpin://", "tcp://": "tcpout://"}
 
 
+DIVERT_ACCEPTANCE_M = 15.0  # ArduPilot divert waypoint's acceptance radius (NAV_WAYPOINT param2), m
+
+
+def divert_item_fields(seq: int, lat_deg: float, lon_deg: float, alt_rel_m: float,
+                       search_radius_m: float | None = None) -> tuple:
+    """The MISSION_ITEM_INT fields (seq, frame, command, current, autocontinue, param1-4, x, y, z, mission type)
+    of soarguide's ArduPilot divert, shared by MavsdkVehicle.reaim_mission and the Monte Carlo's command link.
+
+    A waypoint with an acceptance radius (param2), so ArduPlane flies over the cloud estimate instead of
+    turning for the next item up to WP_RADIUS short of it (commands_logic.cpp verify_nav_wp); or, for a
+    search, one turn of NAV_LOITER_TURNS around the point (param1 turns, param3 radius, param4 0: exit from
+    the centre), inside AUTO, so ArduSoar may still take a thermal met on the circle.  Frame 6:
+    GLOBAL_RELATIVE_ALT_INT.
+    """
+    x, y = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7))
+    if search_radius_m:
+        return (seq, 6, 18, 1, 1, 1.0, 0.0, float(search_radius_m), 0.0, x, y, float(alt_rel_m), 0)
+    return (seq, 6, 16, 1, 1, 0.0, DIVERT_ACCEPTANCE_M, 0.0, 0.0, x, y, float(alt_rel_m), 0)
+
+
 def normalise_url(url: str) -> str:
     """``url`` with a deprecated MAVSDK scheme replaced by its current name (anything else unchanged)."""
     for old, new in DEPRECATED_SCHEMES.items():
@@ -91,7 +111,6 @@ def normalise_url(url: str) -> str:
 COMMAND_TIMEOUT_S = 8.0
 EFFECT_TIMEOUT_S = 5.0    # wall seconds for an accepted command's effect to show in the telemetry
 HOME_WAIT_S = 10.0        # wall seconds to wait for HOME_POSITION before falling back to the first position
-DIVERT_ACCEPTANCE_M = 15.0  # ArduPilot divert waypoint's acceptance radius (NAV_WAYPOINT param2), m
 SOAR_REREAD_S = 30.0      # wall seconds between reads of SOAR_* on ArduPilot
 # Outcomes worth another try; every other refusal (DENIED, UNSUPPORTED, INVALID_ARGUMENT, ...) is final.
 RETRYABLE_RESULTS = {"BUSY", "TIMEOUT", "CONNECTION_ERROR", "NO_SYSTEM", "TEMPORARILY_REJECTED", "UNKNOWN"}
@@ -552,16 +571,7 @@ class MavsdkVehicle:
             return MissionItem(seq, orig.frame, orig.command, 0, orig.autocontinue, p1, orig.param2,
                                orig.param3, orig.param4, orig.x, orig.y, orig.z, orig.mission_type)
 
-        # param2: an acceptance radius, so ArduPlane flies over the cloud estimate instead of turning for
-        # the next item up to WP_RADIUS short of it (commands_logic.cpp verify_nav_wp).
-        if search_radius_m:
-            # A search: one turn of NAV_LOITER_TURNS (18) around the point, in AUTO, so ArduSoar may still
-            # take a thermal met on the circle (param1 turns, param3 radius, param4 0: exit from the centre).
-            divert = MissionItem(at, 6, 18, 1, 1, 1.0, 0.0, float(search_radius_m), 0.0, int(round(lat_deg * 1e7)),
-                                 int(round(lon_deg * 1e7)), float(alt_rel_m), 0)
-        else:
-            divert = MissionItem(at, 6, 16, 1, 1, 0.0, DIVERT_ACCEPTANCE_M, 0.0, 0.0, int(round(lat_deg * 1e7)),
-                                 int(round(lon_deg * 1e7)), float(alt_rel_m), 0)   # frame 6: GLOBAL_RELATIVE_ALT_INT
+        divert = MissionItem(*divert_item_fields(at, lat_deg, lon_deg, alt_rel_m, search_radius_m))
         items = [renumbered(o, i) for i, o in enumerate(original[:at])] + [divert] + [
             renumbered(o, i + 1) for i, o in enumerate(original[at:], start=at)]
 

@@ -125,9 +125,10 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = 
     """Clouds at local azimuth maxima of windowed evidence.
 
     The window is one quadrant wide, so evidence reads as a primitive count.
-    Peaks are found per band on a triangular-weighted window (so a plateau
-    peaks in its middle); a peak's bearing is the evidence-weighted circular
-    mean over its window (sub-bin accurate).  Peaks of different bands
+    Peaks are found per band on a triangular-weighted window; peaks are
+    grouped by their window's evidence-weighted bearing, and a kept cloud's
+    bearing is that of its whole evidence blob (``_blob_bearing``, sub-bin
+    accurate, the middle of a plateau).  Peaks of different bands
     within half a quadrant of each other are one cloud seen over several
     rows: its distance comes from its *base*, the lowest band holding at
     least ``base_share`` of the strongest band's evidence, not from the
@@ -164,9 +165,9 @@ def find_candidates(sky: SkyMap, quadrant_width_deg: float, base_share: float = 
             continue
         group = np.nonzero(~used & (np.abs((bearing - bearing[k] + 180.0) % 360.0 - 180.0)
                                     <= quadrant_width_deg / 2.0))[0]
-        used[group] = True
         if strength[k] < min_evidence:
-            continue
+            break                               # strongest first: every cloud left is weaker still
+        used[group] = True
         solid = group[strength[group] >= base_share * strength[k]]
         base = solid[np.argmin(bands[solid])]
         vp = tuple(float(v) for v in sky.origin[:, bands[base], bins[base]])

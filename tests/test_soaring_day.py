@@ -28,9 +28,13 @@ def test_allen_check_case_is_reproduced():
     assert centre == pytest.approx([2.74, 2.43, 1.67, 0.65], abs=0.01)
     assert environment_sink_mps(280.0, 1401.0, 2.56, 5.0) == pytest.approx(-0.128, abs=0.002)
     # The point and array forms are the same equations.
-    r = np.array([0.0, 30.0, 90.0, 150.0])
-    assert updraft_mps(r, 300.0, 1500.0, 2.0, 1.1, 0.9, -0.05) == pytest.approx(
-        [updraft_mps(float(v), 300.0, 1500.0, 2.0, 1.1, 0.9, -0.05) for v in r])
+    rng = np.random.default_rng(0)
+    r, z = rng.uniform(0.0, 400.0, 2000), rng.uniform(1.0, 2200.0, 2000)
+    wg, rg, env = rng.uniform(0.0, 1.5, 2000), rng.uniform(0.5, 1.5, 2000), -rng.uniform(0.0, 0.2)
+    array_form = updraft_mps(r, z, 1500.0, 2.3, wg, rg, env)
+    point_form = [updraft_mps(float(a), float(b), 1500.0, 2.3, float(c), float(d), env)
+                  for a, b, c, d in zip(r, z, wg, rg)]
+    assert np.allclose(array_form, point_form, rtol=0.0, atol=1e-12)
 
 
 def test_the_polar_is_ardusoars_sink_formula():

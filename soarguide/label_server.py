@@ -24,6 +24,7 @@ from aiohttp import web
 
 from soarguide.labeling import LabelError, LabelSession
 from soarguide.resources import shipped_path
+from soarguide.web import favicon   # the dashboard's icon handler
 
 WEB_DIR = shipped_path("web")
 SESSION_KEY = web.AppKey("label_session", LabelSession)
@@ -91,10 +92,6 @@ async def set_label(request: web.Request) -> web.Response:
 
 async def accept(request: web.Request) -> web.Response:
     return await _write(request, lambda session, body: session.accept(str(body.get("frame"))))
-
-
-async def favicon(_request: web.Request) -> web.FileResponse:
-    return web.FileResponse(WEB_DIR / "favicon.svg", headers={"Content-Type": "image/svg+xml"})
 
 
 def create_label_app(session: LabelSession) -> web.Application:

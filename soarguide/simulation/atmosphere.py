@@ -194,13 +194,6 @@ class Atmosphere:
         lean = z_m / self._rise
         return (self.columns.trigger_n + self.wind_n_mps * lean, self.columns.trigger_e + self.wind_e_mps * lean)
 
-    def lifting(self, t_s: float) -> np.ndarray:
-        """(n,) lift envelope in [0, 1] of every column at time t (ramps in and out)."""
-        c = self.columns
-        up = np.clip((t_s - c.born_s) / RAMP_S, 0.0, 1.0)
-        down = np.clip((self._lift_end - t_s) / RAMP_S, 0.0, 1.0)
-        return np.minimum(up, down)
-
     def _nearby(self, north_m: float, east_m: float, t_s: float, radius_m: float = NEARBY_RADIUS_M) -> np.ndarray:
         """Columns that may lift within ``radius_m`` of the point in the next ``NEARBY_REFRESH_S`` (cached per
         radius).
@@ -277,22 +270,11 @@ class Atmosphere:
         size = c.cloud_diameter_m[idx] * cloud_size_factor(t_s, self._cloud_on[idx], self._lift_end[idx], self._end[idx])
         return n, e, size, active, idx
 
-    def lifting_cores(self, t_s: float, z_m: float, near: tuple[float, float] | None = None,
-                      radius_m: float = 5000.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(north, east, column index) of the cores lifting at time t, at height z (within ``radius_m`` of
-        ``near`` when given): what an oracle knows."""
-        if near is None:
-            live = np.nonzero(self.lifting(t_s) > 0.0)[0]
-            cn, ce = self.core_at(z_m)
-            return cn[live], ce[live], live
+    def lifting_cores(self, t_s: float, z_m: float, near: tuple[float, float],
+                      radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(north, east, column index) of the cores lifting at time t at height z within ``radius_m`` of
+        ``near``: what an oracle knows."""
         idx = self._nearby(near[0], near[1], t_s, radius_m)
         cn, ce, ramp = self._cores(idx, z_m, t_s)
         m = ramp > 0.0
         return cn[m], ce[m], idx[m]
-
-    def core_climb_mps(self, i: int, z_m: float, t_s: float, radius_m: float) -> float:
-        """Vertical air speed on a circle of ``radius_m`` around column i's core at z (what a centred circle meets)."""
-        c = self.columns
-        live = float(self.lifting(t_s)[i])
-        return float(updraft_mps(radius_m, z_m, self.zi_m, self.wstar_mps, c.wgain[i] * live, c.rgain[i],
-                                 self.env_sink_mps))

@@ -19,7 +19,7 @@ import numpy as np
 from soarguide.settings import ConfigError, param, read_toml
 from soarguide.simulation.airframe import POLARS, Polar
 from soarguide.simulation.atmosphere import (Atmosphere, Columns, cloud_size_factor, environment_sink_mps,
-                                             mean_radius_m, mean_updraft_mps)
+                                             mean_radius_m)
 from soarguide.simulation.scenario import load_scenario_as, scenario_path
 
 DIAMETER_SIGMA = 0.4    # log-normal spread of cloud diameters (an assumption, stated)
@@ -226,9 +226,3 @@ def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
     forecast = zi * max(0.3, 1.0 + a.forecast_error_sd * rng.standard_normal())
     sink_factor = max(0.5, 1.0 + sc.airframe.sink_spread * rng.standard_normal())
     return Day(atmosphere, forecast, sink_factor, wind_from, wind)
-
-
-def mean_climb_hint(day: Day, z_m: float) -> float:
-    """Allen's mean updraft at z for the day (what a pilot's forecast would call the thermal strength)."""
-    a = day.atmosphere
-    return float(mean_updraft_mps(z_m, a.zi_m, a.wstar_mps))

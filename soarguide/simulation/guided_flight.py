@@ -42,7 +42,7 @@ from soarguide.emulator.flight import FlightCore
 from soarguide.emulator.mission import MissionItem, MissionStore
 from soarguide.emulator.personality import make_personality, param_table
 from soarguide.geo import GeoOrigin
-from soarguide.guidance import GuidanceMachine, Inputs, State
+from soarguide.guidance import GuidanceMachine, Inputs
 from soarguide.plugins import Intent
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings
@@ -180,11 +180,11 @@ def build_core(sc: DayScenario, day: Day, polar: Polar) -> FlightCore:
 class Oracle:
     """Knows every lifting core: diverts to the reachable one with the best climb on arrival."""
 
-    def __init__(self, sc: DayScenario, day: Day, polar: Polar) -> None:
+    def __init__(self, sc: DayScenario, day: Day, polar: Polar, vspeed_mps: float) -> None:
         self.sc, self.day, self.polar = sc, day, polar
+        self.vspeed = vspeed_mps          # SOAR_VSPEED: what ArduSoar's entry needs above its thermalling sink
         self.target: int | None = None
         self.used: set[int] = set()
-        self.vspeed = 0.7
 
     def choose(self, core: FlightCore) -> tuple[int, float, float] | None:
         s, atm = core.s, self.day.atmosphere
@@ -250,9 +250,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
     link = SimCommandLink(core, authority)
     machine: GuidanceMachine | None = None
     detector: SimulatedDetector | None = None
-    oracle = Oracle(sc, day, polar) if strategy == "oracle" else None
-    if oracle is not None:
-        oracle.vspeed = core.soar_param("SOAR_VSPEED", 0.7)
+    oracle = Oracle(sc, day, polar, core.soar_param("SOAR_VSPEED", 0.7)) if strategy == "oracle" else None
     if guided:
         sky = SkyMap(settings.skymap, CameraModel(settings.camera))
         ranking = ranking_for(strategy, settings, day, floor, base.glide_ratio(sc.airframe.cruise_speed_mps))
@@ -329,4 +327,4 @@ def _oracle_tick(oracle: Oracle, core: FlightCore, link: SimCommandLink, authori
             oracle.target = i
 
 
-__all__ = ["FlightOutcome", "fly_day", "State"]
+__all__ = ["FlightOutcome", "fly_day"]

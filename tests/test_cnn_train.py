@@ -52,10 +52,24 @@ def test_a_trained_network_exports_to_numpy_exactly(tmp_path, monkeypatch):
     net = cnn_train.fit(s, np.ones(len(s.label), bool), epochs=2)
     model, check = cnn_train.export(net)
     again = TileCnn.from_doc(json.loads(json.dumps(model.to_doc(check))))      # passes its self-check
+    assert again.context == cnn_train.CONTEXT
     mask = s.copy == 0
-    f = again.standardise(s.f[mask].astype(np.float64))
-    np.testing.assert_allclose(again.probability(s.x[mask].astype(np.float32), f),
-                               cnn_train.predict(net, s, mask), atol=1e-4)
+    unit = cnn_train.unit_ids(s)
+    # The detector runs one frame at a time, which is what a context model's mean is taken over.
+    numpy_prob = np.concatenate([again.probability(s.x[m].astype(np.float32), again.standardise(s.f[m].astype(np.float64)))
+                                 for u in np.unique(unit[mask]) for m in [mask & (unit == u)]])
+    np.testing.assert_allclose(numpy_prob, cnn_train.predict(net, s, mask), atol=1e-4)
+
+
+def test_units_are_whole_frames_and_photos(tmp_path):
+    ds = load_tile_dataset(make_tile_dataset(tmp_path / "drone"), LabelGrid(4, 4, 1))
+    s = cnn_train.build_samples(ds, _ccsn(tmp_path), load_settings().detector, copies=1)
+    unit = cnn_train.unit_ids(s)
+    sizes = np.bincount(unit)
+    assert set(sizes) == {12}                     # 3 analysed rows x 4 columns, every frame and photo
+    for u in range(unit.max() + 1):
+        m = unit == u
+        assert len(set(s.source[m])) == 1 and len(set(s.copy[m])) == 1
 
 
 def test_without_pytorch_train_cnn_says_what_to_install(tmp_path, capsys, monkeypatch):

@@ -79,6 +79,26 @@ def test_a_model_file_must_reproduce_its_self_check(tmp_path):
     assert det.name == "canny_hough" and "self-check" in det.fallback_reason
 
 
+def test_a_context_model_judges_a_tile_beside_its_frame_and_keeps_its_file_check():
+    model, _ = _tiny_model()                                    # 4 channels: an 8-wide tile descriptor
+    rng = np.random.default_rng(3)
+    frame = rng.normal(size=(12, TILE_H, TILE_W, 3)).astype(np.float32)
+    other = frame.copy()
+    other[1:] = rng.normal(size=(11, TILE_H, TILE_W, 3))        # the same tile 0, another sky around it
+    assert model.logits(frame)[0] == pytest.approx(model.logits(other)[0], abs=1e-5)
+    model.context = True
+    model.hidden = (rng.normal(0, 0.3, (16, 5)).astype(np.float32), rng.normal(0, 0.1, 5).astype(np.float32))
+    model.fc_w = rng.normal(size=5).astype(np.float32)
+    assert model.logits(frame)[0] != pytest.approx(model.logits(other)[0], abs=1e-4)
+    doc = json.loads(json.dumps(model.to_doc(model.logits(self_check_input()).tolist())))
+    again = TileCnn.from_doc(doc)
+    assert again.context and again.hidden[0].shape == (16, 5)
+    np.testing.assert_allclose(again.logits(frame), model.logits(frame), atol=1e-5)
+    doc["hidden"]["b"] = [b + 1.0 for b in doc["hidden"]["b"]]    # the check catches a changed layer
+    with pytest.raises(ModelError, match="self-check"):
+        TileCnn.from_doc(doc)
+
+
 def test_the_detector_scores_every_analysed_tile(samples_dir, tmp_path):
     model, check = _tiny_model()
     path = tmp_path / "m.json"

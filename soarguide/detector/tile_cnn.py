@@ -10,9 +10,13 @@ what is left to learn is the shape and texture of cloud against sky.  Shapes: th
 (T, TILE_H, TILE_W, 3) float32, channels last, one row per tile, and gives (T,) logits.
 
 Network: three 3 x 3 convolutions (padding 1) with ReLU, 2 x 2 max pooling after the first two, then
-global mean and max pooling of the last feature maps, concatenated, into one linear output.  The weights
-live in the model file as plain arrays (``TileCnn.from_doc``), with a self-check: the logits the
-training framework gave for a fixed random input, which this numpy forward pass must reproduce.
+global mean and max pooling of the last feature maps, concatenated (with the optional hand features) into
+a tile descriptor.  A *context* model (file version 2) also gives every tile the mean descriptor of the
+frame's tiles, so a tile is judged beside the sky around it (a bright tile under a uniform overcast is
+not a bright tile against blue sky); the tiles passed to ``logits`` together must then be one frame's.
+An optional hidden layer (ReLU) precedes the one linear output.  The weights live in the model file as
+plain arrays (``TileCnn.from_doc``), with a self-check: the logits the training framework gave for a
+fixed random input, which this numpy forward pass must reproduce.
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ from soarguide.detector.tile_model import ModelError
 TILE_H, TILE_W = 24, 40          # network input per tile, pixels (the drone tiles' 16:9, reduced 6x)
 MIN_LOG_STD = 0.1                # floor of the per-frame log-domain spread (a uniform overcast frame)
 CNN_FORMAT = "soarguide-tile-cnn"
-CNN_VERSION = 1
+CNN_VERSION = 2                  # 2 adds frame context and a hidden layer; 1 files still load
+CNN_VERSIONS = (1, 2)
 SELF_CHECK_SHAPE = (2, TILE_H, TILE_W, 3)
 
 
@@ -83,6 +88,9 @@ class TileCnn:
     features: list[str] = field(default_factory=list)
     feature_mean: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
     feature_scale: np.ndarray = field(default_factory=lambda: np.ones(0, np.float32))
+    # Frame context: every tile's descriptor is followed by the mean descriptor of the frame's tiles.
+    context: bool = False
+    hidden: tuple[np.ndarray, np.ndarray] | None = None    # (w (D, K), b (K,)) before fc_w, or None
 
     def standardise(self, features: np.ndarray) -> np.ndarray:
         """(T, len(FEATURE_NAMES)) raw tile features -> (T, F) network inputs."""
@@ -91,7 +99,7 @@ class TileCnn:
 
     def logits(self, tiles: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
         """(T, TILE_H, TILE_W, 3) float32 (and (T, F) standardised features when the model has them)
-        -> (T,) logits."""
+        -> (T,) logits.  For a context model the T tiles are one frame's."""
         x = tiles.astype(np.float32, copy=False)
         for k, (w, b) in enumerate(self.convs):
             x = conv3x3_relu(x, w, b)
@@ -100,7 +108,12 @@ class TileCnn:
         parts = [x.mean(axis=(1, 2)), x.max(axis=(1, 2))]
         if self.features:
             parts.append(np.zeros((len(x), len(self.features)), np.float32) if features is None else features)
-        return np.concatenate(parts, axis=1) @ self.fc_w + self.fc_b
+        h = np.concatenate(parts, axis=1)
+        if self.context:
+            h = np.concatenate([h, np.broadcast_to(h.mean(axis=0), h.shape)], axis=1)
+        if self.hidden is not None:
+            h = np.maximum(h @ self.hidden[0] + self.hidden[1], 0.0)
+        return h @ self.fc_w + self.fc_b
 
     def probability(self, tiles: np.ndarray, features: np.ndarray | None = None) -> np.ndarray:
         return 1.0 / (1.0 + np.exp(-np.clip(self.logits(tiles, features), -40, 40)))
@@ -111,14 +124,15 @@ class TileCnn:
                 "convs": [{"w": w.tolist(), "b": b.tolist()} for w, b in self.convs],
                 "fc_w": self.fc_w.tolist(), "fc_b": self.fc_b, "threshold": self.threshold,
                 "features": self.features, "feature_mean": self.feature_mean.tolist(),
-                "feature_scale": self.feature_scale.tolist(),
+                "feature_scale": self.feature_scale.tolist(), "context": self.context,
+                "hidden": None if self.hidden is None else {"w": self.hidden[0].tolist(), "b": self.hidden[1].tolist()},
                 "self_check": {"seed": 0, "shape": list(SELF_CHECK_SHAPE), "logits": self_check},
                 "trained_on": self.trained_on, "cross_validation": self.cross_validation}
 
     @classmethod
     def from_doc(cls, doc: dict[str, Any], source: str = "model") -> "TileCnn":
-        if doc.get("format") != CNN_FORMAT or doc.get("version") != CNN_VERSION:
-            raise ModelError(f"{source}: not a {CNN_FORMAT} v{CNN_VERSION} file")
+        if doc.get("format") != CNN_FORMAT or doc.get("version") not in CNN_VERSIONS:
+            raise ModelError(f"{source}: not a {CNN_FORMAT} file of version {' or '.join(map(str, CNN_VERSIONS))}")
         if doc.get("tile") != [TILE_H, TILE_W]:
             raise ModelError(f"{source}: made for {doc.get('tile')} tiles, this code uses {[TILE_H, TILE_W]}")
         try:
@@ -127,7 +141,10 @@ class TileCnn:
                         float(doc.get("threshold", 0.5)), dict(doc.get("trained_on", {})),
                         dict(doc.get("cross_validation", {})), list(doc.get("features", [])),
                         np.asarray(doc.get("feature_mean", []), np.float32),
-                        np.asarray(doc.get("feature_scale", []), np.float32))
+                        np.asarray(doc.get("feature_scale", []), np.float32), bool(doc.get("context", False)))
+            hidden = doc.get("hidden")
+            if hidden is not None:
+                model.hidden = (np.asarray(hidden["w"], np.float32), np.asarray(hidden["b"], np.float32))
             unknown = [n for n in model.features if n not in FEATURE_NAMES]
             if unknown or len(model.feature_mean) != len(model.features) != len(model.feature_scale):
                 raise ValueError(f"features {unknown or 'and their constants'} do not fit this code")

@@ -4,14 +4,19 @@ Data.
 - drone-sky: every labelled tile, weighted by labeller agreement (``train.agreement_weights``);
 - CCSN photos (Zhang et al. 2018, "CloudNet", GRL 45:8665, doi:10.1029/2018GL077787): one genus per
   photo, no tile labels.  A photo of a non-cumuliform genus (Ci, Cs, As, Ns, St, Ct) makes all its
-  tiles negative; a Cu or Cb photo is a bag that holds at least one cumuliform tile (multiple-instance
-  learning: the bag's logit is a soft maximum of its tiles' logits).  The ambiguous genera (Sc, Ac, Cc)
-  are left out of training.  Near-duplicate photos (``near_duplicates.tsv``) form one group, so a pair
+  tiles negative; a Cu or Cb photo is a bag of tiles of which several are cumuliform (multiple-instance
+  learning: the bag's logit is the mean of its ``BAG_TOP_K`` highest tile logits, since a photo named
+  for its cumulus shows it over more than one of twelve tiles).  The ambiguous genera (Sc, Ac, Cc) are
+  left out of training.  Near-duplicate photos (``near_duplicates.tsv``) form one group, so a pair
   never straddles a split.
+
+Frame context.  Training batches are whole units (one copy of a frame or photo), so a context network
+(``CONTEXT``) learns each tile beside the mean descriptor of its own frame, as the detector runs it.
 
 Camera invariance.  White balance, exposure and gamma cancel in the input normalisation; contrast,
 saturation, blur, sensor noise, JPEG compression, and (for clipping) white balance and exposure again
-are drawn at random for ``AUGMENTED_COPIES`` copies of every frame and photo, plus mirror images.
+are drawn at random for ``AUGMENTED_COPIES`` copies of every frame and photo, plus mirror images; the
+photos' copies are also cropped (``PHOTO_CROP``), so their tiles fall on other parts of the sky.
 
 Honest figures.  ``FROZEN_VIDEOS`` and the CCSN groups whose digest puts them in ``frozen_group`` were
 declared before any network was trained; nothing is tuned on them.  Choices (architecture, epochs,
@@ -49,11 +54,16 @@ from soarguide.sources import read_image
 # (every fifth of the sorted eleven, from the third) and a fifth of the CCSN photo groups.
 FROZEN_VIDEOS = ("DJI_0040", "DJI_0277")
 AUGMENTED_COPIES = 3
+PHOTO_CROP: tuple[float, float] | None = (0.7, 1.0)   # side fraction of a photo's augmented copies; None: whole
 CHANNELS = (8, 16, 24)
 # Hand features (detector/tile_features.py, no line/circle counts) beside the pooled maps; () for none.
 WIDE_FEATURES: tuple[str, ...] = tuple(n for n in FEATURE_NAMES if n not in ("lines", "circles"))
 EPOCHS = 24
-BAG_SOFTMAX_R = 4.0            # soft maximum sharpness for a Cu/Cb photo's bag logit
+CONTEXT = True                 # each tile also sees its frame's mean descriptor (tile_cnn.py)
+HIDDEN = 0                     # units of a hidden layer before the output; 0 for none
+UNITS_PER_STEP = 22            # frames / photos per training step, shared by the domains (about 256 tiles)
+BAG_TOP_K = 3                  # a Cu/Cb photo's bag logit: mean of its 3 highest tile logits (of 12)
+BAG_SOFTMAX_R = 4.0            # soft maximum sharpness for a Cu/Cb photo's bag logit when BAG_TOP_K is 0
 CCSN_NEGATIVE_WEIGHT = 1.0     # per tile (within the CCSN half of each batch)
 CCSN_BAG_WEIGHT = 1.0          # per Cu/Cb photo, spread over its tiles (bags are averaged per step)
 CCSN_BAG_SHARE = 0.5           # the bags' loss against one domain's tile batch
@@ -93,6 +103,16 @@ def augment(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(25, 95))])
         out = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else out
     return out
+
+
+def random_crop(img: np.ndarray, rng: np.random.Generator, side: tuple[float, float]) -> np.ndarray:
+    """A crop of ``side`` (min, max) of each dimension at a random place: another framing of the same sky, so
+    a photo's tiles fall on other parts of it (used on the photos, whose one label survives a crop)."""
+    h, w = img.shape[:2]
+    k = rng.uniform(*side)
+    ch, cw = max(1, int(round(h * k))), max(1, int(round(w * k)))
+    y, x = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
+    return img[y:y + ch, x:x + cw]
 
 
 def _tiles_of(image: np.ndarray, settings: DetectorSettings) -> tuple[np.ndarray, np.ndarray]:
@@ -196,7 +216,8 @@ def build_samples(drone: TileDataset | None, ccsn_root: Path | None, settings: D
                     continue
                 g = groups[p]
                 for copy in range(copies + 1):
-                    img = image if copy == 0 else augment(image, rng)
+                    img = image if copy == 0 or not PHOTO_CROP else random_crop(image, rng, PHOTO_CROP)
+                    img = img if copy == 0 else augment(img, rng)
                     if copy and rng.random() < 0.5:
                         img = cv2.flip(img, 1)
                     tiles = _tiles_of(img, settings)
@@ -211,6 +232,14 @@ def build_samples(drone: TileDataset | None, ccsn_root: Path | None, settings: D
 
 
 # ---------------------------------------------------------------- network
+def unit_ids(s: Samples) -> np.ndarray:
+    """Per tile, the index of its *unit*: one copy of one frame or photo, the tiles the detector sees together
+    (``build_samples`` adds each unit's tiles as one contiguous block)."""
+    start = np.ones(len(s.label), bool)
+    start[1:] = (s.source[1:] != s.source[:-1]) | (s.copy[1:] != s.copy[:-1])
+    return np.cumsum(start) - 1
+
+
 def make_network(torch, n_features: int = 0):
     nn = torch.nn
 
@@ -220,17 +249,29 @@ def make_network(torch, n_features: int = 0):
             c1, c2, c3 = CHANNELS
             self.convs = nn.ModuleList([nn.Conv2d(3, c1, 3, padding=1), nn.Conv2d(c1, c2, 3, padding=1),
                                         nn.Conv2d(c2, c3, 3, padding=1)])
-            self.fc = nn.Linear(2 * c3 + n_features, 1)
+            width = (2 * c3 + n_features) * (2 if CONTEXT else 1)
+            self.hidden = nn.Linear(width, HIDDEN) if HIDDEN else None
+            self.fc = nn.Linear(HIDDEN or width, 1)
             self.n_features = n_features
 
-        def forward(self, x, f=None):              # x: (N, H, W, 3), channels last as in numpy; f: (N, F)
+        def forward(self, x, f=None, unit=None):
+            """x: (N, H, W, 3), channels last as in numpy; f: (N, F); unit: (N,) int64 index of each tile's
+            frame within the batch (None: all one frame)."""
             x = x.permute(0, 3, 1, 2)
             for k, conv in enumerate(self.convs):
                 x = torch.relu(conv(x))
                 if k < len(self.convs) - 1:
                     x = torch.nn.functional.max_pool2d(x, 2)
-            parts = [x.mean(dim=(2, 3)), x.amax(dim=(2, 3))] + ([f] if self.n_features else [])
-            return self.fc(torch.cat(parts, dim=1)).squeeze(1)
+            h = torch.cat([x.mean(dim=(2, 3)), x.amax(dim=(2, 3))] + ([f] if self.n_features else []), dim=1)
+            if CONTEXT:
+                unit = torch.zeros(len(h), dtype=torch.int64) if unit is None else unit
+                n_units = int(unit.max()) + 1
+                total = torch.zeros((n_units, h.shape[1])).index_add_(0, unit, h)
+                count = torch.zeros(n_units).index_add_(0, unit, torch.ones(len(unit)))
+                h = torch.cat([h, (total / count[:, None])[unit]], dim=1)
+            if self.hidden is not None:
+                h = torch.relu(self.hidden(h))
+            return self.fc(h).squeeze(1)
     return Net()
 
 
@@ -247,53 +288,68 @@ def standardised_features(s: Samples, mean: np.ndarray, scale: np.ndarray) -> np
     return ((np.log1p(np.maximum(s.f[:, cols], 0.0)) - mean) / scale).astype(np.float32)
 
 
+class _Batches:
+    """The tensors of a sample set and a forward pass over whole units."""
+
+    def __init__(self, torch, s: Samples, net) -> None:
+        self.torch = torch
+        self.x = torch.from_numpy(s.x.astype(np.float32))
+        self.f = torch.from_numpy(standardised_features(s, net.feature_mean, net.feature_scale)) if WIDE_FEATURES \
+            else torch.zeros((len(s.x), 0))
+        self.unit = unit_ids(s)
+        bounds = np.flatnonzero(np.diff(self.unit)) + 1
+        self.members = np.split(np.arange(len(self.unit)), bounds)      # unit index -> its tile indices
+
+    def logits(self, net, units: np.ndarray):
+        """(logits of the units' tiles in order, the tile indices)."""
+        idx = np.concatenate([self.members[u] for u in units])
+        local = np.repeat(np.arange(len(units)), [len(self.members[u]) for u in units])
+        return net(self.x[idx], self.f[idx], self.torch.from_numpy(local)), idx
+
+
 def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
         progress: Callable[[str], None] | None = None):
-    """A network trained on the tiles where ``train`` is True (augmented copies included)."""
+    """A network trained on the tiles where ``train`` is True (augmented copies included).
+
+    Batches are made of whole units (frames, photos), so the frame context a tile is trained with is the
+    one the detector gives it."""
     torch = _torch()
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     net = make_network(torch, len(WIDE_FEATURES))
     net.feature_mean, net.feature_scale = feature_constants(s, train) if WIDE_FEATURES else (np.zeros(0), np.ones(0))
     opt = torch.optim.Adam(net.parameters(), lr=3e-3, weight_decay=1e-4)
-    x_all = torch.from_numpy(s.x.astype(np.float32))
-    f_all = torch.from_numpy(standardised_features(s, net.feature_mean, net.feature_scale)) if WIDE_FEATURES \
-        else torch.zeros((len(s.x), 0))
-    # Each batch takes half its tiles from each domain, so the many CCSN negatives do not drown the drone
-    # tiles (or the other way round when no CCSN photos are given).
-    domains = [np.flatnonzero(train & (s.label >= 0) & (s.domain == d)) for d in ("drone", "ccsn")]
-    domains = [d for d in domains if len(d)]
-    inst = np.concatenate(domains)
-    bag_ids = np.unique(s.bag[train & (s.bag >= 0)])
-    bag_members = {b: np.flatnonzero(s.bag == b) for b in bag_ids}
+    data = _Batches(torch, s, net)
+    unit = data.unit
+    # Each step takes as many units from each domain (drone frames, CCSN negative photos), so the many CCSN
+    # negatives do not drown the drone tiles (or the other way round), plus a share of the Cu/Cb bags.
+    pools = [np.unique(unit[train & (s.label >= 0) & (s.domain == d)]) for d in ("drone", "ccsn")]
+    pools = [p for p in pools if len(p)]
+    bag_units = np.unique(unit[train & (s.bag >= 0)])
+    per_pool = UNITS_PER_STEP // len(pools)
+    steps = max(1, max(len(p) for p in pools) // per_pool)
+    bags_per_step = max(1, int(round(len(bag_units) / steps))) if len(bag_units) else 0
     label = torch.from_numpy(s.label.astype(np.float32))
     weight = torch.from_numpy(s.weight.astype(np.float32))
-    batch = 256
-    per_domain = batch // len(domains)
-    steps = max(1, max(len(d) for d in domains) // per_domain)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=epochs * steps)
-    bags_per_step = max(1, int(round(len(bag_ids) / steps))) if len(bag_ids) else 0
     for epoch in range(epochs):
-        orders = [rng.choice(d, steps * per_domain, replace=len(d) < steps * per_domain) for d in domains]
-        bag_order = rng.permutation(bag_ids) if len(bag_ids) else bag_ids
+        orders = [rng.choice(p, steps * per_pool, replace=len(p) < steps * per_pool) for p in pools]
+        bag_order = rng.choice(bag_units, steps * bags_per_step, replace=len(bag_units) < steps * bags_per_step) \
+            if bags_per_step else bag_units
         total = 0.0
         for k in range(steps):
             loss = norm = 0.0
             for order in orders:      # each domain's batch weighs the same, whatever its sample weights
-                idx = order[k * per_domain:(k + 1) * per_domain]
-                logits = net(x_all[idx], f_all[idx])
+                logits, idx = data.logits(net, order[k * per_pool:(k + 1) * per_pool])
                 w = weight[idx] / weight[idx].sum()
                 loss = loss + (torch.nn.functional.binary_cross_entropy_with_logits(
                     logits, label[idx], reduction="none") * w).sum()
                 norm = norm + 1.0
             chosen = bag_order[k * bags_per_step:(k + 1) * bags_per_step] if bags_per_step else []
             if len(chosen):
-                members = [bag_members[b] for b in chosen]
-                flat = np.concatenate(members)
-                bl = net(x_all[flat], f_all[flat])
-                splits = torch.split(bl, [len(m) for m in members])
-                bag_logit = torch.stack([torch.logsumexp(BAG_SOFTMAX_R * t, 0) / BAG_SOFTMAX_R
-                                         - np.log(len(t)) / BAG_SOFTMAX_R for t in splits])
+                logits, _ = data.logits(net, chosen)
+                splits = torch.split(logits, [len(data.members[u]) for u in chosen])
+                bag_logit = torch.stack([bag_logit_of(t) for t in splits])
                 # The Cu/Cb bags weigh as much as one domain's tile batch times CCSN_BAG_SHARE.
                 loss = loss + CCSN_BAG_SHARE * torch.nn.functional.binary_cross_entropy_with_logits(
                     bag_logit, torch.ones_like(bag_logit))
@@ -309,16 +365,28 @@ def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
     return net
 
 
+def bag_logit_of(tile_logits):
+    """A Cu/Cb photo's logit from its tiles': the mean of the ``BAG_TOP_K`` highest (a photo named for its
+    cumulus shows it over several tiles), or with ``BAG_TOP_K`` 0 a soft maximum (at least one tile)."""
+    import torch
+    t = tile_logits
+    if BAG_TOP_K:
+        return t.topk(min(BAG_TOP_K, len(t))).values.mean()
+    return torch.logsumexp(BAG_SOFTMAX_R * t, 0) / BAG_SOFTMAX_R - np.log(len(t)) / BAG_SOFTMAX_R
+
+
 def export(net, threshold: float = 0.5) -> tuple[TileCnn, list[float]]:
-    """The numpy model and the logits torch gives for the self-check input."""
+    """The numpy model and the logits torch gives for the self-check input (one frame of tiles)."""
     torch = _torch()
     convs = []
     for conv in net.convs:
         w = conv.weight.detach().numpy()                       # (O, C, 3, 3)
         convs.append((w.reshape(w.shape[0], -1).T.copy(), conv.bias.detach().numpy().copy()))
+    hidden = None if net.hidden is None else (net.hidden.weight.detach().numpy().T.copy(),
+                                              net.hidden.bias.detach().numpy().copy())
     model = TileCnn(convs, net.fc.weight.detach().numpy()[0].copy(), float(net.fc.bias.detach().numpy()[0]),
                     threshold, features=list(WIDE_FEATURES), feature_mean=np.asarray(net.feature_mean, np.float32),
-                    feature_scale=np.asarray(net.feature_scale, np.float32))
+                    feature_scale=np.asarray(net.feature_scale, np.float32), context=CONTEXT, hidden=hidden)
     probe_f = self_check_features(len(WIDE_FEATURES))
     with torch.no_grad():
         check = net(torch.from_numpy(self_check_input()),
@@ -327,17 +395,17 @@ def export(net, threshold: float = 0.5) -> tuple[TileCnn, list[float]]:
 
 
 def predict(net, s: Samples, mask: np.ndarray) -> np.ndarray:
-    """P(cumuliform) of the tiles where ``mask``, in order."""
+    """P(cumuliform) of the tiles where ``mask``, in order.  Whole units are run (a tile's frame context
+    is its whole frame), so ``mask`` should hold whole units."""
     torch = _torch()
-    idx = np.flatnonzero(mask)
-    f = standardised_features(s, net.feature_mean, net.feature_scale) if WIDE_FEATURES else None
-    out = []
+    data = _Batches(torch, s, net)
+    prob = np.full(len(s.label), np.nan)
+    units = np.unique(data.unit[mask])
     with torch.no_grad():
-        for i in range(0, len(idx), 4096):
-            chunk = idx[i:i + 4096]
-            ft = torch.from_numpy(f[chunk]) if f is not None else torch.zeros((len(chunk), 0))
-            out.append(torch.sigmoid(net(torch.from_numpy(s.x[chunk].astype(np.float32)), ft)).numpy())
-    return np.concatenate(out) if out else np.zeros(0)
+        for i in range(0, len(units), 256):
+            logits, idx = data.logits(net, units[i:i + 256])
+            prob[idx] = torch.sigmoid(logits).numpy()
+    return prob[np.flatnonzero(mask)]
 
 
 # ---------------------------------------------------------------- figures
@@ -412,5 +480,7 @@ def provenance(s: Samples, drone_root: str | None, ccsn_root: str | None) -> dic
             "drone_tiles": int((train & (s.domain == "drone")).sum()),
             "ccsn_photos": len({src for src, d in zip(s.source[train], s.domain[train]) if d == "ccsn"}),
             "augmented_copies": AUGMENTED_COPIES, "channels": list(CHANNELS), "epochs": EPOCHS,
+            "context": CONTEXT, "hidden": HIDDEN, "units_per_step": UNITS_PER_STEP, "bag_top_k": BAG_TOP_K,
+            "photo_crop": PHOTO_CROP,
             "wide_features": len(WIDE_FEATURES),
             "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}

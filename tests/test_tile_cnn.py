@@ -117,10 +117,21 @@ def test_the_shipped_cnn_loads_and_passes_its_self_check():
     assert model.trained_on["frozen_videos"] == ["DJI_0040", "DJI_0277"]
     assert not set(model.trained_on["videos"]) & set(model.trained_on["frozen_videos"])
     assert {"selection", "frozen"} <= set(model.cross_validation)
+    assert model.context and model.trained_on["bag_top_k"] == 3      # the recipe docs/evaluation.md describes
+
+
+def test_the_shipped_cnn_holds_on_the_frozen_ccsn_photos(shared_ccsn, capsys):
+    """Regression guard on photos of many cameras that no recipe was chosen on (measured: AUC 0.872, rule BA
+    0.809 with `soarguide eval ../shared/datasets/ccsn --config config/tile-cnn.toml`)."""
+    from soarguide.cli import main
+    assert main(["eval", str(shared_ccsn), "--json", "--set", "detector.method=tile_cnn"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["held_out"] is False                                  # it trained on the rest of the folder
+    assert doc["frozen"]["auc"] >= 0.85 and doc["frozen"]["ba"] >= 0.78, doc["frozen"]
 
 
 def test_camera_transforms_flip_few_cnn_decisions_on_the_shared_frames(shared_sky):
-    """Issue 14's bar: under 5 % of tile decisions flip under camera-like transforms (measured 3.5 % on all
+    """Issue 14's bar: under 5 % of tile decisions flip under camera-like transforms (measured 2.4 % on all
     labelled frames)."""
     from soarguide.evaluation.robustness import flip_shares
     det = create_detector(load_settings(None, ["detector.method=tile_cnn"]).detector)
@@ -130,7 +141,7 @@ def test_camera_transforms_flip_few_cnn_decisions_on_the_shared_frames(shared_sk
     frames = load_tile_dataset(shared_sky, LabelGrid(4, 4, 1)).frames[::4]
     r = flip_shares(det.detect, [cv2.imread(str(f.path)) for f in frames])
     assert r.overall < 0.05, r.to_dict()
-    assert max(r.per_transform.values()) < 0.12, r.to_dict()   # no single camera change breaks it (worst 8.8 %)
+    assert max(r.per_transform.values()) < 0.12, r.to_dict()   # no single camera change breaks it (worst 7.0 %)
 
 
 def test_eval_on_the_photos_a_cnn_was_trained_on_is_called_a_fit(tmp_path, capsys):

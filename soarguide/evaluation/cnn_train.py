@@ -66,7 +66,7 @@ BAG_TOP_K = 3                  # a Cu/Cb photo's bag logit: mean of its 3 highes
 BAG_SOFTMAX_R = 4.0            # soft maximum sharpness for a Cu/Cb photo's bag logit when BAG_TOP_K is 0
 CCSN_NEGATIVE_WEIGHT = 1.0     # per tile (within the CCSN half of each batch)
 CCSN_BAG_WEIGHT = 1.0          # per Cu/Cb photo, spread over its tiles (bags are averaged per step)
-CCSN_BAG_SHARE = 0.5           # the bags' loss against one domain's tile batch
+CCSN_BAG_SHARE = 1.0           # the bags' loss against one domain's tile batch
 
 
 def frozen_group(group: str) -> bool:

@@ -481,6 +481,7 @@ def provenance(s: Samples, drone_root: str | None, ccsn_root: str | None) -> dic
             "ccsn_photos": len({src for src, d in zip(s.source[train], s.domain[train]) if d == "ccsn"}),
             "augmented_copies": AUGMENTED_COPIES, "channels": list(CHANNELS), "epochs": EPOCHS,
             "context": CONTEXT, "hidden": HIDDEN, "units_per_step": UNITS_PER_STEP, "bag_top_k": BAG_TOP_K,
+            "ccsn_bag_share": CCSN_BAG_SHARE,
             "photo_crop": PHOTO_CROP,
             "wide_features": len(WIDE_FEATURES),
             "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")}

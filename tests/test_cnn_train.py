@@ -100,3 +100,12 @@ def test_figures_per_domain():
     assert out["drone"]["videos"] == {"A": 0.5, "B": 0.5}           # B has positives only: its TPR
     assert out["drone"]["tpr"] == pytest.approx(2 / 3, abs=1e-4) and out["drone"]["tnr"] == 0.0
     assert out["ccsn"]["photos"] == 2 and out["ccsn"]["auc"] == 1.0 and out["ccsn"]["ba"] == 1.0
+
+
+@pytest.mark.skipif(not HAVE_TORCH, reason="PyTorch (the cnn extra) is not installed")
+def test_a_cumulus_photo_counts_by_its_three_most_cumuliform_tiles(monkeypatch):
+    import torch
+    logits = torch.tensor([4.0, -3.0, 1.0, 2.0, -5.0, -2.0])
+    assert float(cnn_train.bag_logit_of(logits)) == pytest.approx((4 + 2 + 1) / 3)
+    monkeypatch.setattr(cnn_train, "BAG_TOP_K", 0)                  # the soft maximum: near the highest tile
+    assert 3.5 < float(cnn_train.bag_logit_of(logits)) < 4.0

@@ -368,11 +368,10 @@ def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,
 def bag_logit_of(tile_logits):
     """A Cu/Cb photo's logit from its tiles': the mean of the ``BAG_TOP_K`` highest (a photo named for its
     cumulus shows it over several tiles), or with ``BAG_TOP_K`` 0 a soft maximum (at least one tile)."""
-    import torch
     t = tile_logits
     if BAG_TOP_K:
         return t.topk(min(BAG_TOP_K, len(t))).values.mean()
-    return torch.logsumexp(BAG_SOFTMAX_R * t, 0) / BAG_SOFTMAX_R - np.log(len(t)) / BAG_SOFTMAX_R
+    return (BAG_SOFTMAX_R * t).logsumexp(0) / BAG_SOFTMAX_R - np.log(len(t)) / BAG_SOFTMAX_R
 
 
 def export(net, threshold: float = 0.5) -> tuple[TileCnn, list[float]]:

@@ -166,3 +166,21 @@ def test_eval_on_the_photos_a_cnn_was_trained_on_is_called_a_fit(tmp_path, capsy
     path.write_text(json.dumps(model.to_doc(check)))
     assert main(args) == 0
     assert json.loads(capsys.readouterr().out)["held_out"] is True
+
+
+def test_eval_scores_the_videos_a_cnn_was_frozen_out_of_on_their_own(tmp_path, capsys):
+    from soarguide.cli import main
+    from synthetic_dataset import make_tile_dataset
+    data = make_tile_dataset(tmp_path / "drone")
+    model, check = _tiny_model()
+    model.trained_on = {"videos": ["VID_0000", "VID_0001"], "frozen_videos": ["VID_0002"]}
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(model.to_doc(check)))
+    args = ["eval", str(data), "--json", "--no-robustness", "--set", "detector.method=tile_cnn",
+            "--set", f"detector.classifier.cnn_model={str(path)!r}"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert doc["held_out"] is False and doc["frozen"]["videos"] == ["VID_0002"]
+    assert doc["frozen"] == {"videos": ["VID_0002"], **doc["subsets"]["VID_0002"]}   # that video's own figures
+    assert "frozen out of (VID_0002) alone" in captured.err

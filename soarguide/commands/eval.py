@@ -314,6 +314,13 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
               file=sys.stderr)
     conf = lambda mask=None: confusion_at(table, threshold, line_weight, circle_weight, mask)  # noqa: E731
     overall = conf()
+    # A model trained on some videos of these data but frozen out of others (the tile CNN): those alone
+    # give a held-out figure.
+    frozen_videos = sorted(set(ds.videos) & set(det.model.trained_on.get("frozen_videos", []))) if fitted else []
+    frozen = conf(np.isin(table.video, frozen_videos)) if frozen_videos else None
+    if frozen is not None:
+        print(f"soarguide: note: on the videos it was frozen out of ({', '.join(frozen_videos)}) alone: BA "
+              f"{frozen.to_dict()['ba']}", file=sys.stderr)
     subsets = {name: conf(m) for name, m in masks.items()}
     conditions = {name: conf(m) for name, m in condition_masks(table).items() if m.any()}
     save_distributions(args, table, threshold, method, learned,
@@ -325,6 +332,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
                                    bar.update)
     if args.json:
         print(json.dumps({"method": method, "held_out": not fitted, "trained_on_videos_scored": fitted,
+                          "frozen": None if frozen is None else {"videos": frozen_videos, **frozen.to_dict()},
                           "robustness": robust,
                           "overall": overall.to_dict(), "subsets": {k: v.to_dict() for k, v in subsets.items()},
                           "conditions": {k: v.to_dict() for k, v in conditions.items()},

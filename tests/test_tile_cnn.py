@@ -120,10 +120,12 @@ def test_the_shipped_cnn_loads_and_passes_its_self_check():
     assert model.context and model.trained_on["bag_top_k"] == 3      # the recipe docs/evaluation.md describes
 
 
-def test_the_shipped_cnn_holds_on_the_frozen_ccsn_photos(shared_ccsn, capsys):
+def test_the_shipped_cnn_holds_on_the_frozen_ccsn_photos(shared_ccsn, capsys, monkeypatch):
     """Regression guard on photos of many cameras that no recipe was chosen on (measured: AUC 0.872, rule BA
     0.809 with `soarguide eval ../shared/datasets/ccsn --config config/tile-cnn.toml`)."""
     from soarguide.cli import main
+    from conftest import REPO
+    monkeypatch.chdir(REPO)      # the model's provenance names the folder as given to `soarguide train` there
     assert main(["eval", str(shared_ccsn), "--json", "--set", "detector.method=tile_cnn"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["held_out"] is False                                  # it trained on the rest of the folder

@@ -293,7 +293,7 @@ class _Batches:
 
     def __init__(self, torch, s: Samples, net) -> None:
         self.torch = torch
-        self.x = torch.from_numpy(s.x.astype(np.float32))
+        self.x = torch.from_numpy(s.x)      # float16 as stored; each batch is widened, not the whole set
         self.f = torch.from_numpy(standardised_features(s, net.feature_mean, net.feature_scale)) if WIDE_FEATURES \
             else torch.zeros((len(s.x), 0))
         self.unit = unit_ids(s)
@@ -304,7 +304,7 @@ class _Batches:
         """(logits of the units' tiles in order, the tile indices)."""
         idx = np.concatenate([self.members[u] for u in units])
         local = np.repeat(np.arange(len(units)), [len(self.members[u]) for u in units])
-        return net(self.x[idx], self.f[idx], self.torch.from_numpy(local)), idx
+        return net(self.x[idx].float(), self.f[idx], self.torch.from_numpy(local)), idx
 
 
 def fit(s: Samples, train: np.ndarray, seed: int = 0, epochs: int = EPOCHS,

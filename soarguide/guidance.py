@@ -19,8 +19,13 @@ reason):
   clearly better (the ranker's hysteresis) re-sends the divert.
 - THERMALLING: the autopilot's soaring controller (ArduSoar) or the
   thermal_loiter plugin centres the lift.  -> RESUMING after
-  ``thermal_exit_s`` without climb; -> DIVERTING when the climb was weak
-  lift met on the search circle and the search time is not over.
+  ``thermal_exit_s`` without climb; -> DIVERTING instead when the lift was
+  met during a diversion that is not over (on the way, or on the search
+  circle within the search time) and lifted the aircraft less than
+  ``thermal_min_gain_m``: a thermal's edge crossed on the way, which the
+  autopilot's soaring controller did not take, is no reason to give up the
+  cloud.  ``divert_timeout_s`` counts from the start of the diversion,
+  across such interruptions.
 - RESUMING: the mission is handed back; -> IDLE when that was sent.
 
 Times are flight seconds (wall seconds times ``app.time_scale``), so the
@@ -95,6 +100,8 @@ class GuidanceMachine:
     thermals: int = 0
     transition_count: int = 0    # all transitions ever (the list keeps the recent ones)
     _since: float = 0.0
+    _divert_since: float = 0.0    # when the current diversion began (the timeout counts across weak lift)
+    _thermal_alt: tuple[float, float] = (0.0, 0.0)   # altitude entering THERMALLING, and the highest since, m
     _far_point: tuple[float, float] | None = None   # where the target could still be, if not at the aim point
     _climb_since: float | None = None
     _sink_since: float | None = None
@@ -157,8 +164,7 @@ class GuidanceMachine:
 
         if self.state == State.IDLE:
             if self.climbing(x.t):
-                self.thermals += 1
-                self._go(State.THERMALLING, x.t, f"climbing {x.climb_mps:.2f} m/s on the mission")
+                self._enter_thermalling(x, "on the mission")
             elif x.scan_requested:
                 self._go(State.SCANNING, x.t, "360 deg overview requested")
                 out.append(Intent("orbit", "360 deg overview", x.north_m, x.east_m))
@@ -175,15 +181,14 @@ class GuidanceMachine:
             searching = s.search_radius_m > 0 and s.search_time_s > 0
             reason = None
             if self.climbing(x.t):
-                self.thermals += 1
-                self._go(State.THERMALLING, x.t, f"climbing {x.climb_mps:.2f} m/s near the target")
+                self._enter_thermalling(x, "near the target")
             elif not x.enabled:
                 reason = "guidance paused"
             elif not fresh:
                 reason = f"detections stale ({x.detection_age_s:.1f} s old)"
             elif x.alt_m <= self.ranking.alt_min_m:
                 reason = "at the altitude floor"
-            elif x.t - self._since > s.divert_timeout_s:
+            elif x.t - self._divert_since > s.divert_timeout_s:
                 reason = "diversion timed out"
             elif dist < s.arrival_radius_m and self._far_point is not None and \
                     math.dist(self._far_point, self.target_pos) > s.arrival_radius_m:
@@ -212,12 +217,16 @@ class GuidanceMachine:
                 self._go(State.RESUMING, x.t, reason)
                 out.append(Intent("resume", reason))
         elif self.state == State.THERMALLING:
-            if (self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s
-                    and self._search_since is not None and x.t - self._search_since < s.search_time_s
-                    and self.target_pos is not None):
-                # Weak lift met on the search circle, then sink: the circle is still flying, search on.
-                self._go(State.DIVERTING, x.t, "weak lift passed: searching on around the far estimate")
-            elif self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s:
+            self._thermal_alt = (self._thermal_alt[0], max(self._thermal_alt[1], x.alt_m))
+            gained_m = self._thermal_alt[1] - self._thermal_alt[0]
+            lift_ended = self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s
+            if lift_ended and gained_m < s.thermal_min_gain_m and self._diversion_unfinished(x.t):
+                # Weak lift passed (a thermal's edge, not taken by the soaring controller), then sink.  The
+                # vehicle still flies the divert (or its search circle): nothing to send, carry on.
+                where = "searching on around the far estimate" if self._search_since is not None else \
+                    "flying on to the target"
+                self._go(State.DIVERTING, x.t, f"weak lift passed ({gained_m:+.0f} m): {where}")
+            elif lift_ended:
                 if self.target_pos is not None:
                     self.visited.append(self._cloud_pos or self.target_pos)
                 self.visited.append((x.north_m, x.east_m))
@@ -229,6 +238,18 @@ class GuidanceMachine:
             self.ranker.target = None
             self._go(State.IDLE, x.t, "mission handed back")
         return out
+
+    def _enter_thermalling(self, x: Inputs, where: str) -> None:
+        self.thermals += 1
+        self._thermal_alt = (x.alt_m, x.alt_m)
+        self._go(State.THERMALLING, x.t, f"climbing {x.climb_mps:.2f} m/s {where}")
+
+    def _diversion_unfinished(self, t: float) -> bool:
+        """A target is set, the diversion has not timed out, and its search circle (if begun) is not over."""
+        s = self.settings
+        if self.target_pos is None or t - self._divert_since > s.divert_timeout_s:
+            return False
+        return self._search_since is None or t - self._search_since < s.search_time_s
 
     def _at_far_end(self, s: GuidanceSettings) -> bool:
         """The aim is the farthest the sighting allows (no far estimate left to search on to)."""
@@ -302,6 +323,7 @@ class GuidanceMachine:
         far = min(best.distance_far_m + self.settings.arrival_radius_m, self.settings.max_diversion_m)
         self._far_point = self._upwind((x.north_m + far * math.cos(b), x.east_m + far * math.sin(b)), x)
         if self.state != State.DIVERTING:
+            self._divert_since = x.t
             self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")
         else:
             self._record(Transition(x.t, "DIVERTING", "DIVERTING", f"{why}: {best.reason}"))

@@ -259,6 +259,9 @@ class GuidanceSettings:
     thermal_confirm_s: float = param(4.0, "s", "climb must last this long (flight time) to count", min=0.0, max=600.0)
     thermal_exit_s: float = param(12.0, "s", "sink for this long after thermalling ends the climb", min=0.0, max=600.0)
     divert_timeout_s: float = param(400.0, "s", "give up a diversion after this much flight time", min=10.0, max=36000.0)
+    thermal_min_gain_m: float = param(50.0, "m", "height a climb met during a diversion must gain to count as the "
+                                      "thermal used; less is lift passed on the way (a thermal's edge), and the "
+                                      "diversion carries on", min=0.0, max=5000.0)
     search_radius_m: float = param(150.0, "m", "at the far estimate without lift, circle this radius once (ArduPilot: a "
                                    "NAV_LOITER_TURNS item in the mission; PX4: its Hold loiter); 0: no search",
                                    min=0.0, max=2000.0)

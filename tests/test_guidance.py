@@ -43,8 +43,9 @@ def test_idle_diverts_to_a_reachable_cloud_then_thermals_then_resumes():
     assert m.state == State.DIVERTING  # not yet confirmed
     m.tick(inputs(6.0, climb=0.8))
     assert m.state == State.THERMALLING
-    m.tick(inputs(20.0, climb=-0.3))
-    out = m.tick(inputs(31.0, climb=-0.3))
+    m.tick(inputs(15.0, climb=0.8, alt_m=480.0))                        # the thermal used: 80 m gained
+    m.tick(inputs(20.0, climb=-0.3, alt_m=478.0))
+    out = m.tick(inputs(31.0, climb=-0.3, alt_m=475.0))
     assert m.state == State.RESUMING and out[0].kind == "resume"
     m.tick(inputs(32.0))
     assert m.state == State.IDLE
@@ -99,6 +100,25 @@ def test_weak_lift_on_the_search_circle_does_not_end_the_search():
     m.tick(inputs(115.0, north_m=tn, east_m=te))
     out = m.tick(inputs(121.0, north_m=tn, east_m=te))
     assert out == [] and m.state == State.DIVERTING                       # back to the circle, nothing sent
+
+
+def test_a_thermals_edge_crossed_on_the_way_does_not_end_the_diversion():
+    # The closed-loop flake: lift met on the way to the cloud, too weak for ArduSoar, made the app give the cloud
+    # up (visited) and hand the mission back before it ever reached it.
+    m = machine(sky_with_cloud(), thermal_confirm_s=2.0, thermal_exit_s=5.0, thermal_min_gain_m=50.0,
+                divert_timeout_s=100.0)
+    m.tick(inputs(0.0))
+    aim = m.target_pos
+    m.tick(inputs(10.0, climb=0.4, alt_m=400.0))
+    m.tick(inputs(13.0, climb=0.4, alt_m=401.0))
+    assert m.state == State.THERMALLING
+    m.tick(inputs(14.0, climb=-0.5, alt_m=412.0))                         # 11 m above the entry, then sink
+    out = m.tick(inputs(20.0, climb=-0.5, alt_m=409.0))
+    assert out == [] and m.state == State.DIVERTING and "weak lift passed (+11 m)" in m.transitions[-1].reason
+    assert m.target_pos == aim and m.visited == []                         # the cloud is still the target
+    # The diversion's timeout counts from when it began, not from the interruption.
+    out = m.tick(inputs(101.0))
+    assert m.state == State.RESUMING and "timed out" in out[0].reason
 
 
 def test_with_a_wind_estimate_the_aim_lies_upwind_of_the_cloud():

@@ -71,6 +71,8 @@ class FrameSlot:
 
 _process_detector = None
 OVERLAY_PERIOD_S = 0.25
+GUIDANCE_PERIOD_S = 0.5      # flight seconds between guidance ticks
+GUIDANCE_MIN_WALL_S = 0.02   # wall seconds: the fastest the guidance loop runs in an accelerated simulation
 
 
 def _overlay_jpeg(result) -> bytes | None:
@@ -320,10 +322,16 @@ class App:
                 # or position command), so it is not left with soarguide's waypoint in it.
                 self._start_command(Intent("restore", "operator override: the operator's mission back"))
 
+    def guidance_period_s(self) -> float:
+        """Wall seconds between guidance ticks: GUIDANCE_PERIOD_S of flight time, as in real flight, so an
+        accelerated simulation sees the same control rate (a fixed 0.5 wall s was 20 flight s at 40x, enough
+        to miss a thermal's edge and to move the first divert by 20 s), but never faster than
+        GUIDANCE_MIN_WALL_S (a tick costs about 0.2 ms)."""
+        return max(GUIDANCE_PERIOD_S / self.settings.app.time_scale, GUIDANCE_MIN_WALL_S)
+
     async def guide(self) -> None:
-        period = 0.5
         while not self._stop.is_set():
-            await asyncio.sleep(period)
+            await asyncio.sleep(self.guidance_period_s())
             self.update_authority()
             for intent in self.plugins.tick(self.plugin_ctx):
                 self._start_command(intent)

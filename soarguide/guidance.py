@@ -12,8 +12,9 @@ reason):
   is given: the lift leans), then on to the farthest its base can be, and
   circling there once (``search_radius_m`` for ``search_time_s``).  ->
   THERMALLING on a climb of at least ``min_climb_mps`` for
-  ``thermal_confirm_s``; -> RESUMING when the search ends without lift (the
-  cloud is then remembered as visited), the detections go stale, the
+  ``thermal_confirm_s``; -> RESUMING when the search ends without lift
+  (after ``search_time_s``, wherever the aircraft then is; the cloud is
+  then remembered as visited), the detections go stale, the
   altitude floor is reached,
   guidance is paused, or ``divert_timeout_s`` passes.  A new target that is
   clearly better (the ranker's hysteresis) re-sends the divert.
@@ -24,8 +25,9 @@ reason):
   circle within the search time) and lifted the aircraft less than
   ``thermal_min_gain_m``: a thermal's edge crossed on the way, which the
   autopilot's soaring controller did not take, is no reason to give up the
-  cloud.  ``divert_timeout_s`` counts from the start of the diversion,
-  across such interruptions.
+  cloud.  Weak lift met near the cloud moves the search circle to where
+  the climb was best, once per diversion.  ``divert_timeout_s`` counts
+  from the start of the diversion, across such interruptions.
 - RESUMING: the mission is handed back; -> IDLE when that was sent.
 
 Times are flight seconds (wall seconds times ``app.time_scale``), so the
@@ -102,6 +104,8 @@ class GuidanceMachine:
     _since: float = 0.0
     _divert_since: float = 0.0    # when the current diversion began (the timeout counts across weak lift)
     _thermal_alt: tuple[float, float] = (0.0, 0.0)   # altitude entering THERMALLING, and the highest since, m
+    _best_lift: tuple[float, float, float] = (0.0, 0.0, 0.0)   # best climb while THERMALLING: m/s, north, east
+    _recentred: bool = False      # the search circle has moved to weak lift once in this diversion
     _far_point: tuple[float, float] | None = None   # where the target could still be, if not at the aim point
     _climb_since: float | None = None
     _sink_since: float | None = None
@@ -190,6 +194,11 @@ class GuidanceMachine:
                 reason = "at the altitude floor"
             elif x.t - self._divert_since > s.divert_timeout_s:
                 reason = "diversion timed out"
+            elif searching and self._search_since is not None and x.t - self._search_since >= s.search_time_s:
+                # Over by time wherever the aircraft is: ArduPlane flies on to the operator's next item when its
+                # NAV_LOITER_TURNS is done, so "near the circle" may never be seen again.
+                self.visited.append(self._cloud_pos or self.target_pos)
+                reason = f"searched {s.search_time_s:.0f} s around the estimate without lift (remembered as visited)"
             elif dist < s.arrival_radius_m and self._far_point is not None and \
                     math.dist(self._far_point, self.target_pos) > s.arrival_radius_m:
                 # The distance came from a quadrant's centre elevation; the cloud may
@@ -205,7 +214,7 @@ class GuidanceMachine:
                     # one quadrant can place), then give up on this cloud.
                     self._search_since = x.t
                     self._record(Transition(x.t, "DIVERTING", "DIVERTING", "searching around the far estimate"))
-                elif not searching or x.t - self._search_since >= s.search_time_s:
+                elif not searching:
                     self.visited.append(self._cloud_pos or self.target_pos)
                     reason = "reached the target without lift (remembered as visited)"
             elif best is not None:
@@ -218,14 +227,12 @@ class GuidanceMachine:
                 out.append(Intent("resume", reason))
         elif self.state == State.THERMALLING:
             self._thermal_alt = (self._thermal_alt[0], max(self._thermal_alt[1], x.alt_m))
+            if x.climb_mps > self._best_lift[0]:
+                self._best_lift = (x.climb_mps, x.north_m, x.east_m)
             gained_m = self._thermal_alt[1] - self._thermal_alt[0]
             lift_ended = self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s
             if lift_ended and gained_m < s.thermal_min_gain_m and self._diversion_unfinished(x.t):
-                # Weak lift passed (a thermal's edge, not taken by the soaring controller), then sink.  The
-                # vehicle still flies the divert (or its search circle): nothing to send, carry on.
-                where = "searching on around the far estimate" if self._search_since is not None else \
-                    "flying on to the target"
-                self._go(State.DIVERTING, x.t, f"weak lift passed ({gained_m:+.0f} m): {where}")
+                self._weak_lift_passed(x, gained_m, out)
             elif lift_ended:
                 if self.target_pos is not None:
                     self.visited.append(self._cloud_pos or self.target_pos)
@@ -242,7 +249,31 @@ class GuidanceMachine:
     def _enter_thermalling(self, x: Inputs, where: str) -> None:
         self.thermals += 1
         self._thermal_alt = (x.alt_m, x.alt_m)
+        self._best_lift = (x.climb_mps, x.north_m, x.east_m)
         self._go(State.THERMALLING, x.t, f"climbing {x.climb_mps:.2f} m/s {where}")
+
+    def _weak_lift_passed(self, x: Inputs, gained_m: float, out: list[Intent]) -> None:
+        """Lift too weak for the soaring controller, then sink, during a diversion that is not over.
+
+        Met near the cloud, it is the best sign of where the thermal is (a quadrant places a cloud to within
+        about one column's width, some hundreds of metres at 2 km): the search circle moves to where the climb
+        was best, once per diversion, as a pilot turns toward the side that lifted.  Met on the way, or a
+        second time, the vehicle still flies the divert or its circle: nothing is sent.
+        """
+        s = self.settings
+        _, bn, be = self._best_lift
+        cloud = self._cloud_pos or self.target_pos
+        near_cloud = cloud is not None and math.dist((bn, be), cloud) < VISITED_RADIUS_M
+        moves = self.target_pos is not None and math.dist((bn, be), self.target_pos) > s.search_radius_m / 2
+        if s.search_radius_m > 0 and s.search_time_s > 0 and near_cloud and moves and not self._recentred:
+            self._recentred = True
+            self.target_pos, self._far_point, self._search_since = (bn, be), None, None
+            why = f"weak lift passed ({gained_m:+.0f} m) near the cloud: searching around where it was best"
+            self._go(State.DIVERTING, x.t, why)
+            out.append(Intent("divert", why, bn, be, data={"search_radius_m": s.search_radius_m}))
+            return
+        where = "searching on around the far estimate" if self._search_since is not None else "flying on to the target"
+        self._go(State.DIVERTING, x.t, f"weak lift passed ({gained_m:+.0f} m): {where}")
 
     def _diversion_unfinished(self, t: float) -> bool:
         """A target is set, the diversion has not timed out, and its search circle (if begun) is not over."""
@@ -322,6 +353,7 @@ class GuidanceMachine:
         # there means the whole span the sighting allows has been flown.
         far = min(best.distance_far_m + self.settings.arrival_radius_m, self.settings.max_diversion_m)
         self._far_point = self._upwind((x.north_m + far * math.cos(b), x.east_m + far * math.sin(b)), x)
+        self._recentred = False
         if self.state != State.DIVERTING:
             self._divert_since = x.t
             self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")

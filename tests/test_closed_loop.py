@@ -21,9 +21,9 @@ from soarguide.settings import load_settings
 from soarguide.simulation.scenario import load_scenario
 
 DURATION_S, SPEEDUP = 560.0, 20.0   # long enough for ArduSoar to climb to SOAR_ALT_MAX and return to AUTO
-# At 40x a scheduling hiccup of the app costs 40 times its length in flight time, and the ArduPilot case
-# sometimes never met the thermal (AUTO only; at 40x 3 of 12 runs failed here one at a time, 0 of 6 two at a
-# time; at 20x 8 of 8 passed two at a time).  The cause inside the app is not pinned down.
+# The ArduPilot case used to fail now and then (AUTO only, never THERMAL): the guidance loop ticked every
+# 0.5 wall s, 20 flight s at 40x, and lift too weak for ArduSoar made the app give the cloud up.  Both are
+# fixed (docs/app.md, "Guidance"); 20x is kept for margin on a slower machine.
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])

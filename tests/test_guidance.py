@@ -121,6 +121,27 @@ def test_a_thermals_edge_crossed_on_the_way_does_not_end_the_diversion():
     assert m.state == State.RESUMING and "timed out" in out[0].reason
 
 
+def test_weak_lift_near_the_cloud_moves_the_search_there_and_the_search_ends_by_time():
+    m = machine(sky_with_cloud(), search_time_s=60.0, thermal_confirm_s=2.0, thermal_exit_s=5.0)
+    m.tick(inputs(0.0))
+    cn, ce = m._cloud_pos
+    bump = (cn - 250.0, ce + 100.0)                                        # short of the estimate, to one side
+    m.tick(inputs(50.0, north_m=bump[0] - 20, east_m=bump[1], climb=0.3))
+    m.tick(inputs(52.0, north_m=bump[0] - 10, east_m=bump[1], climb=0.3))
+    assert m.state == State.THERMALLING
+    m.tick(inputs(53.0, north_m=bump[0], east_m=bump[1], climb=0.6))      # where the climb was best
+    m.tick(inputs(54.0, north_m=bump[0] + 20, east_m=bump[1], climb=-0.4))
+    out = m.tick(inputs(60.0, north_m=bump[0] + 80, east_m=bump[1], climb=-0.4))
+    assert m.state == State.DIVERTING and [i.kind for i in out] == ["divert"]
+    assert (out[0].north_m, out[0].east_m) == bump and out[0].data["search_radius_m"] == m.settings.search_radius_m
+    m.tick(inputs(70.0, north_m=bump[0], east_m=bump[1]))                  # the search there begins
+    assert "searching around" in m.transitions[-1].reason
+    # ArduPlane flies on to the operator's next item when its loiter is done: the search still ends, by time.
+    assert m.tick(inputs(100.0, north_m=bump[0] + 900, east_m=bump[1])) == []
+    out = m.tick(inputs(131.0, north_m=bump[0] + 1200, east_m=bump[1]))
+    assert m.state == State.RESUMING and "visited" in out[0].reason
+
+
 def test_with_a_wind_estimate_the_aim_lies_upwind_of_the_cloud():
     calm = machine(sky_with_cloud())
     calm.tick(inputs(0.0))

@@ -3,6 +3,7 @@
 import asyncio
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -65,3 +66,27 @@ def test_a_deprecated_tcp_url_is_one_line_not_a_stream_of_mavsdk_warnings(tmp_pa
     mavsdk_lines = [line for line in lines if "logger=mavsdk" in line]
     assert len(mavsdk_lines) <= 3, mavsdk_lines             # each distinct text once, not twice a second
     assert lines[-1].startswith("soarguide: no autopilot heard on tcpout://127.0.0.1:9")
+
+
+@pytest.mark.parametrize("time_scale, flight_s_per_tick", [(1.0, 0.5), (20.0, 0.5), (200.0, 4.0)])
+def test_guidance_ticks_every_half_flight_second_up_to_its_wall_floor(time_scale, flight_s_per_tick):
+    """At 40x a fixed 0.5 wall s between ticks was 20 flight s: the app could fly through a thermal's edge
+    between two looks at the climb, and its first divert moved by 20 s with the machine's load."""
+    from soarguide.app import App
+    from fakes import FakeVehicle
+
+    app = App(load_settings(None, ["app.plugins=['cloud_divert']", f"app.time_scale={time_scale}"]), FakeVehicle())
+    ticks = []
+    app.plugins.tick = lambda ctx: ticks.append(time.monotonic()) or []
+
+    async def run_for(wall_s: float) -> None:
+        task = asyncio.create_task(app.guide())
+        await asyncio.sleep(wall_s)
+        app.stop()
+        await asyncio.gather(task, return_exceptions=True)
+
+    asyncio.run(run_for(1.2))
+    gaps = [b - a for a, b in zip(ticks, ticks[1:])]
+    assert gaps, "no guidance tick at all"
+    median_gap_flight_s = sorted(gaps)[len(gaps) // 2] * time_scale
+    assert flight_s_per_tick * 0.8 <= median_gap_flight_s <= flight_s_per_tick * 1.5

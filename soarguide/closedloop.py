@@ -73,13 +73,19 @@ class SimProcess:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
             self.lines.append(line)
-            if '"flight_over"' in line and self._on_flight_over is not None:
-                try:
-                    self._on_flight_over(json.loads(line))
-                except ValueError:
-                    pass
+            callback = self._on_flight_over   # read once: the main thread may clear it meanwhile
+            if callback is None or '"flight_over"' not in line:
+                continue
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue
+            # The summary line has a "flight_over" field too; only the event announces the end.
+            if msg.get("event") == "flight_over":
+                callback(msg)
 
     def on_flight_over(self, callback) -> None:
+        """Call ``callback(message)`` from the reader thread when the flight is over; None: no longer."""
         self._on_flight_over = callback
 
     def stop(self, timeout: float = 10.0) -> dict[str, Any]:
@@ -223,13 +229,17 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
             def flight_over(msg: dict) -> None:
                 # The simulator's glider reached its floor: say so, keep the dashboard up a moment, stop.
                 text = f"engine-off flight over after {msg.get('flight_time_s', 0):.0f} s; the demo stops"
-                loop.call_soon_threadsafe(app.event, "flight_over", text)
-                loop.call_soon_threadsafe(loop.call_later, FLIGHT_OVER_LINGER_S, app.stop)
+                try:
+                    loop.call_soon_threadsafe(app.event, "flight_over", text)
+                    loop.call_soon_threadsafe(loop.call_later, FLIGHT_OVER_LINGER_S, app.stop)
+                except RuntimeError:   # the app's loop closed as the line arrived: the run is over anyway
+                    pass
             sim.on_flight_over(flight_over)
             if on_ready is not None:
                 on_ready(app)
         snap = asyncio.run(run_app(s, duration_s, web, ready))
     finally:
+        sim.on_flight_over(None)   # the sim's last lines come from its reader thread after the app's loop is gone
         summary = sim.stop()
     g = snap.get("guidance") or {}
     return {

@@ -73,3 +73,24 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
     assert recording[0].startswith('{"type": "start"') and any('"type": "detection"' in line for line in recording)
     times = [json.loads(line)["t"] for line in recording if '"t":' in line]
     assert max(times) < DURATION_S * 1.3     # every record's t is flight time, not some other clock
+
+
+def test_only_the_flight_over_event_stops_a_demo_not_the_summary_line():
+    """The sim's summary line carries a "flight_over" field too; taking it for the event called into the
+    app's closed event loop after every fly-sim run (a traceback on stderr)."""
+    import subprocess
+    import sys
+
+    from soarguide.closedloop import SimProcess
+
+    lines = [json.dumps({"event": "ready"}), json.dumps({"event": "flight_over", "flight_time_s": 512.0}),
+             json.dumps({"event": "summary", "flight_over": False, "flight_time_s": 900.0})]
+    script = f"import time; time.sleep(0.5); print({chr(10).join(lines)!r})"   # after the callback is set
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    sim = SimProcess(proc, 0, 0)
+    seen = []
+    sim.on_flight_over(seen.append)
+    proc.wait(timeout=30)
+    summary = sim.stop()
+    assert [m["flight_time_s"] for m in seen] == [512.0]
+    assert summary["flight_time_s"] == 900.0

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from soarguide.guidance import GuidanceMachine, Inputs
+from soarguide.guidance import GuidanceMachine, Inputs, hold_reason
 
 
 class CloudDivert:
@@ -33,11 +33,13 @@ class CloudDivert:
             return []
         climb = v.climb_mps if math.isfinite(v.climb_mps) else 0.0
         a = ctx.settings.app
+        # Guidance proposes diverts only where soarguide may command (armed, in the air, a take-over mode, no
+        # operator override): soarguide.vehicle.authority.
+        may = ctx.may_divert()
+        hold = hold_reason(ctx.guidance_enabled, may.ok, may.reason)
         inputs = Inputs(t=ctx.flight_time(), north_m=pose.north_m, east_m=pose.east_m, alt_m=v.alt_rel_m,
                         heading_deg=pose.heading_deg, climb_mps=climb, detection_age_s=ctx.detection_age(),
-                        # Guidance proposes diverts only where soarguide may command (armed, in the air, a
-                        # take-over mode, no operator override): soarguide.vehicle.authority.
-                        enabled=ctx.guidance_enabled and ctx.may_divert().ok,
+                        enabled=not hold, hold_reason=hold,
                         scan_requested=ctx.take_scan_request(),
                         link_ok=ctx.link_ok(), destination=(a.destination_north_m, a.destination_east_m))
         intents = self.machine.tick(inputs)

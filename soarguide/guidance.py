@@ -72,10 +72,18 @@ class Inputs:
     climb_mps: float
     detection_age_s: float       # wall seconds since the last detection (inf if none)
     enabled: bool
+    hold_reason: str = ""        # why ``enabled`` is False (see ``hold_reason``), said when a diversion ends
     scan_requested: bool = False
     link_ok: bool = True
     destination: tuple[float, float] | None = None   # (north, east)
     wind_ne_mps: tuple[float, float] | None = None     # the autopilot's wind estimate (blowing toward), if any
+
+
+def hold_reason(guidance_enabled: bool, may_divert_ok: bool, may_divert_reason: str) -> str:
+    """Why guidance may not divert now, in words for the operator; empty when it may."""
+    if not guidance_enabled:
+        return "guidance paused"
+    return "" if may_divert_ok else f"guidance held: {may_divert_reason}"
 
 
 @dataclass
@@ -187,7 +195,7 @@ class GuidanceMachine:
             if self.climbing(x.t):
                 self._enter_thermalling(x, "near the target")
             elif not x.enabled:
-                reason = "guidance paused"
+                reason = x.hold_reason or "guidance paused"
             elif not fresh:
                 reason = f"detections stale ({x.detection_age_s:.1f} s old)"
             elif x.alt_m <= self.ranking.alt_min_m:

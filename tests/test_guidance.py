@@ -61,6 +61,24 @@ def test_no_commands_without_a_link_and_paused_guidance_resumes():
     assert m.state == State.RESUMING and out[0].kind == "resume" and "paused" in out[0].reason
 
 
+def test_a_diversion_ended_by_the_authority_says_why_not_just_paused():
+    from soarguide.guidance import hold_reason
+    from soarguide.vehicle.authority import CommandAuthority
+
+    authority = CommandAuthority({"ardupilot": ("AUTO",)}, 30.0)
+    authority.update(0.0, "ardupilot", "AUTO", True, True, 0.0)
+    assert authority.may_divert().ok
+    authority.update(1.0, "ardupilot", "THERMAL", True, True, 1.0)        # ArduSoar's own switch: no override
+    may = authority.may_divert()
+    assert authority.override is None and not may.ok and "ArduSoar is thermalling" in may.reason
+    hold = hold_reason(True, may.ok, may.reason)
+    assert hold_reason(False, True, "in AUTO") == "guidance paused" and hold_reason(True, True, "in AUTO") == ""
+    m = machine(sky_with_cloud())
+    m.tick(inputs(0.0))
+    out = m.tick(inputs(1.0, enabled=False, hold_reason=hold))
+    assert m.state == State.RESUMING and out[0].reason == "guidance held: " + may.reason
+
+
 def test_stale_detections_end_a_diversion():
     m = machine(sky_with_cloud(), max_data_age_s=5.0)
     m.tick(inputs(0.0))

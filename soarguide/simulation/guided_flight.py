@@ -42,7 +42,7 @@ from soarguide.emulator.flight import FlightCore
 from soarguide.emulator.mission import MissionItem, MissionStore
 from soarguide.emulator.personality import make_personality, param_table
 from soarguide.geo import GeoOrigin
-from soarguide.guidance import GuidanceMachine, Inputs
+from soarguide.guidance import GuidanceMachine, Inputs, hold_reason
 from soarguide.plugins import Intent
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings
@@ -285,9 +285,10 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
             continue
         next_tick = core.t + sc.guidance_interval_s
         if machine is not None:
+            may = authority.may_divert()
+            hold = hold_reason(settings.guidance.enabled, may.ok, may.reason)   # as cloud_divert
             inputs = Inputs(t=core.t, north_m=s.north_m, east_m=s.east_m, alt_m=s.alt_m, heading_deg=s.heading_deg,
-                            climb_mps=s.climb_mps, detection_age_s=0.0,
-                            enabled=settings.guidance.enabled and authority.may_divert().ok,   # as cloud_divert
+                            climb_mps=s.climb_mps, detection_age_s=0.0, enabled=not hold, hold_reason=hold,
                             scan_requested=scan_pending, link_ok=True, destination=dest,
                             wind_ne_mps=wind_estimate)
             scan_pending = False

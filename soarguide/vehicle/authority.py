@@ -108,6 +108,8 @@ class CommandAuthority:
             return Permission(False, "SOAR_ENABLE is 0: ArduSoar would not thermal at the cloud")
         if self.mode in self.allowed() or (self.held_mode is not None and self.mode == self.held_mode):
             return Permission(True, f"in {self.mode}")
+        if self.firmware == "ardupilot" and self.mode == "THERMAL":
+            return Permission(False, "ArduSoar is thermalling (THERMAL); soarguide waits for it to return")
         return Permission(False, f"{self.mode} is not a mode soarguide takes over from "
                                  f"({', '.join(self.allowed()) or 'none configured'})")
 

@@ -200,9 +200,9 @@ class GuidanceMachine:
                 reason = f"detections stale ({x.detection_age_s:.1f} s old)"
             elif x.alt_m <= self.ranking.alt_min_m:
                 reason = "at the altitude floor"
-            elif x.t - self._divert_since > s.divert_timeout_s:
+            elif self._timed_out(x.t):
                 reason = "diversion timed out"
-            elif searching and self._search_since is not None and x.t - self._search_since >= s.search_time_s:
+            elif searching and self._search_over(x.t):
                 # Over by time wherever the aircraft is: ArduPlane flies on to the operator's next item when its
                 # NAV_LOITER_TURNS is done, so "near the circle" may never be seen again.
                 self.visited.append(self._cloud_pos or self.target_pos)
@@ -285,10 +285,14 @@ class GuidanceMachine:
 
     def _diversion_unfinished(self, t: float) -> bool:
         """A target is set, the diversion has not timed out, and its search circle (if begun) is not over."""
-        s = self.settings
-        if self.target_pos is None or t - self._divert_since > s.divert_timeout_s:
-            return False
-        return self._search_since is None or t - self._search_since < s.search_time_s
+        return self.target_pos is not None and not self._timed_out(t) and not self._search_over(t)
+
+    def _timed_out(self, t: float) -> bool:
+        return t - self._divert_since > self.settings.divert_timeout_s
+
+    def _search_over(self, t: float) -> bool:
+        """The search circle has begun and its ``search_time_s`` has passed."""
+        return self._search_since is not None and t - self._search_since >= self.settings.search_time_s
 
     def _at_far_end(self, s: GuidanceSettings) -> bool:
         """The aim is the farthest the sighting allows (no far estimate left to search on to)."""

@@ -102,8 +102,17 @@ def test_dashboard_in_headless_chromium(demo):
         phone.goto(url)
         phone.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
         assert phone.evaluate("document.documentElement.scrollWidth") <= 392
-        phone.wait_for_function("document.querySelectorAll('#ranked tbody tr').length > 0", timeout=20000)
-        assert phone.is_visible("#ranked tbody tr td:nth-child(6)")   # the why of each heading, on a phone too
+        # The why of each heading, on a phone too.  The table is redrawn on every message and is empty for a
+        # moment each circle while thermalling, so look for a shown reason in one poll, not in two steps.
+        phone.wait_for_function("""() => [...document.querySelectorAll('#ranked tbody tr td:nth-child(6)')]
+            .some((td) => td.getBoundingClientRect().height > 0 && td.textContent.trim().length > 0
+                          && getComputedStyle(td).display !== 'none')""", timeout=20000)
+        # Nothing to rank says so instead of showing an empty table (drawn from the last state, without its
+        # candidates, within one evaluation so no message can redraw it in between).
+        none = phone.evaluate("""() => { render({...lastState, guidance: {...lastState.guidance, candidates: []}});
+            const rows = document.querySelectorAll('#ranked tbody tr');
+            return rows.length === 1 && rows[0].getBoundingClientRect().height > 0 ? rows[0].textContent : ''; }""")
+        assert "no heading to rank" in none and "evidence floor" in none
         phone.screenshot(path=str(out / "dashboard-phone.png"), full_page=True)
         browser.close()
     proc.send_signal(signal.SIGINT)

@@ -68,8 +68,11 @@ function render(s) {
     (au.may_divert && au.may_divert !== "yes" ? ` (not commanding: ${au.may_divert})` : "") +
     (tr ? ` \u2014 ${tr.reason}` : "") +
     (tg ? ` | target ${fmt(tg.bearing_deg, 0, "\u00b0")}, ${fmt(tg.distance_m / 1000, 2, " km")}` : "");
-  const body = $("ranked").querySelector("tbody");
-  body.innerHTML = (gd.candidates || []).map((c) =>
+  const body = $("ranked").querySelector("tbody"), cands = gd.candidates || [];
+  // An empty table looks like a broken page; say why there is nothing to rank (it happens every circle
+  // while thermalling, when the one cloud in view is overhead, above the frame).
+  body.innerHTML = cands.length === 0 ? `<tr class="none"><td colspan="6">no heading to rank: no cloud in the ` +
+    `sky map above the evidence floor (coverage ${fmt(100 * s.skymap.coverage, 0)} %)</td></tr>` : cands.map((c) =>
     `<tr class="${c.chosen ? "chosen" : ""} ${c.reachable ? "" : "unreach"}"><td>${fmt(c.bearing_deg, 0, "\u00b0")}</td>` +
     `<td>${fmt(c.elevation_deg, 1, "\u00b0")}</td><td>${fmt(c.distance_m / 1000, 2, " km")}</td>` +
     `<td>${c.reachable ? "yes" : "no"}</td><td>${fmt(c.score, 1)}</td><td>${c.reason}</td></tr>`).join("");

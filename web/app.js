@@ -69,8 +69,8 @@ function render(s) {
     (tr ? ` \u2014 ${tr.reason}` : "") +
     (tg ? ` | target ${fmt(tg.bearing_deg, 0, "\u00b0")}, ${fmt(tg.distance_m / 1000, 2, " km")}` : "");
   const body = $("ranked").querySelector("tbody"), cands = gd.candidates || [];
-  // An empty table looks like a broken page; say why there is nothing to rank (it happens every circle
-  // while thermalling, when the one cloud in view is overhead, above the frame).
+  // An empty table looks like a broken page; say why there is nothing to rank (in the demo it happens in
+  // most circles while thermalling, when a frame looking at the distant cloud scores it low).
   body.innerHTML = cands.length === 0 ? `<tr class="none"><td colspan="6">no heading to rank: no cloud in the ` +
     `sky map above the evidence floor (coverage ${fmt(100 * s.skymap.coverage, 0)} %)</td></tr>` : cands.map((c) =>
     `<tr class="${c.chosen ? "chosen" : ""} ${c.reachable ? "" : "unreach"}"><td>${fmt(c.bearing_deg, 0, "\u00b0")}</td>` +

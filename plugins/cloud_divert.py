@@ -51,8 +51,12 @@ class CloudDivert:
         return intents
 
     def on_command_result(self, ctx, intent, ok: bool) -> None:
-        if self.machine is not None and intent.source == self.name:
+        if self.machine is None:
+            return
+        if intent.source == self.name:
             self.machine.command_result(ctx.flight_time(), intent, ok)
+        elif ok:   # another plugin (or the app) now has the vehicle: one owner at a time
+            self.machine.other_command(ctx.flight_time(), intent)
 
 
 PLUGIN = CloudDivert

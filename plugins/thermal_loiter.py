@@ -6,7 +6,15 @@ exceeds ``MIN_CLIMB_MPS`` for ``CONFIRM_S`` flight seconds it orbits there
 ``RECENTRE_S`` on the position where the climb was best during the last
 circle (the classic "move toward the strong side" rule), and hands the
 vehicle back when the altitude limit is reached or the climb is gone for
-``EXIT_S``.  Not in the default plugin list: enable it with
+``EXIT_S``.
+
+It circles only where soarguide may command and guidance is on: paused from
+the dashboard it hands the mission back at once; held (an operator
+override, ArduSoar thermalling, not in the air) it lets go without a
+command, as the guidance machine does.  Another plugin's command carried
+out (a divert, a hand-back) ends the loiter too, and an entry orbit that was
+not carried out leaves it not loitering: it never believes it circles when
+the vehicle flies something else.  Not in the default plugin list: enable it with
 ``--set "app.plugins=['cloud_divert','thermal_loiter','geofence_guard','flight_recorder']"``
 on autopilots without a soaring controller.  Its settings live here.
 """
@@ -26,6 +34,7 @@ class ThermalLoiter:
 
     def __init__(self) -> None:
         self.loitering = False
+        self._flown = False                  # an orbit of this loiter has been carried out
         self._climb_since: float | None = None
         self._weak_since: float | None = None
         self._best: tuple[float, float, float] | None = None   # climb, north, east
@@ -35,6 +44,15 @@ class ThermalLoiter:
         v = ctx.vehicle_state
         pose = ctx.latest_pose()
         if pose is None or not math.isfinite(v.climb_mps) or not ctx.link_ok():
+            return []
+        if not ctx.guidance_enabled:
+            if self.loitering and self._flown:
+                self._leave()
+                return [_intent("resume", "guidance paused")]
+            self._leave()
+            return []
+        if not ctx.may_divert().ok:
+            self._leave()       # a person, or the firmware's own soaring, has the aircraft: hands off
             return []
         t, climb = ctx.flight_time(), v.climb_mps
         limit = v.soar_params.get("SOAR_ALT_MAX", self.DEFAULT_ALT_LIMIT_M)
@@ -68,8 +86,21 @@ class ThermalLoiter:
             out.append(_intent("orbit", "re-centring on the best climb", n, e))
         return out
 
+    def on_command_result(self, ctx, intent, ok: bool) -> None:
+        if not self.loitering:
+            return
+        if intent.source == self.name:
+            if intent.kind == "orbit" and ok:
+                self._flown = True
+            elif intent.kind == "orbit" and not self._flown:
+                self._leave()   # the entry orbit was not flown: nothing circles (a failed re-centre keeps the last)
+        elif ok:
+            self._leave()
+            ctx.event("thermal_loiter", f"loiter over: {intent.source or 'another plugin'} sent "
+                                        f"{intent.kind} ({intent.reason})")
+
     def _leave(self) -> None:
-        self.loitering, self._climb_since, self._weak_since, self._best = False, None, None, None
+        self.loitering, self._flown, self._climb_since, self._weak_since, self._best = False, False, None, None, None
 
 
 def _intent(kind: str, reason: str, north: float = 0.0, east: float = 0.0):

@@ -41,6 +41,7 @@ from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
 from soarguide.skymap import Observation, SkyMap
 from soarguide.vehicle.authority import CommandAuthority, Permission
+from soarguide.vehicle.control import APP_SOURCE, VehicleControl
 
 log = logging.getLogger("soarguide.app")
 
@@ -128,7 +129,8 @@ class App:
         self.commands_log: collections.deque = collections.deque(maxlen=100)
         self._command_lock = asyncio.Lock()
         self._command_task: asyncio.Task | None = None
-        self._queued_restore: Intent | None = None   # a restore asked for while another command was in flight
+        self._queued: list[Intent] = []   # hand-backs (restore, resume) asked for while another command was in flight
+        self.control = VehicleControl()   # who holds the vehicle; a hand-back still owed
         v = settings.vehicle
         self.authority = CommandAuthority({"px4": v.takeover_modes_px4, "ardupilot": v.takeover_modes_ardupilot},
                                           v.override_clear_s)
@@ -314,6 +316,7 @@ class App:
             self.event(kind, message)
         self.authority.events.clear()
         if self.authority.override is not None and was is None:
+            self.control.person_took_over()
             guidance = self.shared.get("guidance")
             if guidance is not None:
                 guidance.abandon(self.flight_time(), f"operator override: {self.authority.override}")
@@ -335,13 +338,27 @@ class App:
             self.update_authority()
             for intent in self.plugins.tick(self.plugin_ctx):
                 self._start_command(intent)
+            self.hand_back_if_owed()
+
+    def hand_back_if_owed(self) -> None:
+        """Send the hand-back soarguide still owes (one the vehicle did not take, or for a plugin that died
+        holding the vehicle), when nothing else is in flight and handing back is allowed."""
+        if self._command_task is not None and not self._command_task.done():
+            return
+        if not self.link_ok() or not self.authority.may_hand_back().ok:
+            return
+        owed = self.control.due(self.flight_time(), self.plugins.disabled)
+        if owed is not None:
+            self.event("handback_retry", f"resume ({owed.reason}) sent: the vehicle is not yet back on its mission")
+            self._start_command(owed)
 
     def _start_command(self, intent: Intent) -> None:
         """Run a command without blocking the guidance loop, one at a time.  While one is in flight a new
-        intent is dropped (and its plugin told), except a restore of the operator's mission, which waits."""
+        intent is dropped (and its plugin told), except a hand-back (the operator's mission restored, or the
+        vehicle resumed), which waits for it: a hand-back is never dropped."""
         if self._command_task is not None and not self._command_task.done():
-            if intent.kind == "restore":
-                self._queued_restore = intent
+            if intent.kind in ("restore", "resume"):
+                self._queued = [q for q in self._queued if q.kind != intent.kind] + [intent]
                 return
             self.event("command_busy", f"{intent.kind} ({intent.reason}) not sent: a command is still in flight")
             self.plugins.broadcast("on_command_result", self.plugin_ctx, intent, False)
@@ -349,14 +366,26 @@ class App:
         self._command_task = asyncio.create_task(self._run_command(intent), name=f"command-{intent.kind}")
 
     async def _run_command(self, intent: Intent) -> bool:
-        ok = await self.execute(intent)
-        self.plugins.broadcast("on_command_result", self.plugin_ctx, intent, ok)
+        ok = await self._carry_out(intent)
         if not ok and intent.kind == "divert" and getattr(self.vehicle, "has_mission_edit", False):
             # A re-aim that did not take leaves no edit behind.
             await self.execute(Intent("restore", "the divert did not take: the operator's mission back"))
-        queued, self._queued_restore = self._queued_restore, None
-        if queued is not None and getattr(self.vehicle, "has_mission_edit", False):
-            await self.execute(queued)
+        while self._queued:
+            queued = self._queued.pop(0)
+            if queued.kind == "resume":
+                await self._carry_out(queued)
+            elif getattr(self.vehicle, "has_mission_edit", False):
+                await self.execute(queued)
+        return ok
+
+    async def _carry_out(self, intent: Intent) -> bool:
+        """Execute a plugin's (or the app's own) intent, keep the books of who holds the vehicle, and tell
+        every plugin what was carried out: a plugin whose plan another one replaced must know."""
+        ok = await self.execute(intent)
+        self.control.carried_out(self.flight_time(), intent, ok)
+        if self.authority.override is not None:
+            self.control.person_took_over()   # a refused hand-back is not owed: the aircraft is a person's
+        self.plugins.broadcast("on_command_result", self.plugin_ctx, intent, ok)
         return ok
 
     async def execute(self, intent: Intent) -> bool:
@@ -457,6 +486,7 @@ class App:
             "authority": {"may_divert": "yes" if may.ok else may.reason, "override": self.authority.override,
                           "firmware_mode": self.authority.mode,
                           "takeover_modes": list(self.authority.allowed())},
+            "control": self.control.snapshot(),
             "plugins": {"active": [getattr(p, "name", "?") for p in self.plugins.plugins],
                         "disabled": self.plugins.disabled},
             "commands": list(self.commands_log)[-10:],
@@ -511,8 +541,10 @@ class App:
             self.update_authority()
             # Hand back from every state in which soarguide may have changed what the aircraft does
             # (a THERMALLING that followed a divert still flies our reposition on PX4).
-            if guidance is not None and guidance.state.value != "IDLE" and self.link_ok():
-                await self.execute(Intent("resume", "shutdown: handing the vehicle back to its mission"))
+            holds = guidance is not None and guidance.state.value != "IDLE"
+            if (holds or self.control.owner is not None or self.control.owed is not None) and self.link_ok():
+                await self.execute(Intent("resume", "shutdown: handing the vehicle back to its mission",
+                                                source=APP_SOURCE))
             if getattr(self.vehicle, "has_mission_edit", False) and self.link_ok():
                 await self.execute(Intent("restore", "shutdown: the operator's mission back"))
             self.plugins.broadcast("on_stop", self.plugin_ctx)

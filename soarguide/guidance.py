@@ -28,6 +28,11 @@ reason):
   cloud.  Weak lift met near the cloud moves the search circle to where
   the climb was best, once per diversion.  ``divert_timeout_s`` counts
   from the start of the diversion, across such interruptions.
+  When another plugin's orbit is carried out (thermal_loiter circling the
+  lift on an autopilot without a soaring controller) that plugin holds
+  the vehicle: THERMALLING, and the machine sends nothing until it hands
+  the mission back; its hand-back (or any other plugin's command) ends what
+  the machine was doing: -> IDLE (``other_command``).
 - RESUMING: the mission is handed back; -> IDLE when that was sent.
 
 Times are flight seconds (wall seconds times ``app.time_scale``), so the
@@ -119,6 +124,11 @@ class GuidanceMachine:
     _sink_since: float | None = None
     _search_since: float | None = None    # when the search circle around the far estimate began
     _cloud_pos: tuple[float, float] | None = None   # the target cloud's own position (the aim may lie upwind)
+    held_by: str | None = None    # another plugin whose orbit the vehicle flies: it hands back, not this machine
+    _flying: bool = False         # a divert of this diversion was carried out: the vehicle flies our aim
+    _hand_back: str | None = None   # why the next tick must hand back (a re-aim not carried out), if it must
+    _resend: Intent | None = None   # a re-aim that gave way to another plugin's intent: sent again next tick
+    _last: Inputs | None = None   # the latest tick's inputs (where the aircraft was when another plugin acted)
 
     def __post_init__(self) -> None:
         self.ranker = Ranker(self.ranking)
@@ -129,6 +139,8 @@ class GuidanceMachine:
         log.info("event=guidance_transition from=%s to=%s reason=%r", self.state.value, to.value, reason)
         self.state = to
         self._since = t
+        if to in (State.IDLE, State.RESUMING):   # nothing of ours flies any more, nothing is left to send
+            self._flying, self._hand_back, self._resend = False, None, None
 
     def _record(self, tr: Transition) -> None:
         self.transitions.append(tr)
@@ -161,6 +173,7 @@ class GuidanceMachine:
     # -------------------------------------------------------------- tick
     def tick(self, x: Inputs) -> list[Intent]:
         self._update_climb(x)
+        self._last = x
         dest_bearing = None
         if x.destination is not None:
             dest_bearing = math.degrees(math.atan2(x.destination[1] - x.east_m, x.destination[0] - x.north_m)) % 360
@@ -172,6 +185,15 @@ class GuidanceMachine:
 
         if not x.link_ok:
             # Never command without a link; the autopilot's own failsafe rules.
+            return out
+        if self._hand_back is not None and self.state == State.DIVERTING:
+            reason = self._hand_back
+            self._go(State.RESUMING, x.t, reason)
+            out.append(Intent("resume", reason))
+            return out
+        if self._resend is not None and self.state == State.DIVERTING:
+            out.append(self._resend)
+            self._resend = None
             return out
 
         if self.state == State.IDLE:
@@ -239,16 +261,17 @@ class GuidanceMachine:
                 self._best_lift = (x.climb_mps, x.north_m, x.east_m)
             gained_m = self._thermal_alt[1] - self._thermal_alt[0]
             lift_ended = self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s
-            if lift_ended and gained_m < s.thermal_min_gain_m and self._diversion_unfinished(x.t):
+            if self.held_by is not None:
+                pass    # another plugin circles this lift and decides when it is over (other_command)
+            elif lift_ended and gained_m < s.thermal_min_gain_m and self._diversion_unfinished(x.t):
                 self._weak_lift_passed(x, gained_m, out)
             elif lift_ended:
-                if self.target_pos is not None:
-                    self.visited.append(self._cloud_pos or self.target_pos)
-                self.visited.append((x.north_m, x.east_m))
+                self._thermal_used(x.north_m, x.east_m)
                 self._go(State.RESUMING, x.t, "lift ended")
                 out.append(Intent("resume", "lift ended"))
         elif self.state == State.RESUMING:
             self._search_since = None
+            self._flying = False
             self.target, self.target_pos = None, None
             self.ranker.target = None
             self._go(State.IDLE, x.t, "mission handed back")
@@ -259,6 +282,43 @@ class GuidanceMachine:
         self._thermal_alt = (x.alt_m, x.alt_m)
         self._best_lift = (x.climb_mps, x.north_m, x.east_m)
         self._go(State.THERMALLING, x.t, f"climbing {x.climb_mps:.2f} m/s {where}")
+
+    def _thermal_used(self, north_m: float, east_m: float) -> None:
+        """Lift that lifted us, or ended a diversion: its cloud and this place are not chased again."""
+        if self.target_pos is not None:
+            self.visited.append(self._cloud_pos or self.target_pos)
+        self.visited.append((north_m, east_m))
+
+    def other_command(self, t: float, intent: Intent) -> None:
+        """Another plugin's command was carried out: the vehicle flies that plugin's plan now, not this one's.
+
+        One owner at a time.  An orbit (thermal_loiter circling lift) is a thermal this machine does not
+        centre: THERMALLING, held by that plugin, nothing sent until it hands the mission back.  A hand-back
+        or a divert by anyone else ends what the machine was doing (IDLE, nothing sent): lift that gained
+        ``thermal_min_gain_m`` is remembered as used; weaker lift on an unfinished diversion leaves the cloud
+        to be chosen again, now with a divert that is really sent.
+        """
+        who = intent.source or "another plugin"
+        x = self._last
+        if intent.kind == "orbit":
+            if self.state != State.THERMALLING and x is not None:
+                self._enter_thermalling(x, f"({who} circles here: {intent.reason})")
+            self.held_by = who
+            self._flying, self._hand_back, self._resend = False, None, None   # the orbit replaced our aim
+            return
+        if intent.kind not in ("resume", "divert"):
+            return
+        if self.state == State.THERMALLING:
+            gained_m = self._thermal_alt[1] - self._thermal_alt[0]
+            if x is not None and (gained_m >= self.settings.thermal_min_gain_m or not self._diversion_unfinished(t)):
+                self._thermal_used(x.north_m, x.east_m)
+        self.held_by = None
+        if self.state != State.IDLE:
+            verb = "handed the mission back" if intent.kind == "resume" else "took the vehicle"
+            self._go(State.IDLE, t, f"{who} {verb} ({intent.reason})")
+        self._search_since = None
+        self.target, self.target_pos, self._far_point, self._cloud_pos = None, None, None, None
+        self.ranker.target = None
 
     def _weak_lift_passed(self, x: Inputs, gained_m: float, out: list[Intent]) -> None:
         """Lift too weak for the soaring controller, then sink, during a diversion that is not over.
@@ -303,6 +363,7 @@ class GuidanceMachine:
         """Hands off at once (an operator override): back to IDLE, no intent, nothing handed back."""
         if self.state != State.IDLE:
             self._go(State.IDLE, t, reason)
+        self.held_by = None
         self.target, self.target_pos, self._far_point, self._cloud_pos = None, None, None, None
         self.ranker.target = None
 
@@ -312,10 +373,29 @@ class GuidanceMachine:
         if intent.kind != "divert":
             return
         if ok:
+            self._flying = self.state in (State.DIVERTING, State.THERMALLING)
             if intent.data.get("new_target"):
                 self.diversions += 1
             return
-        if self.state == State.DIVERTING:
+        if self.state == State.DIVERTING and intent.data.get("superseded"):
+            # Another plugin's intent went first (thermal_loiter's orbit): not the cloud's fault, so it is
+            # not set aside.  What the vehicle flies now is learnt from that intent (other_command).  A
+            # re-aim is sent again at the next tick (the earlier aim flies meanwhile); a first divert is
+            # chosen again from IDLE.
+            if self._flying:
+                self._resend = Intent(intent.kind, intent.reason, intent.north_m, intent.east_m,
+                                      data={k: v for k, v in intent.data.items() if k != "superseded"})
+            else:
+                self._go(State.IDLE, t, "divert not sent: another plugin's intent went first")
+                self.target, self.target_pos, self._far_point = None, None, None
+                self.ranker.target = None
+        elif self.state == State.DIVERTING and self._flying:
+            # A re-aim or a new cloud not carried out (refused, vetoed, or busy) while the vehicle still flies
+            # our earlier aim: set the target aside and hand the mission back at the next tick, rather than
+            # sit IDLE with the aircraft circling a point nobody wants (PX4 loiters there for ever).
+            self.visited.append((intent.north_m, intent.east_m))
+            self._hand_back = "divert not carried out while an earlier one still flies: target set aside"
+        elif self.state == State.DIVERTING:
             pos = (intent.north_m, intent.east_m)
             self.visited.append(pos)
             self._go(State.IDLE, t, "divert not accepted by the vehicle: target set aside")
@@ -385,5 +465,6 @@ class GuidanceMachine:
             "transitions": [t.__dict__ for t in self.transitions[-20:]],
             "diversions": self.diversions,
             "thermals": self.thermals,
+            "held_by": self.held_by,
             "visited": [[round(a, 1), round(b, 1)] for a, b in self.visited[-20:]],
         }

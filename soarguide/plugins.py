@@ -217,6 +217,7 @@ class PluginHost:
                 self.broadcast("on_command_result", ctx, proposed, False)
         chosen = arbitrate(kept, self._on_event)
         for intent in kept:
-            if intent not in chosen:
+            if intent not in chosen:   # not sent, and not for the vehicle's sake: its plugin may ask again
+                intent.data["superseded"] = True
                 self.broadcast("on_command_result", ctx, intent, False)
         return chosen

@@ -280,6 +280,12 @@ class LoiterCtx:
     def link_ok(self):
         return True
 
+    guidance_enabled = True
+
+    def may_divert(self):
+        from soarguide.vehicle.authority import Permission
+        return Permission(True, "in MISSION")
+
 
 def test_thermal_loiter_circles_recentres_and_leaves_at_the_limit():
     loiter = load_plugins(["thermal_loiter"])[0]

@@ -1,0 +1,75 @@
+"""Who holds the vehicle, and whether soarguide still owes the operator a hand-back.
+
+Pure bookkeeping, fed by the app after each command it carried out (or
+could not send), so that handing back never depends on one plugin's memory:
+
+- **one owner at a time**: the plugin whose divert or orbit the vehicle flies
+  now (``owner``).  Another plugin's command replaces it; a hand-back
+  (resume) carried out ends it; a person taking over (an operator override)
+  ends it at once, since the aircraft is theirs;
+- **a hand-back is never dropped**: a resume the vehicle did not take (an
+  error, a timeout after the vehicle layer's own retries, the link down)
+  stays owed and is
+  sent again, ``retry_s`` flight seconds later and then at doubling
+  intervals up to ``max_retry_s`` (a vehicle that keeps refusing is not
+  flooded), until it is carried out, a person takes over, or a new divert
+  replaces the plan;
+- **an owner that dies hands back through the app**: when the plugin holding
+  the vehicle is disabled (it raised), the app owes the hand-back itself,
+  because nobody else will send it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from soarguide.plugins import Intent
+
+HANDBACK_RETRY_S = 5.0    # flight seconds before a hand-back the vehicle did not take is tried again
+HANDBACK_MAX_RETRY_S = 60.0   # flight seconds: the longest wait between such attempts
+APP_SOURCE = "app"        # the source of intents the app sends on its own behalf
+
+
+@dataclass
+class VehicleControl:
+    retry_s: float = HANDBACK_RETRY_S
+    max_retry_s: float = HANDBACK_MAX_RETRY_S
+    owner: str | None = None      # the plugin whose divert or orbit the vehicle flies now
+    owed: Intent | None = None    # a hand-back not carried out yet
+    _tried_at: float = -math.inf
+    _failures: int = 0            # hand-backs the vehicle has not taken in a row
+
+    def carried_out(self, t: float, intent: Intent, ok: bool) -> None:
+        """After ``App.execute``: what the vehicle now flies, and whether a hand-back is still owed."""
+        if intent.kind in ("divert", "orbit") and ok:
+            self.owner, self.owed, self._failures = intent.source or "?", None, 0
+        elif intent.kind == "resume":
+            if ok:
+                self.owner, self.owed, self._failures = None, None, 0
+            else:
+                self.owed, self._tried_at, self._failures = intent, t, self._failures + 1
+
+    def person_took_over(self) -> None:
+        """An operator override: the aircraft is a person's; soarguide holds nothing and owes nothing but the
+        operator's mission text, which the app restores on its own path."""
+        self.owner, self.owed, self._failures = None, None, 0
+
+    def wait_s(self) -> float:
+        """Flight seconds from the last failed attempt to the next."""
+        return min(self.retry_s * 2.0 ** max(0, self._failures - 1), self.max_retry_s)
+
+    def due(self, t: float, disabled: dict[str, str]) -> Intent | None:
+        """The hand-back to send now, if any (spaced as ``wait_s`` says); ``disabled``: the plugin host's
+        disabled plugins with why, so that an owner that died is handed back for."""
+        if self.owner is not None and self.owner in disabled and self.owed is None:
+            self.owed = Intent("resume", f"{self.owner} was disabled ({disabled[self.owner]}): the vehicle "
+                                         "handed back to its mission", source=APP_SOURCE)
+            self._tried_at = -math.inf
+        if self.owed is None or t - self._tried_at < self.wait_s():
+            return None
+        self._tried_at = t
+        return self.owed
+
+    def snapshot(self) -> dict[str, str | None]:
+        return {"owner": self.owner, "handback_owed": None if self.owed is None else self.owed.reason}

@@ -12,6 +12,11 @@ Hooks (all optional):
 - ``on_tick(ctx) -> list[Intent]``: about twice a second;
 - ``filter_intent(ctx, intent) -> Intent | None``: veto or change another
   plugin's intent (a geofence);
+- ``on_command_result(ctx, intent, ok)``: after every intent was carried
+  out or not, whichever plugin proposed it (``intent.source``; the app's
+  own hand-backs say ``"app"``), so that a plugin whose plan another one
+  replaced knows it; ``intent.data["superseded"]`` marks one that lost the
+  arbitration (not sent, not refused by the vehicle);
 - ``on_stop(ctx)``: at shutdown (flush files).
 
 Plugins are found by name in the shipped ``plugins/`` folder (a module

@@ -113,6 +113,10 @@ def test_dashboard_in_headless_chromium(demo):
             const rows = document.querySelectorAll('#ranked tbody tr');
             return rows.length === 1 && rows[0].getBoundingClientRect().height > 0 ? rows[0].textContent : ''; }""")
         assert "no heading to rank" in none and "evidence floor" in none
+        # Who holds the vehicle, and a hand-back still owed, are said in the decision line.
+        said = phone.evaluate("""() => { render({...lastState, control: {owner: 'thermal_loiter',
+            handback_owed: 'lift gone'}}); return document.querySelector('#decision').textContent; }""")
+        assert "the vehicle flies thermal_loiter's command" in said and "sending again: lift gone" in said
         phone.screenshot(path=str(out / "dashboard-phone.png"), full_page=True)
         browser.close()
     proc.send_signal(signal.SIGINT)

@@ -63,11 +63,13 @@ function render(s) {
     ["flight time", fmt(s.time.flight_s, 0, " s")], ["commands", `${v.commands_acked}/${v.commands_sent} acked`]];
   $("vehicle").innerHTML = rows.map(([k, x]) => `<dt>${k}</dt><dd>${x}</dd>`).join("");
   const tr = gd.transitions && gd.transitions.length ? gd.transitions[gd.transitions.length - 1] : null;
-  const tg = gd.target;
+  const tg = gd.target, ct = s.control || {};
   $("decision").textContent = `${gd.state}${gd.enabled ? "" : " (diverting paused)"}` +
     (au.may_divert && au.may_divert !== "yes" ? ` (not commanding: ${au.may_divert})` : "") +
     (tr ? ` \u2014 ${tr.reason}` : "") +
-    (tg ? ` | target ${fmt(tg.bearing_deg, 0, "\u00b0")}, ${fmt(tg.distance_m / 1000, 2, " km")}` : "");
+    (tg ? ` | target ${fmt(tg.bearing_deg, 0, "\u00b0")}, ${fmt(tg.distance_m / 1000, 2, " km")}` : "") +
+    (ct.owner ? ` | the vehicle flies ${ct.owner}'s command` : "") +
+    (ct.handback_owed ? ` | hand-back not yet taken, sending again: ${ct.handback_owed}` : "");
   const body = $("ranked").querySelector("tbody"), cands = gd.candidates || [];
   // An empty table looks like a broken page; say why there is nothing to rank (in the demo it happens in
   // most circles while thermalling, when a frame looking at the distant cloud scores it low).

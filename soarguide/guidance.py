@@ -270,10 +270,7 @@ class GuidanceMachine:
                 self._go(State.RESUMING, x.t, "lift ended")
                 out.append(Intent("resume", "lift ended"))
         elif self.state == State.RESUMING:
-            self._search_since = None
-            self._flying = False
-            self.target, self.target_pos = None, None
-            self.ranker.target = None
+            self._drop_target()
             self._go(State.IDLE, x.t, "mission handed back")
         return out
 
@@ -282,6 +279,12 @@ class GuidanceMachine:
         self._thermal_alt = (x.alt_m, x.alt_m)
         self._best_lift = (x.climb_mps, x.north_m, x.east_m)
         self._go(State.THERMALLING, x.t, f"climbing {x.climb_mps:.2f} m/s {where}")
+
+    def _drop_target(self) -> None:
+        """No cloud is chased any more (the next diversion sets all of these afresh)."""
+        self.target, self.target_pos, self._far_point, self._cloud_pos = None, None, None, None
+        self._search_since = None
+        self.ranker.target = None
 
     def _thermal_used(self, north_m: float, east_m: float) -> None:
         """Lift that lifted us, or ended a diversion: its cloud and this place are not chased again."""
@@ -316,9 +319,7 @@ class GuidanceMachine:
         if self.state != State.IDLE:
             verb = "handed the mission back" if intent.kind == "resume" else "took the vehicle"
             self._go(State.IDLE, t, f"{who} {verb} ({intent.reason})")
-        self._search_since = None
-        self.target, self.target_pos, self._far_point, self._cloud_pos = None, None, None, None
-        self.ranker.target = None
+        self._drop_target()
 
     def _weak_lift_passed(self, x: Inputs, gained_m: float, out: list[Intent]) -> None:
         """Lift too weak for the soaring controller, then sink, during a diversion that is not over.
@@ -364,8 +365,7 @@ class GuidanceMachine:
         if self.state != State.IDLE:
             self._go(State.IDLE, t, reason)
         self.held_by = None
-        self.target, self.target_pos, self._far_point, self._cloud_pos = None, None, None, None
-        self.ranker.target = None
+        self._drop_target()
 
     def command_result(self, t: float, intent: Intent, ok: bool) -> None:
         """A command's outcome decides what the machine believes: a divert the autopilot did not take is
@@ -387,8 +387,7 @@ class GuidanceMachine:
                                       data={k: v for k, v in intent.data.items() if k != "superseded"})
             else:
                 self._go(State.IDLE, t, "divert not sent: another plugin's intent went first")
-                self.target, self.target_pos, self._far_point = None, None, None
-                self.ranker.target = None
+                self._drop_target()
         elif self.state == State.DIVERTING and self._flying:
             # A re-aim or a new cloud not carried out (refused, vetoed, or busy) while the vehicle still flies
             # our earlier aim: set the target aside and hand the mission back at the next tick, rather than
@@ -399,8 +398,7 @@ class GuidanceMachine:
             pos = (intent.north_m, intent.east_m)
             self.visited.append(pos)
             self._go(State.IDLE, t, "divert not accepted by the vehicle: target set aside")
-            self.target, self.target_pos, self._far_point = None, None, None
-            self.ranker.target = None
+            self._drop_target()
 
     def _maybe_retarget(self, best: Candidate, x: Inputs, out: list[Intent]) -> None:
         """Switch clouds only for a clearly better one; refine the aim point on the same cloud."""

@@ -543,8 +543,8 @@ class App:
             # (a THERMALLING that followed a divert still flies our reposition on PX4).
             holds = guidance is not None and guidance.state.value != "IDLE"
             if (holds or self.control.owner is not None or self.control.owed is not None) and self.link_ok():
-                await self.execute(Intent("resume", "shutdown: handing the vehicle back to its mission",
-                                                source=APP_SOURCE))
+                last = Intent("resume", "shutdown: handing the vehicle back to its mission", source=APP_SOURCE)
+                self.control.carried_out(self.flight_time(), last, await self.execute(last))
             if getattr(self.vehicle, "has_mission_edit", False) and self.link_ok():
                 await self.execute(Intent("restore", "shutdown: the operator's mission back"))
             self.plugins.broadcast("on_stop", self.plugin_ctx)

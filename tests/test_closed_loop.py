@@ -5,7 +5,8 @@ the mode sequence it flew, and the mission on board before and after, item
 by item.  A few simulated minutes at high speed-up: the app connects, detects
 the rendered clouds, diverts (PX4: DO_REPOSITION into Hold; ArduPlane: a
 waypoint inserted in the mission, AUTO kept so ArduSoar can thermal), hands
-back, and its flight outlasts the unguided baseline in the same world.
+back, and its flight outlasts the unguided baseline in the same world.  A third case flies PX4
+with the thermal_loiter plugin, which circles the lift itself and shares the vehicle with guidance.
 """
 
 import asyncio
@@ -26,8 +27,14 @@ DURATION_S, SPEEDUP = 560.0, 20.0   # long enough for ArduSoar to climb to SOAR_
 # fixed (docs/app.md, "Guidance"); 20x is kept for margin on a slower machine.
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot", "px4+thermal_loiter"])
 def test_guided_flight_on_each_firmware(tmp_path, autopilot):
+    # PX4 has no soaring controller: with thermal_loiter, soarguide circles the lift itself, and the loiter
+    # and the guidance machine must share the vehicle (one owner at a time, soarguide/vehicle/control.py).
+    autopilot, _, extra_plugin = autopilot.partition("+")
+    overrides = [f"app.recorder_path={str(tmp_path / 'rec.jsonl')!r}"]
+    if extra_plugin:
+        overrides.append(f"app.plugins=['cloud_divert','{extra_plugin}','geofence_guard','flight_recorder']")
     gcs_port = free_port(socket.SOCK_DGRAM)
     gcs = GroundStation(gcs_port)
     sim = start_sim_vehicle(DEFAULT_WORLD, SPEEDUP, DURATION_S + 60.0, autopilot=autopilot, gcs_port=gcs_port)
@@ -35,8 +42,7 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
         assert gcs.wait_heartbeat() is not None
         mission_before = [item_tuple(m) for m in gcs.download_mission()]
         current_before = gcs.wait("MISSION_CURRENT").seq
-        settings = closed_loop_settings(load_settings(None, [f"app.recorder_path={str(tmp_path / 'rec.jsonl')!r}"]),
-                                        sim, SPEEDUP, load_scenario(str(DEFAULT_WORLD)))
+        settings = closed_loop_settings(load_settings(None, overrides), sim, SPEEDUP, load_scenario(str(DEFAULT_WORLD)))
         snap = asyncio.run(run_app(settings, DURATION_S, web=False))
         mission_after = [item_tuple(m) for m in gcs.download_mission()]
         current_after = gcs.request(lambda: None, "MISSION_CURRENT").seq
@@ -64,6 +70,12 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
         assert modes[0] == "MISSION" and "LOITER" in modes and modes[-1] == "MISSION"
     else:
         assert modes[0] == "AUTO" and "THERMAL" in modes and "GUIDED" not in modes and modes[-1] == "AUTO"
+    if extra_plugin:
+        # The loiter circled the lift (its orbits are DO_REPOSITIONs too), guidance waited for it, and the
+        # books say nobody holds the vehicle once the app has handed it back.
+        assert any(c["source"] == "thermal_loiter" and c["kind"] == "orbit" and c["ok"] for c in snap["commands"])
+        assert snap["commands"][-1]["kind"] == "resume" and snap["commands"][-1]["ok"]
+        assert snap["control"] == {"owner": None, "handback_owed": None}
     assert mission_after == mission_before                # the operator's mission, item by item
     assert current_after == current_before
     # And what it gained: it climbed, and outlasted the same glider left alone in the same world.

@@ -40,7 +40,8 @@ from soarguide.plugins import Intent, PluginContext, PluginHost, load_plugins
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
 from soarguide.skymap import Observation, SkyMap
-from soarguide.vehicle.authority import CommandAuthority, Permission
+from soarguide.vehicle.authority import CommandAuthority
+from soarguide.vehicle.command_rules import Call, Outcome, command_calls
 from soarguide.vehicle.control import APP_SOURCE, VehicleControl
 
 log = logging.getLogger("soarguide.app")
@@ -396,54 +397,38 @@ class App:
                 return False
             self.update_authority()   # decide on the vehicle's state now, not at the last tick
             s = self.vehicle.state
-            a = self.authority
-            mission_style = getattr(self.vehicle, "divert_method", "reposition") == "mission"
-            if intent.kind == "restore":   # the operator's own mission back: never withheld
-                permission = Permission(True, "restoring the operator's mission")
-            else:
-                permission = a.may_divert() if intent.kind in ("divert", "orbit") else a.may_hand_back()
-            if not permission.ok:
-                self.event("command_refused", f"{intent.kind} ({intent.reason}) not sent: {permission.reason}")
+            if intent.kind in ("divert", "orbit") and s.home is None:
                 return False
-            t = time.monotonic()
-            if intent.kind in ("divert", "orbit"):
-                if s.home is None:
-                    return False
-                lat, lon = s.home.to_global(intent.north_m, intent.east_m)
-                if a.held_mode is None and a.operator_mode is None:
-                    a.operator_mode = a.mode
-                if mission_style and intent.kind == "divert":
-                    a.expect(("AUTO",), t)
-                    ok = await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m,
-                                                          intent.data.get("search_radius_m"))
-                else:
-                    a.expect(("LOITER", "HOLD", "GUIDED"), t)
-                    ok = await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
-                    if ok:
-                        a.held_mode = "LOITER" if a.firmware == "px4" else "GUIDED"
-            elif intent.kind == "resume":
-                if mission_style:
-                    ok = await self.vehicle.restore_mission()
-                    if ok and a.held_mode is not None:
-                        # An overview orbit put the aircraft in GUIDED, where no mission flies: AUTO back at the
-                        # operator's current item (ArduPlane's AUTO resumes the mission, MIS_RESTART 0).
-                        a.expect((a.operator_mode or "AUTO",), t)
-                        ok = await self.vehicle.resume_mission()
-                else:
-                    a.expect((a.operator_mode or "MISSION",), t)
-                    ok = await self.vehicle.resume_mission()
-                if ok:
-                    a.held_mode, a.operator_mode = None, None
-            elif intent.kind == "restore":
-                ok = await self.vehicle.restore_mission()
-            else:
+            mission_style = getattr(self.vehicle, "divert_method", "reposition") == "mission"
+            steps = command_calls(intent, self.authority, mission_style, time.monotonic())
+            try:
+                call = next(steps)
+                while True:
+                    call = steps.send(await self._vehicle_call(call))
+            except StopIteration as done:
+                outcome: Outcome = done.value
+            if outcome.unknown:
                 self.event("intent_unknown", intent.kind)
                 return False
+            if outcome.refused:
+                self.event("command_refused", f"{intent.kind} ({intent.reason}) not sent: {outcome.refused}")
+                return False
+            ok = outcome.ok
             self.commands_log.append({"t": round(self.flight_time(), 1), "kind": intent.kind, "ok": ok,
                                       "reason": intent.reason, "source": intent.source})
-            outcome = "" if ok else f" ({getattr(self.vehicle, 'last_outcome', '') or 'not accepted'})"
-            self.event(f"{intent.kind}_{'acked' if ok else 'failed'}", intent.reason + outcome)
+            detail = "" if ok else f" ({getattr(self.vehicle, 'last_outcome', '') or 'not accepted'})"
+            self.event(f"{intent.kind}_{'acked' if ok else 'failed'}", intent.reason + detail)
             return ok
+
+    async def _vehicle_call(self, call: Call) -> bool:
+        """One call of ``command_calls`` on the MAVSDK vehicle: local metres to latitude and longitude."""
+        s = self.vehicle.state
+        if call.name in ("reaim_mission", "reposition"):
+            lat, lon = s.home.to_global(call.north_m, call.east_m)
+            if call.name == "reaim_mission":
+                return await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m, call.search_radius_m)
+            return await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
+        return await getattr(self.vehicle, call.name)()
 
     # ------------------------------------------------------------- state
     def fps(self) -> float:

@@ -12,8 +12,10 @@ Nothing here decides where to fly except the code the service runs:
 - guidance is the app's ``GuidanceMachine`` on the app's ``SkyMap`` and
   ``Ranker``, with the configured ``[guidance]``, ``[ranking]`` and
   ``[skymap]`` settings, gated by the app's ``CommandAuthority``;
-- its intents become firmware changes the way ``SoarguideApp.execute``
-  sends them (``SimCommandLink``): on ArduPilot a waypoint inserted into
+- its intents become firmware changes by the service's own command rules
+  (``soarguide.vehicle.command_rules``, which ``App.execute`` runs too;
+  ``SimCommandLink`` carries out each vehicle call on the firmware core):
+  on ArduPilot a waypoint inserted into
   the AUTO mission (so ArduSoar may thermal on the way) and the operator's
   mission put back on resume; on PX4 a reposition into Hold and MISSION
   on resume.
@@ -54,6 +56,7 @@ from soarguide.simulation.world import World
 from soarguide.simvehicle.glider import GliderPhysics, GliderState
 from soarguide.skymap import SkyMap
 from soarguide.vehicle.authority import CommandAuthority
+from soarguide.vehicle.command_rules import Call, command_calls, run_calls
 from soarguide.vehicle.mavsdk_vehicle import DIVERT_ACCEPTANCE_M, divert_item_fields
 
 HOME = GeoOrigin(47.3977, 8.5456, 488.0)
@@ -77,7 +80,7 @@ class FlightOutcome:
 
 
 class SimCommandLink:
-    """Intents to firmware changes, as ``SoarguideApp.execute`` sends them (no MAVLink in between)."""
+    """Intents to firmware changes by the service's command rules (no MAVLink in between)."""
 
     def __init__(self, core: FlightCore, authority: CommandAuthority) -> None:
         self.core = core
@@ -109,35 +112,24 @@ class SimCommandLink:
         return True
 
     def execute(self, intent: Intent) -> bool:
-        a, core = self.authority, self.core
-        t = core.t
-        if intent.kind == "restore":
-            return self._restore()
-        permission = a.may_divert() if intent.kind in ("divert", "orbit") else a.may_hand_back()
-        if not permission.ok:
-            return False
-        if intent.kind in ("divert", "orbit"):
-            if a.held_mode is None and a.operator_mode is None:
-                a.operator_mode = a.mode
-            if self.firmware == "ardupilot" and intent.kind == "divert":
-                a.expect(("AUTO",), t)
-                return self._reaim(intent.north_m, intent.east_m, intent.data.get("search_radius_m"))
+        """``intent`` carried out by the service's own rules (``command_calls``) on the firmware core."""
+        steps = command_calls(intent, self.authority, self.firmware == "ardupilot", self.core.t)
+        return run_calls(steps, self._call).ok
+
+    def _call(self, call: Call) -> bool:
+        """One vehicle call, as the firmware carries it out (the emulator's rules, no MAVLink in between)."""
+        core = self.core
+        if call.name == "reaim_mission":
+            return self._reaim(call.north_m, call.east_m, call.search_radius_m)
+        if call.name == "reposition":
             held = "LOITER" if self.firmware == "px4" else "GUIDED"
-            a.expect((held,), t)
-            core.reposition(intent.north_m, intent.east_m, None, None)
-            if core.mode != held and not core.set_mode(held, "reposition"):
-                return False
-            a.held_mode = held
-            return True
-        if intent.kind == "resume":
-            ok = self._restore()
-            if a.held_mode is not None or self.firmware == "px4":   # as SoarguideApp.execute
-                back = a.operator_mode or ("AUTO" if self.firmware == "ardupilot" else "MISSION")
-                a.expect((back,), t)
-                ok = ok and core.set_mode(back, "mission start")
-            a.held_mode, a.operator_mode = None, None
-            return ok
-        return False
+            core.reposition(call.north_m, call.east_m, None, None)
+            return core.mode == held or core.set_mode(held, "reposition")
+        if call.name == "restore_mission":
+            return self._restore()
+        if call.name == "resume_mission":
+            return core.set_mode("AUTO" if self.firmware == "ardupilot" else "MISSION", "mission start")
+        raise ValueError(f"no such vehicle call: {call.name}")
 
 
 def ranking_for(strategy: str, settings: Settings, day: Day, floor_m: float, glide_ratio: float) -> RankingSettings:

@@ -1,0 +1,69 @@
+"""The firmware command rules the service and the Monte Carlo share (soarguide.vehicle.command_rules)."""
+
+from soarguide.plugins import Intent
+from soarguide.vehicle.authority import CommandAuthority
+from soarguide.vehicle.command_rules import command_calls, run_calls
+
+
+def authority(firmware, mode):
+    a = CommandAuthority({"px4": ("MISSION",), "ardupilot": ("AUTO", "CRUISE", "FBWB")}, 30.0)
+    a.update(0.0, firmware, mode, True, True, 0.0)
+    return a
+
+
+def calls(intent, a, mission_style, accept=True):
+    seen = []
+
+    def vehicle(call):
+        seen.append(call.name)
+        return accept
+    return run_calls(command_calls(intent, a, mission_style, 0.0), vehicle), seen
+
+
+def test_ardupilot_diverts_inside_auto_and_hands_back_without_a_mode_command():
+    a = authority("ardupilot", "AUTO")
+    out, seen = calls(Intent("divert", "cloud", 900.0, 100.0, data={"search_radius_m": 150.0}), a, True)
+    assert out.ok and seen == ["reaim_mission"] and a.held_mode is None and a.operator_mode == "AUTO"
+    out, seen = calls(Intent("resume", "lift ended"), a, True)
+    assert out.ok and seen == ["restore_mission"] and a.operator_mode is None   # AUTO continues, THERMAL too
+
+
+def test_an_overview_orbit_on_ardupilot_needs_auto_back_after_the_mission():
+    a = authority("ardupilot", "AUTO")
+    out, seen = calls(Intent("orbit", "360 deg overview"), a, True)
+    assert out.ok and seen == ["reposition"] and a.held_mode == "GUIDED"
+    a.update(1.0, "ardupilot", "GUIDED", True, True, 0.5)        # expected: not an override
+    assert a.override is None
+    out, seen = calls(Intent("resume", "overview done"), a, True)
+    assert out.ok and seen == ["restore_mission", "resume_mission"] and a.held_mode is None
+
+
+def test_px4_repositions_into_loiter_and_hands_back_with_mission_start():
+    a = authority("px4", "MISSION")
+    out, seen = calls(Intent("divert", "cloud", 900.0, 100.0), a, False)
+    assert out.ok and seen == ["reposition"] and a.held_mode == "LOITER"
+    a.update(1.0, "px4", "LOITER", True, True, 0.5)
+    assert a.override is None and a.may_divert().ok               # its own LOITER is soarguide's to command
+    out, seen = calls(Intent("resume", "lift ended"), a, False)
+    assert out.ok and seen == ["resume_mission"] and a.held_mode is None and a.operator_mode is None
+
+
+def test_a_failed_hand_back_keeps_what_soarguide_holds():
+    a = authority("px4", "MISSION")
+    calls(Intent("divert", "cloud", 900.0, 100.0), a, False)
+    out, seen = calls(Intent("resume", "lift ended"), a, False, accept=False)
+    assert not out.ok and seen == ["resume_mission"] and a.held_mode == "LOITER"   # still ours to hand back
+
+
+def test_after_an_override_only_the_operators_mission_text_goes_out():
+    a = authority("ardupilot", "AUTO")
+    calls(Intent("divert", "cloud", 900.0, 100.0), a, True)
+    a.update(1.0, "ardupilot", "RTL", True, True, 100.0)
+    assert a.override is not None
+    for kind in ("divert", "orbit", "resume"):
+        out, seen = calls(Intent(kind, "x"), a, True)
+        assert not out.ok and out.refused.startswith("operator override") and seen == []
+    out, seen = calls(Intent("restore", "operator override: the operator's mission back"), a, True)
+    assert out.ok and seen == ["restore_mission"]
+    out, seen = calls(Intent("land", "?"), a, True)
+    assert out.unknown and seen == []

@@ -329,3 +329,21 @@ def test_a_re_aim_not_carried_out_hands_the_mission_back_instead_of_leaving_the_
         assert f2.sent() == ["reposition", "reposition"] and f2.machine.state == State.DIVERTING
         assert f2.vehicle.state.home.to_local(*f2.vehicle.commands[-1][1:3])[0] == pytest.approx(800.0, abs=0.01)
     asyncio.run(go())
+
+
+def test_an_orbit_carried_out_after_the_loiter_ended_is_handed_back():
+    """Paused while the loiter's first orbit was still in flight: the vehicle took it, the loiter had let go."""
+    async def go():
+        f = Flight(["thermal_loiter"])
+        for _ in range(5):
+            await f.step(1.0)
+        (orbit,) = await f.step(1.0, send=False)
+        assert orbit.kind == "orbit" and f.loiter.loitering
+        f.app.guidance_enabled = False
+        await f.step(1.0)                                      # paused before the orbit's result came back
+        assert not f.loiter.loitering and f.sent() == []
+        await f.app._carry_out(orbit)                          # ... and then the vehicle took it
+        assert f.sent() == ["reposition"] and f.app.control.owner == "thermal_loiter"
+        await f.step(1.0)
+        assert f.sent() == ["reposition", "resume"] and f.app.control.owner is None
+    asyncio.run(go())

@@ -50,6 +50,9 @@ class CloudDivert:
         self._reported = self.machine.transition_count
         return intents
 
+    def wants_vehicle(self, ctx) -> bool:
+        return self.machine is not None and self.machine.wants_vehicle()
+
     def on_command_result(self, ctx, intent, ok: bool) -> None:
         if self.machine is None:
             return

@@ -13,9 +13,10 @@ the dashboard it hands the mission back at once; held (an operator
 override, ArduSoar thermalling, not in the air) it lets go without a
 command, as the guidance machine does.  Another plugin's command carried
 out (a divert, a hand-back) ends the loiter too, and an entry orbit that was
-not carried out leaves it not loitering, while one carried out after the
-loiter had ended is handed back: it never believes it circles when the
-vehicle flies something else, nor leaves the vehicle circling for nobody.  Not in the default plugin list: enable it with
+not carried out leaves it not loitering, and one carried out after the
+loiter had ended is handed back by the app (``wants_vehicle``): it never
+believes it circles when the vehicle flies something else, nor leaves the
+vehicle circling for nobody.  Not in the default plugin list: enable it with
 ``--set "app.plugins=['cloud_divert','thermal_loiter','geofence_guard','flight_recorder']"``
 on autopilots without a soaring controller.  Its settings live here.
 """
@@ -36,7 +37,6 @@ class ThermalLoiter:
     def __init__(self) -> None:
         self.loitering = False
         self._flown = False                  # an orbit of this loiter has been carried out
-        self._stray = False                  # an orbit of ours was carried out after the loiter had ended
         self._climb_since: float | None = None
         self._weak_since: float | None = None
         self._best: tuple[float, float, float] | None = None   # climb, north, east
@@ -47,11 +47,6 @@ class ThermalLoiter:
         pose = ctx.latest_pose()
         if pose is None or not math.isfinite(v.climb_mps) or not ctx.link_ok():
             return []
-        if self._stray:
-            # The loiter ended (paused, held) while its orbit command was still in flight, and the vehicle
-            # took it: it circles for nobody, so hand it back.
-            self._stray = False
-            return [_intent("resume", "an orbit carried out after the loiter had ended")]
         if not ctx.guidance_enabled:
             if self.loitering and self._flown:
                 self._leave()
@@ -93,9 +88,13 @@ class ThermalLoiter:
             out.append(_intent("orbit", "re-centring on the best climb", n, e))
         return out
 
+    def wants_vehicle(self, ctx) -> bool:
+        """An orbit of ours carried out after the loiter had ended (paused while it was in flight) is not
+        wanted: the app hands it back (soarguide.vehicle.control)."""
+        return self.loitering
+
     def on_command_result(self, ctx, intent, ok: bool) -> None:
         if not self.loitering:
-            self._stray = intent.source == self.name and intent.kind == "orbit" and ok
             return
         if intent.source == self.name:
             if intent.kind == "orbit" and ok:

@@ -343,12 +343,15 @@ class App:
 
     def hand_back_if_owed(self) -> None:
         """Send the hand-back soarguide still owes (one the vehicle did not take, or for a plugin that died
-        holding the vehicle), when nothing else is in flight and handing back is allowed."""
-        if self._command_task is not None and not self._command_task.done():
+        holding the vehicle or wants nothing any more), when nothing else is in flight or waiting and
+        handing back is allowed."""
+        if (self._command_task is not None and not self._command_task.done()) or self._queued:
             return
         if not self.link_ok() or not self.authority.may_hand_back().ok:
             return
-        owed = self.control.due(self.flight_time(), self.plugins.disabled)
+        owner = self.control.owner
+        wants = owner is None or owner == APP_SOURCE or self.plugins.wants_vehicle(owner, self.plugin_ctx)
+        owed = self.control.due(self.flight_time(), self.plugins.disabled, wants)
         if owed is not None:
             self.event("handback_retry", f"resume ({owed.reason}) sent: the vehicle is not yet back on its mission")
             self._start_command(owed)

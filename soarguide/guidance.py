@@ -125,9 +125,6 @@ class GuidanceMachine:
     _search_since: float | None = None    # when the search circle around the far estimate began
     _cloud_pos: tuple[float, float] | None = None   # the target cloud's own position (the aim may lie upwind)
     held_by: str | None = None    # another plugin whose orbit the vehicle flies: it hands back, not this machine
-    _flying: bool = False         # a divert of this diversion was carried out: the vehicle flies our aim
-    _hand_back: str | None = None   # why the next tick must hand back (a re-aim not carried out), if it must
-    _resend: Intent | None = None   # a re-aim that gave way to another plugin's intent: sent again next tick
     _last: Inputs | None = None   # the latest tick's inputs (where the aircraft was when another plugin acted)
 
     def __post_init__(self) -> None:
@@ -139,8 +136,6 @@ class GuidanceMachine:
         log.info("event=guidance_transition from=%s to=%s reason=%r", self.state.value, to.value, reason)
         self.state = to
         self._since = t
-        if to in (State.IDLE, State.RESUMING):   # nothing of ours flies any more, nothing is left to send
-            self._flying, self._hand_back, self._resend = False, None, None
 
     def _record(self, tr: Transition) -> None:
         self.transitions.append(tr)
@@ -185,15 +180,6 @@ class GuidanceMachine:
 
         if not x.link_ok:
             # Never command without a link; the autopilot's own failsafe rules.
-            return out
-        if self._hand_back is not None and self.state == State.DIVERTING:
-            reason = self._hand_back
-            self._go(State.RESUMING, x.t, reason)
-            out.append(Intent("resume", reason))
-            return out
-        if self._resend is not None and self.state == State.DIVERTING:
-            out.append(self._resend)
-            self._resend = None
             return out
 
         if self.state == State.IDLE:
@@ -307,7 +293,6 @@ class GuidanceMachine:
             if self.state != State.THERMALLING and x is not None:
                 self._enter_thermalling(x, f"({who} circles here: {intent.reason})")
             self.held_by = who
-            self._flying, self._hand_back, self._resend = False, None, None   # the orbit replaced our aim
             return
         if intent.kind not in ("resume", "divert"):
             return
@@ -373,27 +358,16 @@ class GuidanceMachine:
         if intent.kind != "divert":
             return
         if ok:
-            self._flying = self.state in (State.DIVERTING, State.THERMALLING)
             if intent.data.get("new_target"):
                 self.diversions += 1
             return
+        # Either way to IDLE, where the next tick may choose again; if it does not while an earlier divert of
+        # ours still flies, the app hands the vehicle back (VehicleControl: an owner that wants nothing).
         if self.state == State.DIVERTING and intent.data.get("superseded"):
             # Another plugin's intent went first (thermal_loiter's orbit): not the cloud's fault, so it is
-            # not set aside.  What the vehicle flies now is learnt from that intent (other_command).  A
-            # re-aim is sent again at the next tick (the earlier aim flies meanwhile); a first divert is
-            # chosen again from IDLE.
-            if self._flying:
-                self._resend = Intent(intent.kind, intent.reason, intent.north_m, intent.east_m,
-                                      data={k: v for k, v in intent.data.items() if k != "superseded"})
-            else:
-                self._go(State.IDLE, t, "divert not sent: another plugin's intent went first")
-                self._drop_target()
-        elif self.state == State.DIVERTING and self._flying:
-            # A re-aim or a new cloud not carried out (refused, vetoed, or busy) while the vehicle still flies
-            # our earlier aim: set the target aside and hand the mission back at the next tick, rather than
-            # sit IDLE with the aircraft circling a point nobody wants (PX4 loiters there for ever).
-            self.visited.append((intent.north_m, intent.east_m))
-            self._hand_back = "divert not carried out while an earlier one still flies: target set aside"
+            # not set aside.  What the vehicle flies now is learnt from that intent (other_command).
+            self._go(State.IDLE, t, "divert not sent: another plugin's intent went first")
+            self._drop_target()
         elif self.state == State.DIVERTING:
             pos = (intent.north_m, intent.east_m)
             self.visited.append(pos)
@@ -452,6 +426,11 @@ class GuidanceMachine:
         out.append(Intent("divert", f"{why}: {best.reason}", *self.target_pos,
                           data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m),
                                 "new_target": True}))
+
+    def wants_vehicle(self) -> bool:
+        """Whether anything of this machine's should be flying (IDLE wants nothing; THERMALLING after a
+        divert still flies our reposition on PX4, and RESUMING is about to hand back itself)."""
+        return self.state != State.IDLE
 
     def snapshot(self) -> dict[str, Any]:
         return {

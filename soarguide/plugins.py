@@ -17,6 +17,9 @@ Hooks (all optional):
   own hand-backs say ``"app"``), so that a plugin whose plan another one
   replaced knows it; ``intent.data["superseded"]`` marks one that lost the
   arbitration (not sent, not refused by the vehicle);
+- ``wants_vehicle(ctx) -> bool``: whether the plugin still wants the
+  divert or orbit it had carried out; the app hands back for an owner that
+  wants nothing any more (without the hook a plugin is taken at its word);
 - ``on_stop(ctx)``: at shutdown (flush files).
 
 Plugins are found by name in the shipped ``plugins/`` folder (a module
@@ -200,6 +203,16 @@ class PluginHost:
     def broadcast(self, hook: str, *args: Any) -> None:
         for p in list(self.plugins):
             self._call(p, hook, *args)
+
+    def wants_vehicle(self, name: str, ctx: Any) -> bool:
+        """Whether the live plugin ``name`` still wants what it had the vehicle fly (True without the hook;
+        False when it is not live: a disabled plugin wants nothing)."""
+        for p in list(self.plugins):
+            if getattr(p, "name", None) == name:
+                if not hasattr(p, "wants_vehicle"):
+                    return True
+                return bool(self._call(p, "wants_vehicle", ctx)) and p in self.plugins
+        return False
 
     def tick(self, ctx: Any) -> list[Intent]:
         intents: list[Intent] = []

@@ -78,6 +78,16 @@ def test_an_owner_that_was_disabled_is_handed_back_for_by_the_app():
     assert "thermal_loiter was disabled" in owed.reason
 
 
+def test_an_owner_that_wants_nothing_for_the_grace_is_handed_back_for():
+    c = VehicleControl()
+    c.carried_out(0.0, Intent("divert", "cloud", source="cloud_divert"), True)
+    assert c.due(1.0, {}, owner_wants=False) is None and c.due(2.9, {}, owner_wants=False) is None
+    assert c.due(3.0, {}, owner_wants=True) is None          # it chose again: the grace starts over
+    assert c.due(4.0, {}, owner_wants=False) is None and c.due(5.9, {}, owner_wants=False) is None
+    owed = c.due(6.0, {}, owner_wants=False)
+    assert owed is not None and owed.kind == "resume" and owed.source == APP_SOURCE
+
+
 # ------------------------------------------------------------------ the app and its plugins
 class Flight:
     """A fake PX4 in MISSION, the app with the given plugins, a cloud ahead, and a flight clock."""
@@ -308,26 +318,22 @@ def test_a_divert_that_gave_way_to_another_plugin_does_not_set_the_cloud_aside()
 
 
 def test_a_re_aim_not_carried_out_hands_the_mission_back_instead_of_leaving_the_old_aim_flying():
-    """Before, a refused re-aim sent guidance to IDLE while PX4 went on loitering at the earlier aim."""
+    """Before, a refused re-aim sent guidance to IDLE for good while PX4 went on holding at the earlier aim:
+    nobody wanted the vehicle, and nobody handed it back."""
     async def go():
         f = Flight(["cloud_divert"])
         await f.step(-0.4)
         m = f.machine
-        assert m.state == State.DIVERTING and f.sent() == ["reposition"]
-        m.command_result(f.t, Intent("divert", "refined aim", 900.0, 300.0, source="cloud_divert"), False)
-        assert (900.0, 300.0) in m.visited
+        assert m.state == State.DIVERTING and f.sent() == ["reposition"] and f.app.control.owner == "cloud_divert"
+        m.command_result(f.t, Intent("divert", "refined aim", *m.target_pos, source="cloud_divert"), False)
+        assert m.state == State.IDLE                           # the cloud set aside: nothing left to chase
         await f.step(-0.4)
-        assert m.state == State.RESUMING and f.sent() == ["reposition", "resume"]
-        assert f.app.control.owner is None
-        # One that gave way to another plugin's intent is sent again while the earlier aim flies.
-        f2 = Flight(["cloud_divert"])
-        await f2.step(-0.4)
-        again = Intent("divert", "refined aim", 800.0, 200.0, source="cloud_divert", data={"superseded": True})
-        f2.machine.command_result(f2.t, again, False)
-        assert f2.machine.state == State.DIVERTING and f2.machine.visited == []
-        await f2.step(-0.4)
-        assert f2.sent() == ["reposition", "reposition"] and f2.machine.state == State.DIVERTING
-        assert f2.vehicle.state.home.to_local(*f2.vehicle.commands[-1][1:3])[0] == pytest.approx(800.0, abs=0.01)
+        await f.step(-0.4)
+        assert f.sent() == ["reposition"]                      # a grace of 2 s to choose again
+        await f.step(-0.4)
+        assert f.sent() == ["reposition", "resume"] and f.app.control.owner is None
+        assert f.app.commands_log[-1]["source"] == APP_SOURCE
+        assert "cloud_divert no longer wants what the vehicle flies" in f.app.commands_log[-1]["reason"]
     asyncio.run(go())
 
 
@@ -344,6 +350,7 @@ def test_an_orbit_carried_out_after_the_loiter_ended_is_handed_back():
         assert not f.loiter.loitering and f.sent() == []
         await f.app._carry_out(orbit)                          # ... and then the vehicle took it
         assert f.sent() == ["reposition"] and f.app.control.owner == "thermal_loiter"
-        await f.step(1.0)
+        for _ in range(3):
+            await f.step(1.0)
         assert f.sent() == ["reposition", "resume"] and f.app.control.owner is None
     asyncio.run(go())

@@ -14,9 +14,12 @@ could not send), so that handing back never depends on one plugin's memory:
   intervals up to ``max_retry_s`` (a vehicle that keeps refusing is not
   flooded), until it is carried out, a person takes over, or a new divert
   replaces the plan;
-- **an owner that dies hands back through the app**: when the plugin holding
-  the vehicle is disabled (it raised), the app owes the hand-back itself,
-  because nobody else will send it.
+- **nobody holds the vehicle without wanting it**: when the plugin holding
+  the vehicle is disabled (it raised), or for ``unwanted_grace_s`` says it
+  wants nothing any more (guidance IDLE after a re-aim the vehicle refused,
+  while PX4 still holds at the earlier aim; an orbit carried out after the
+  loiter had let go), the app owes the hand-back itself, because nobody
+  else will send it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from soarguide.plugins import Intent
 
 HANDBACK_RETRY_S = 5.0    # flight seconds before a hand-back the vehicle did not take is tried again
 HANDBACK_MAX_RETRY_S = 60.0   # flight seconds: the longest wait between such attempts
+UNWANTED_GRACE_S = 2.0    # flight seconds an owner may want nothing (four guidance ticks to choose again)
 APP_SOURCE = "app"        # the source of intents the app sends on its own behalf
 
 
@@ -35,10 +39,12 @@ APP_SOURCE = "app"        # the source of intents the app sends on its own behal
 class VehicleControl:
     retry_s: float = HANDBACK_RETRY_S
     max_retry_s: float = HANDBACK_MAX_RETRY_S
+    unwanted_grace_s: float = UNWANTED_GRACE_S
     owner: str | None = None      # the plugin whose divert or orbit the vehicle flies now
     owed: Intent | None = None    # a hand-back not carried out yet
     _tried_at: float = -math.inf
     _failures: int = 0            # hand-backs the vehicle has not taken in a row
+    _unwanted_since: float | None = None   # when the owner began to want nothing
 
     def carried_out(self, t: float, intent: Intent, ok: bool) -> None:
         """After ``App.execute``: what the vehicle now flies, and whether a hand-back is still owed."""
@@ -59,13 +65,22 @@ class VehicleControl:
         """Flight seconds from the last failed attempt to the next."""
         return min(self.retry_s * 2.0 ** max(0, self._failures - 1), self.max_retry_s)
 
-    def due(self, t: float, disabled: dict[str, str]) -> Intent | None:
-        """The hand-back to send now, if any (spaced as ``wait_s`` says); ``disabled``: the plugin host's
-        disabled plugins with why, so that an owner that died is handed back for."""
-        if self.owner is not None and self.owner in disabled and self.owed is None:
-            self.owed = Intent("resume", f"{self.owner} was disabled ({disabled[self.owner]}): the vehicle "
-                                         "handed back to its mission", source=APP_SOURCE)
-            self._tried_at = -math.inf
+    def due(self, t: float, disabled: dict[str, str], owner_wants: bool = True) -> Intent | None:
+        """The hand-back to send now, if any (spaced as ``wait_s`` says).  ``disabled``: the plugin host's
+        disabled plugins with why; ``owner_wants``: whether the owner still wants what it had flown."""
+        if self.owner is None or owner_wants:
+            self._unwanted_since = None
+        elif self._unwanted_since is None:
+            self._unwanted_since = t
+        if self.owner is not None and self.owed is None:
+            why = None
+            if self.owner in disabled:
+                why = f"{self.owner} was disabled ({disabled[self.owner]})"
+            elif self._unwanted_since is not None and t - self._unwanted_since >= self.unwanted_grace_s:
+                why = f"{self.owner} no longer wants what the vehicle flies"
+            if why is not None:
+                self.owed = Intent("resume", f"{why}: the vehicle handed back to its mission", source=APP_SOURCE)
+                self._tried_at = -math.inf
         if self.owed is None or t - self._tried_at < self.wait_s():
             return None
         self._tried_at = t

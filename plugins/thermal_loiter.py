@@ -12,11 +12,11 @@ It circles only where soarguide may command and guidance is on: paused from
 the dashboard it hands the mission back at once; held (an operator
 override, ArduSoar thermalling, not in the air) it lets go without a
 command, as the guidance machine does.  Another plugin's command carried
-out (a divert, a hand-back) ends the loiter too, and an entry orbit that was
-not carried out leaves it not loitering, and one carried out after the
-loiter had ended is handed back by the app (``wants_vehicle``): it never
-believes it circles when the vehicle flies something else, nor leaves the
-vehicle circling for nobody.  Not in the default plugin list: enable it with
+out (a divert, a hand-back) ends the loiter too; an entry orbit that was not
+carried out leaves it not loitering; and an orbit carried out after the
+loiter had ended is handed back by the app (``wants_vehicle``).  So it never
+believes it circles when the vehicle flies something else, and never leaves
+the vehicle circling for nobody.  Not in the default plugin list: enable it with
 ``--set "app.plugins=['cloud_divert','thermal_loiter','geofence_guard','flight_recorder']"``
 on autopilots without a soaring controller.  Its settings live here.
 """

@@ -246,7 +246,10 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
         "flight_time_s": round(min(summary.get("flight_time_s", 0.0), duration_s), 1),
         "baseline_flight_time_s": round(baseline_flight_time(world, duration_s, autopilot), 1),
         "diversions": g.get("diversions", 0),
-        "thermals_entered": summary.get("thermals_entered", 0),
+        # Two different counts: climbs soarguide's guidance entered (THERMALLING, on either firmware), and
+        # the autopilot's own THERMAL entries (ArduSoar; always 0 on PX4, which has no soaring controller).
+        "guidance_thermals": g.get("thermals", 0),
+        "ardusoar_thermals": summary.get("thermals_entered", 0),
         "max_alt_m": summary.get("max_alt_m"),
         "commands_sent": snap["vehicle"]["commands_sent"],
         "commands_acked": snap["vehicle"]["commands_acked"],

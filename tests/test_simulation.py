@@ -142,3 +142,14 @@ def test_closed_loop_commands_refuse_bad_arguments_up_front(capsys, command, arg
     assert main([command, *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_fly_sim_says_which_thermals_it_counts(capsys):
+    """'thermals_entered: 0' after a PX4 flight that climbed read as 'no thermal': it counted ArduSoar's
+    THERMAL entries only, which PX4 never makes.  Both counts now have their own name."""
+    import json
+    from soarguide.cli import main
+    assert main(["fly-sim", "--duration", "60", "--speedup", "30", "--autopilot", "px4", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "thermals_entered" not in summary
+    assert summary["ardusoar_thermals"] == 0 and isinstance(summary["guidance_thermals"], int)

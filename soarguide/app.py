@@ -41,7 +41,7 @@ from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
 from soarguide.skymap import Observation, SkyMap
 from soarguide.vehicle.authority import CommandAuthority
-from soarguide.vehicle.command_rules import Call, Outcome, command_calls
+from soarguide.vehicle.command_rules import Call, command_calls, run_calls_async
 from soarguide.vehicle.control import APP_SOURCE, VehicleControl
 
 log = logging.getLogger("soarguide.app")
@@ -350,7 +350,7 @@ class App:
         if not self.link_ok() or not self.authority.may_hand_back().ok:
             return
         owner = self.control.owner
-        wants = owner is None or owner == APP_SOURCE or self.plugins.wants_vehicle(owner, self.plugin_ctx)
+        wants = owner is None or self.plugins.wants_vehicle(owner, self.plugin_ctx)
         owed = self.control.due(self.flight_time(), self.plugins.disabled, wants)
         if owed is not None:
             self.event("handback_retry", f"resume ({owed.reason}) sent: the vehicle is not yet back on its mission")
@@ -404,12 +404,7 @@ class App:
                 return False
             mission_style = getattr(self.vehicle, "divert_method", "reposition") == "mission"
             steps = command_calls(intent, self.authority, mission_style, time.monotonic())
-            try:
-                call = next(steps)
-                while True:
-                    call = steps.send(await self._vehicle_call(call))
-            except StopIteration as done:
-                outcome: Outcome = done.value
+            outcome = await run_calls_async(steps, self._vehicle_call)
             if outcome.unknown:
                 self.event("intent_unknown", intent.kind)
                 return False

@@ -26,7 +26,7 @@ caller turns them into its own (latitude and longitude for MAVSDK).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Generator
+from collections.abc import Awaitable, Callable, Generator
 from dataclasses import dataclass
 
 from soarguide.plugins import Intent
@@ -99,5 +99,15 @@ def run_calls(steps: Generator[Call, bool, Outcome], call: Callable[[Call], bool
         step = next(steps)
         while True:
             step = steps.send(call(step))
+    except StopIteration as done:
+        return done.value
+
+
+async def run_calls_async(steps: Generator[Call, bool, Outcome], call: Callable[[Call], Awaitable[bool]]) -> Outcome:
+    """Drive ``command_calls`` with an asynchronous vehicle (the service's MAVSDK vehicle)."""
+    try:
+        step = next(steps)
+        while True:
+            step = steps.send(await call(step))
     except StopIteration as done:
         return done.value

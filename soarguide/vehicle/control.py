@@ -9,11 +9,10 @@ could not send), so that handing back never depends on one plugin's memory:
   ends it at once, since the aircraft is theirs;
 - **a hand-back is never dropped**: a resume the vehicle did not take (an
   error, a timeout after the vehicle layer's own retries, the link down)
-  stays owed and is
-  sent again, ``retry_s`` flight seconds later and then at doubling
-  intervals up to ``max_retry_s`` (a vehicle that keeps refusing is not
-  flooded), until it is carried out, a person takes over, or a new divert
-  replaces the plan;
+  stays owed and is sent again, ``retry_s`` flight seconds later and then
+  at doubling intervals up to ``max_retry_s`` (a vehicle that keeps
+  refusing is not flooded), until it is carried out, a person takes over,
+  or a new divert replaces the plan;
 - **nobody holds the vehicle without wanting it**: when the plugin holding
   the vehicle is disabled (it raised), or for ``unwanted_grace_s`` says it
   wants nothing any more (guidance IDLE after a re-aim the vehicle refused,

@@ -313,6 +313,10 @@ class App:
         self.authority.soaring_off = s.soar_params.get("SOAR_ENABLE", 1.0) < 1.0
         self.authority.update(self.flight_time(), getattr(s, "firmware", "generic"),
                               getattr(s, "firmware_mode", s.flight_mode), s.armed, s.in_air, time.monotonic())
+        foreign = getattr(self.vehicle, "foreign_mission", None)
+        if foreign:
+            self.vehicle.foreign_mission = None
+            self.authority.raise_override(foreign)
         for kind, message in self.authority.events:
             self.event(kind, message)
         self.authority.events.clear()
@@ -347,7 +351,15 @@ class App:
         handing back is allowed."""
         if (self._command_task is not None and not self._command_task.done()) or self._queued:
             return
-        if not self.link_ok() or not self.authority.may_hand_back().ok:
+        if not self.link_ok():
+            return
+        if self.control.restore_due(self.flight_time(), getattr(self.vehicle, "has_mission_edit", False)):
+            # The operator's own mission text back is never withheld (no mode or position command).
+            self.event("restore_retry", "the operator's mission is not yet back on the aircraft: sent again")
+            self._start_command(Intent("restore", "soarguide's mission edit still on board: the operator's mission back",
+                                       source=APP_SOURCE))
+            return
+        if not self.authority.may_hand_back().ok:
             return
         owner = self.control.owner
         wants = owner is None or self.plugins.wants_vehicle(owner, self.plugin_ctx)
@@ -418,13 +430,20 @@ class App:
             self.event(f"{intent.kind}_{'acked' if ok else 'failed'}", intent.reason + detail)
             return ok
 
+    def _may_divert_now(self):
+        """Permission asked again right before a command that changes how the aircraft flies, on the
+        vehicle's state of this moment (a mission upload takes seconds, in which a person may take over)."""
+        self.update_authority()
+        return self.authority.may_divert()
+
     async def _vehicle_call(self, call: Call) -> bool:
         """One call of ``command_calls`` on the MAVSDK vehicle: local metres to latitude and longitude."""
         s = self.vehicle.state
         if call.name in ("reaim_mission", "reposition"):
             lat, lon = s.home.to_global(call.north_m, call.east_m)
             if call.name == "reaim_mission":
-                return await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m, call.search_radius_m)
+                return await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m, call.search_radius_m,
+                                                        may_fly=self._may_divert_now)
             return await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
         return await getattr(self.vehicle, call.name)()
 
@@ -469,7 +488,7 @@ class App:
             "authority": {"may_divert": "yes" if may.ok else may.reason, "override": self.authority.override,
                           "firmware_mode": self.authority.mode,
                           "takeover_modes": list(self.authority.allowed())},
-            "control": self.control.snapshot(),
+            "control": self.control.snapshot(getattr(self.vehicle, "has_mission_edit", False)),
             "plugins": {"active": [getattr(p, "name", "?") for p in self.plugins.plugins],
                         "disabled": self.plugins.disabled},
             "commands": list(self.commands_log)[-10:],

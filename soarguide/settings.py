@@ -238,12 +238,18 @@ class VehicleSettings:
                                "else reposition), 'mission' or 'reposition'",
                                choices=("auto", "mission", "reposition"))
     max_telemetry_age_s: float = param(3.0, "s", "telemetry older than this counts as a lost link", min=0.1, max=600.0)
+    # A take-over mode must be one soarguide can hand back to exactly: its hand-back is the operator's
+    # mission (ArduPilot: the mission text, flown in AUTO; PX4: MISSION_START).  Diverting from CRUISE or
+    # FBWB would need AUTO (a mission divert) or GUIDED, and the hand-back would leave the aircraft in AUTO
+    # on an old item, not in the operator's CRUISE, so those modes are not offered.
     takeover_modes_px4: tuple[str, ...] = param(("MISSION",), "-",
-                                                "PX4 modes soarguide may divert from (firmware names: MISSION, "
-                                                "LOITER, RTL, POSCTL, ...)")
-    takeover_modes_ardupilot: tuple[str, ...] = param(("AUTO", "CRUISE", "FBWB"), "-",
-                                                      "ArduPlane modes soarguide may divert from (ArduSoar "
-                                                      "thermals only in AUTO, CRUISE and FBWB)")
+                                                "PX4 modes soarguide may divert from: MISSION only (its hand-back "
+                                                "is MISSION_START, which returns to MISSION)", choices=("MISSION",))
+    takeover_modes_ardupilot: tuple[str, ...] = param(("AUTO",), "-",
+                                                      "ArduPlane modes soarguide may divert from: AUTO only (its "
+                                                      "divert and hand-back edit the AUTO mission; from CRUISE or "
+                                                      "FBWB the aircraft would be handed back in AUTO)",
+                                                      choices=("AUTO",))
     override_clear_s: float = param(30.0, "s", "after an operator override, hands off until the aircraft has been "
                                     "back in a take-over mode this long (flight time), or re-enabled from the "
                                     "dashboard", min=0.0, max=36000.0)
@@ -335,7 +341,10 @@ def _coerce(key: str, tp: Any, value: Any, meta: Mapping[str, Any]) -> Any:
             raise ConfigError(f"{key}: expected a list, got {type(value).__name__}")
         if _is_settings(item):
             return tuple(build(item, v, f"{key}[{i}].") for i, v in enumerate(value))
-        return tuple(_coerce(f"{key}[{i}]", item, v, {}) for i, v in enumerate(value))
+        # ``choices`` on a list bounds each member (a list of modes, say); ``why`` says what bounds them.
+        member_meta = {"choices": meta["choices"]} if meta.get("choices") else {}
+        out = tuple(_coerce(f"{key}[{i}]", item, v, member_meta) for i, v in enumerate(value))
+        return out
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{key}: expected true or false, got {value!r}")

@@ -65,7 +65,7 @@ class FakeArduPilot(FakeVehicle):
         self._set("AUTO")
         return ok
 
-    async def reaim_mission(self, lat, lon, alt, search_radius_m=None):
+    async def reaim_mission(self, lat, lon, alt, search_radius_m=None, may_fly=None):
         self.commands_sent += 1
         self.commands.append(("reaim", lat, lon, alt, search_radius_m))
         self.commands_acked += int(self.accept)

@@ -201,10 +201,45 @@ def test_mission_upload_download_round_trip(sim):
         assert (after[0].x, after[0].y) == (HOME_LAT_E7, HOME_LON_E7)   # an uploaded item 0 does not replace home
     for sent, got in zip(body, after[offset:]):
         frame, command, p1, p2, p3, p4, x, y, z = sent
+        if is_ap(kind):
+            # AP_Mission::mission_cmd_to_mavlink_int: relative items come back in frame 3, others in frame 0
+            frame = {mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mav.MAV_FRAME_GLOBAL_RELATIVE_ALT}.get(
+                frame, mav.MAV_FRAME_GLOBAL)
         assert (got.frame, got.command, got.param1, got.param2, got.param3, got.x, got.y) == \
                (frame, command, p1, p2, p3, x, y)
         assert got.z == pytest.approx(z)
+    if is_ap(kind):
+        # MissionItemProtocol_Waypoints::get_item compares the command id with the current index: no item
+        # of this mission is flagged current (a MAVSDK upload of it as downloaded is refused: CURRENT_INVALID)
+        assert [m.current for m in after] == [0] * len(after)
+    else:
+        assert sum(m.current for m in after) == 1
     assert [item_tuple(m) for m in after] == [item_tuple(m) for m in gcs.download_mission()]
+
+
+def test_an_upload_cut_off_half_way(sim):
+    """ArduPilot writes items as they arrive (MissionItemProtocol::handle_mission_count truncates, then
+    replace_item/append_item per item): a transfer that stops after two items leaves a half-written mission.
+    PX4 keeps the old mission whole until the last item (mavlink_mission.cpp, the dataman's other slot)."""
+    kind, gcs, _ = sim
+    body = five_items()
+    upload = ([(0, 16, 0, 0, 0, 0, 0, 0, 0.0)] + body) if is_ap(kind) else body
+    assert gcs.upload_mission(upload) == mav.MAV_MISSION_ACCEPTED
+    before = [item_tuple(m) for m in gcs.download_mission()]
+    t = time.monotonic()
+    new_wp = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 475000000, 85500000, 123.45)
+    gcs.conn.mav.mission_count_send(1, 1, 4, 0)        # four items announced...
+    for seq in range(2):                                 # ...two sent, then the link goes quiet
+        assert gcs.wait("MISSION_REQUEST_INT", 3.0, since=t, cond=lambda m, s=seq: m.seq == s) is not None
+        gcs.conn.mav.mission_item_int_send(1, 1, seq, *new_wp[:2], 0, 1, *new_wp[2:], 0)
+    assert gcs.wait("MISSION_REQUEST_INT", 3.0, since=t, cond=lambda m: m.seq == 2) is not None
+    after = gcs.download_mission()
+    if is_ap(kind):
+        assert len(after) == 4                                             # truncated at MISSION_COUNT
+        assert (after[1].x, after[1].y, after[1].z) == (475000000, 85500000, pytest.approx(123.45))
+        assert item_tuple(after[2]) == before[2] and item_tuple(after[3]) == before[3]   # old items left
+    else:
+        assert [item_tuple(m) for m in after] == before
 
 
 def test_mission_rules_set_current_clear_and_validation(sim):

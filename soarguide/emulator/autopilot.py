@@ -21,7 +21,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from soarguide.emulator import personality as P
 from soarguide.emulator.flight import FlightCore
-from soarguide.emulator.mission import GLOBAL_FRAMES, RELATIVE_FRAMES, MissionItem, Upload, check_params_ardupilot
+from soarguide.emulator.mission import (GLOBAL_FRAMES, RELATIVE_FRAMES, MissionItem, Upload, ardupilot_download_form,
+                                        ardupilot_stored, check_params_ardupilot)
 
 log = logging.getLogger("soarguide.emulator")
 MAX_WALL_HZ = 50.0
@@ -241,7 +242,11 @@ class AutopilotEmulator:
             link.conn.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), A.MAV_MISSION_INVALID_SEQUENCE,
                                            getattr(msg, "mission_type", 0))
             return
-        current = int(item.seq == self.core.mission.current)
+        if self.pers.name == "ardupilot":
+            item = ardupilot_download_form(item, self.core.mission.current)
+            current = item.current
+        else:
+            current = int(item.seq == self.core.mission.current)
         if legacy:
             link.conn.mav.mission_item_send(msg.get_srcSystem(), msg.get_srcComponent(), item.seq, item.frame,
                                             item.command, current, item.autocontinue, item.param1, item.param2,
@@ -271,6 +276,8 @@ class AutopilotEmulator:
             self._ack(link, msg, A.MAV_MISSION_ACCEPTED)
             return
         link.upload = Upload(msg.count, mtype, [], msg.get_srcSystem(), msg.get_srcComponent(), time.monotonic())
+        if self.pers.name == "ardupilot":
+            self.core.mission.truncate(msg.count)   # at once, before any item (see mission.py)
         link.conn.mav.mission_request_int_send(msg.get_srcSystem(), msg.get_srcComponent(), 0, mtype)
 
     def on_mission_item_int(self, link: Link, msg) -> None:
@@ -289,12 +296,19 @@ class AutopilotEmulator:
             link.upload = None
             self._ack(link, msg, result)
             return
+        ap = self.pers.name == "ardupilot"
+        if ap:
+            item = ardupilot_stored(item)
+            self.core.mission.write_item(msg.seq, item)   # into the live mission as it arrives
         up.received.append(item)
         up.last_activity = time.monotonic()
         if up.next_seq() < up.count:
             link.conn.mav.mission_request_int_send(up.sysid, up.compid, up.next_seq(), up.mission_type)
             return
-        self.core.mission.replace_all(up.received)
+        if ap:
+            self.core.mission.upload_complete()
+        else:
+            self.core.mission.replace_all(up.received)   # PX4: the new mission replaces the old whole
         link.upload = None
         self._ack(link, msg, A.MAV_MISSION_ACCEPTED)
 

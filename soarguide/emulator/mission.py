@@ -12,7 +12,21 @@ personality (``Personality.mission_*``):
 - ArduPilot rejects NaN in params it does not allow to be NaN
   (``AP_Mission::sanity_check_params``: only param4 of NAV_WAYPOINT, NAV_LAND
   and NAV_TAKEOFF may be NaN) with MAV_MISSION_INVALID_PARAMn;
-- PX4 stores items 0..N-1 as they come (``mavlink_mission.cpp``).
+- ArduPilot writes an upload into the live mission as it arrives: MISSION_COUNT
+  truncates the stored mission to the new count at once
+  (``MissionItemProtocol_Waypoints::truncate`` -> ``AP_Mission::truncate``), and
+  each item replaces or appends its slot (``replace_item`` / ``append_item``),
+  so a transfer that stops half way leaves a half-written mission flying;
+- ArduPilot's download is not what was uploaded: ``get_item``
+  (``MissionItemProtocol_Waypoints.cpp``) flags an item ``current`` by comparing
+  its *command id* with the current index (true only by accident), and
+  ``AP_Mission::mission_cmd_to_mavlink_int`` reports relative-altitude items in
+  MAV_FRAME_GLOBAL_RELATIVE_ALT (3, whatever the INT frame they came in), home
+  and non-navigation commands in MAV_FRAME_GLOBAL (0), altitudes from the
+  stored ``Location``'s centimetres (``ardupilot_download_form``);
+- PX4 stores an upload in a second buffer and switches to it only when the
+  last item is in (``mavlink_mission.cpp``: the dataman's other mission slot),
+  so a transfer that stops half way leaves the old mission whole.
 """
 
 from __future__ import annotations
@@ -21,6 +35,7 @@ import math
 import time
 from dataclasses import dataclass, replace
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 NAV_WAYPOINT = mav.MAV_CMD_NAV_WAYPOINT
@@ -70,6 +85,31 @@ class MissionItem:
         return self.z + home_amsl_m if self.frame in RELATIVE_FRAMES else self.z
 
 
+def ardupilot_stored(item: MissionItem) -> MissionItem:
+    """The item as ArduPilot keeps it: altitude in whole centimetres, cut toward zero (``Location::alt`` is
+    an int32 of cm set by ``cmd.content.location.alt = packet.z * 100.0f`` in
+    ``AP_Mission::mavlink_int_to_mission_cmd``)."""
+    return replace(item, z=math.trunc(float(np.float32(item.z) * np.float32(100.0))) / 100.0)
+
+
+def ardupilot_download_form(item: MissionItem, current_index: int) -> MissionItem:
+    """The item as ArduPilot's download sends it (``MissionItemProtocol_Waypoints::get_item`` and
+    ``AP_Mission::mission_cmd_to_mavlink_int``): relative frames as MAV_FRAME_GLOBAL_RELATIVE_ALT (3),
+    home and non-navigation commands as MAV_FRAME_GLOBAL (0), and ``current`` set where the command id
+    happens to equal the current index (the firmware's comparison, so in practice no item is flagged)."""
+    if item.seq == 0 or not item.is_nav():
+        frame = mav.MAV_FRAME_GLOBAL
+    elif item.frame in RELATIVE_FRAMES:
+        frame = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    elif item.frame in (mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL):
+        frame = mav.MAV_FRAME_GLOBAL
+    elif item.frame in (mav.MAV_FRAME_GLOBAL_TERRAIN_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+        frame = mav.MAV_FRAME_GLOBAL_TERRAIN_ALT
+    else:
+        frame = item.frame
+    return replace(item, frame=frame, current=int(item.command == current_index))
+
+
 def check_params_ardupilot(item: MissionItem) -> int:
     """MAV_MISSION_ACCEPTED or MAV_MISSION_INVALID_PARAMn (AP_Mission::sanity_check_params)."""
     nan_ok = {3} if item.command in (NAV_WAYPOINT, NAV_LAND, NAV_TAKEOFF) else set()
@@ -114,6 +154,33 @@ class MissionStore:
         self.jumps_done.clear()
         first = 1 if self.home_item_zero else 0
         self.current = first if self.items else 0
+
+    def truncate(self, count: int) -> None:
+        """ArduPilot on MISSION_COUNT (``AP_Mission::truncate``): keep at most ``count`` items, home included."""
+        keep = max(0, count - (1 if self.home_item_zero else 0))
+        if len(self.items) > keep:
+            self.items = self.items[:keep]
+        last = self.count() - 1
+        if self.current > last:
+            self.current = min(self.first_seq, last) if last >= 0 else 0
+
+    def write_item(self, seq: int, item: MissionItem) -> None:
+        """ArduPilot on each MISSION_ITEM_INT of an upload: replace the slot or append (``replace_item`` /
+        ``append_item``); an uploaded item 0 does not replace home."""
+        if self.home_item_zero and seq == 0:
+            return
+        k = seq - 1 if self.home_item_zero else seq
+        stored = replace(item, seq=seq)
+        if k < len(self.items):
+            self.items[k] = stored
+        else:
+            self.items.append(stored)
+
+    def upload_complete(self) -> None:
+        """The last item of an ArduPilot upload is in: DO_JUMP counters start afresh."""
+        self.jumps_done.clear()
+        if not self.first_seq <= self.current <= self.last_seq:
+            self.current = self.first_seq if self.items else 0
 
     def clear(self) -> None:
         self.items = []

@@ -90,6 +90,14 @@ class CommandAuthority:
             else:
                 self._allowed_since = None
 
+    def raise_override(self, why: str) -> None:
+        """A person acted without changing the mode (a new mission uploaded from a ground station): hands off,
+        as for a mode change."""
+        if self.override is None:
+            self.override = why
+            self.held_mode = None
+            self.events.append(("operator_override", f"{why}: hands off"))
+
     def reenable(self) -> None:
         """A person re-enables soarguide from the dashboard."""
         if self.override is not None:

@@ -9,7 +9,9 @@ run exactly the same rules and cannot drift apart:
   ``may_divert``, a hand-back ``may_hand_back``; the operator's own mission
   text back (``restore``) is never withheld;
 - ArduPilot (``mission_style``): a divert is a waypoint inserted in the AUTO
-  mission (``reaim_mission``), so ArduSoar keeps working; the hand-back
+  mission (``reaim_mission``: upload, permission asked again, the item made
+  current; no mode command, since soarguide diverts only from AUTO), so
+  ArduSoar keeps working; the hand-back
   uploads the operator's mission (``restore_mission``) with no mode command,
   and only an overview orbit, which put the aircraft in GUIDED, also needs
   AUTO back (``resume_mission``);
@@ -70,7 +72,8 @@ def command_calls(intent: Intent, authority: CommandAuthority, mission_style: bo
         if a.held_mode is None and a.operator_mode is None:
             a.operator_mode = a.mode
         if mission_style and intent.kind == "divert":
-            a.expect(("AUTO",), wall)
+            # No mode command: a divert only from AUTO makes an item current (MISSION_SET_CURRENT), so
+            # nothing is expected of the mode (a change now is a person's or ArduSoar's).
             return Outcome((yield Call("reaim_mission", intent.north_m, intent.east_m,
                                        intent.data.get("search_radius_m"))))
         a.expect(REPOSITION_MODES, wall)

@@ -13,6 +13,9 @@ could not send), so that handing back never depends on one plugin's memory:
   at doubling intervals up to ``max_retry_s`` (a vehicle that keeps
   refusing is not flooded), until it is carried out, a person takes over,
   or a new divert replaces the plan;
+- **the operator's mission is never left edited**: while the aircraft carries
+  soarguide's mission edit and nobody holds the vehicle, the restore is owed
+  and sent again (``restore_due``), as a hand-back is;
 - **nobody holds the vehicle without wanting it**: when the plugin holding
   the vehicle is disabled (it raised), or for ``unwanted_grace_s`` says it
   wants nothing any more (guidance IDLE after a re-aim the vehicle refused,
@@ -44,6 +47,8 @@ class VehicleControl:
     _tried_at: float = -math.inf
     _failures: int = 0            # hand-backs the vehicle has not taken in a row
     _unwanted_since: float | None = None   # when the owner began to want nothing
+    _restore_tried_at: float = -math.inf
+    _restore_failures: int = 0
 
     def carried_out(self, t: float, intent: Intent, ok: bool) -> None:
         """After ``App.execute``: what the vehicle now flies, and whether a hand-back is still owed."""
@@ -85,5 +90,24 @@ class VehicleControl:
         self._tried_at = t
         return self.owed
 
-    def snapshot(self) -> dict[str, str | None]:
-        return {"owner": self.owner, "handback_owed": None if self.owed is None else self.owed.reason}
+    def restore_due(self, t: float, edit_on_board: bool) -> bool:
+        """Whether to send the operator's mission back now: owed while the aircraft carries soarguide's
+        mission edit and nobody holds the vehicle (a person took over, a hand-back or a restore did not
+        take, an upload stopped half way when the link dropped), tried again at the hand-back's doubling
+        intervals until the edit is gone."""
+        if not edit_on_board:
+            self._restore_tried_at, self._restore_failures = -math.inf, 0
+            return False
+        if self.owner is not None:
+            return False
+        wait = min(self.retry_s * 2.0 ** max(0, self._restore_failures - 1), self.max_retry_s)
+        if self._restore_failures and t - self._restore_tried_at < wait:
+            return False
+        self._restore_tried_at, self._restore_failures = t, self._restore_failures + 1
+        return True
+
+    def snapshot(self, edit_on_board: bool = False) -> dict[str, str | None]:
+        return {"owner": self.owner, "handback_owed": None if self.owed is None else self.owed.reason,
+                "restore_owed": ("the operator's mission is not yet back on the aircraft (soarguide's edit is "
+                                 "on board): it is sent again until it is") if edit_on_board and self.owner is None
+                else None}

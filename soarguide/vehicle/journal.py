@@ -23,13 +23,54 @@ def item_to_dict(item: Any) -> dict[str, Any]:
     return {f: getattr(item, f) for f in FIELDS}
 
 
-def same_items(a: list[Any], b: list[Any]) -> bool:
-    """Equal item by item, ignoring which one is flagged current (that is state, not content)."""
-    def key(it: Any) -> tuple:
-        d = it if isinstance(it, dict) else item_to_dict(it)
-        return tuple("nan" if isinstance(d[f], float) and d[f] != d[f] else
-                     (round(d[f], 4) if isinstance(d[f], float) else d[f]) for f in FIELDS if f != "current")
-    return len(a) == len(b) and all(key(x) == key(y) for x, y in zip(a, b))
+# MAVLink frames by what they mean for an altitude (MAV_FRAME): ArduPilot reads an item uploaded in frame 6
+# (GLOBAL_RELATIVE_ALT_INT) back in frame 3 (GLOBAL_RELATIVE_ALT), frames 0 and 5 as 0, terrain as 10
+# (AP_Mission::mission_cmd_to_mavlink_int), so a frame is compared by its altitude reference, not its number.
+ALTITUDE_REFERENCE = {0: "amsl", 5: "amsl", 3: "relative", 6: "relative", 10: "terrain", 11: "terrain"}
+NAV_LAST = 95   # MAV_CMD_NAV_LAST: the frame of a command above it (DO_JUMP, ...) carries no meaning
+
+
+def item_meaning(item: Any) -> tuple:
+    """What an item does, in a form that survives a firmware's round trip: the command, where (x, y to the
+    1e-7 degree they are sent in; altitude to the centimetre ArduPilot stores, ``Location::alt``), with
+    which altitude reference, and its parameters to float32 precision.  ``seq`` and ``current`` are left
+    out (position and state, not content)."""
+    d = item if isinstance(item, dict) else item_to_dict(item)
+    command = int(d["command"])
+    reference = ALTITUDE_REFERENCE.get(int(d["frame"]), int(d["frame"])) if command <= NAV_LAST else "-"
+
+    def num(v: Any, digits: int) -> Any:
+        v = float(v)
+        return "nan" if v != v else round(v, digits)
+    params = tuple(num(d[f], 4) for f in ("param1", "param2", "param3", "param4"))
+    # Centimetres, cut toward zero as ArduPilot stores them; a hair added so 123.45 m (12344.9999 cm in
+    # float32) lands on the same centimetre on both sides.
+    z_cm = int(float(d["z"]) * 100.0 + (1e-3 if float(d["z"]) >= 0 else -1e-3))
+    return (command, reference, int(d["autocontinue"]), params, int(d["x"]), int(d["y"]), z_cm,
+            int(d.get("mission_type", 0)))
+
+
+def same_items(a: list[Any], b: list[Any], skip_home: bool = False) -> bool:
+    """The same mission by meaning (``item_meaning``), item by item.  ``skip_home``: ArduPilot's item 0 is
+    home, which the firmware rewrites whenever home moves (AP_Mission::write_home_to_storage): not the
+    operator's content."""
+    start = 1 if skip_home else 0
+    return len(a) == len(b) and all(item_meaning(x) == item_meaning(y) for x, y in zip(a[start:], b[start:]))
+
+
+def with_one_current(items: list[Any], current: int, make: Any) -> list[Any]:
+    """``items`` with exactly one flagged ``current`` (at ``current``, clamped to the list): MAVSDK refuses
+    to upload a mission that has none (CURRENT_INVALID), and ArduPilot's download flags none
+    (MissionItemProtocol_Waypoints::get_item).  ``make(**fields)`` builds an item."""
+    if not items:
+        return []
+    at = min(max(0, current), len(items) - 1)
+    out = []
+    for i, it in enumerate(items):
+        d = item_to_dict(it) if not isinstance(it, dict) else dict(it)
+        d["seq"], d["current"] = i, int(i == at)
+        out.append(make(**d))
+    return out
 
 
 @dataclass

@@ -108,7 +108,10 @@ def normalise_url(url: str) -> str:
     return url
 
 
-COMMAND_TIMEOUT_S = 8.0
+COMMAND_TIMEOUT_S = 8.0   # wall seconds for one command (a mode, a current item, a reposition)
+MISSION_TRANSFER_TIMEOUT_S = 30.0   # wall seconds for a whole mission upload or download: per item MAVSDK
+                                    # waits and retries on its own, and a long mission on a 57600 baud
+                                    # telemetry radio takes seconds
 EFFECT_TIMEOUT_S = 5.0    # wall seconds for an accepted command's effect to show in the telemetry
 HOME_WAIT_S = 10.0        # wall seconds to wait for HOME_POSITION before falling back to the first position
 SOAR_REREAD_S = 30.0      # wall seconds between reads of SOAR_* on ArduPilot
@@ -162,8 +165,13 @@ class MavsdkVehicle:
         self.url = normalise_url(url)
         self.journal_path = os.path.expanduser(journal_path) if journal_path else None
         self._divert_method = divert_method
-        self._original_mission: list | None = None
-        self._original_current = 1
+        self._original_mission: list | None = None   # the operator's mission as downloaded before the first edit
+        self._original_current = 1                    # its current item then (original numbering)
+        self._edit: list | None = None                # the mission as soarguide last uploaded it
+        self._divert_at = 0                           # where the divert waypoint is in ``_edit``
+        self._upload_incomplete = False               # an upload of soarguide's that may have stopped half way
+        self.foreign_mission: str | None = None       # set when a person's newer mission is found on board
+        self.journal_waiting: str | None = None       # why a journal's restore waits (flight phase)
         self.on_status_text: Any = None    # callable(severity_name, text), set by the app
         self.connect_timeout_s = connect_timeout_s
         self.command_retries = command_retries
@@ -463,7 +471,7 @@ class MavsdkVehicle:
         return "mission" if self.state.soar_params else "reposition"
 
     # ----------------------------------------------------------- commands
-    async def _command(self, name: str, call) -> bool:
+    async def _command(self, name: str, call, timeout_s: float = COMMAND_TIMEOUT_S) -> bool:
         """One command as a transaction; True when the autopilot accepted it.
 
         - a refusal (DENIED, UNSUPPORTED, INVALID_ARGUMENT, FAILED, ...) is final: no retry;
@@ -481,12 +489,12 @@ class MavsdkVehicle:
         for attempt in range(1, self.command_retries + 1):
             self.commands_sent += 1
             task = asyncio.ensure_future(call())
-            done, _ = await asyncio.wait({task}, timeout=COMMAND_TIMEOUT_S)
+            done, _ = await asyncio.wait({task}, timeout=timeout_s)
             if not done:
                 self._pending = task
                 # Its outcome is read by nobody now; retrieving it keeps asyncio from warning about it.
                 task.add_done_callback(lambda t: t.exception() if not t.cancelled() else None)
-                self.last_outcome = f"timed out after {COMMAND_TIMEOUT_S:.0f} s"
+                self.last_outcome = f"timed out after {timeout_s:.0f} s"
                 log.warning("event=command_timeout command=%s attempt=%d", name, attempt)
                 self.commands_failed += 1
                 return False
@@ -531,14 +539,59 @@ class MavsdkVehicle:
         return ok and await self._effect("DO_REPOSITION", lambda: self.state.firmware_mode in ("LOITER", "GUIDED"),
                                          "the vehicle did not switch to its reposition mode")
 
+    def _is_ardupilot(self) -> bool:
+        return self.state.firmware == "ardupilot" or self.divert_method == "mission"
+
+    async def _download(self, mission: Any) -> list | None:
+        """The mission on the aircraft as it is now, or None (said in the log) when it cannot be read."""
+        try:
+            return list(await asyncio.wait_for(mission.download_mission(), MISSION_TRANSFER_TIMEOUT_S))
+        except Exception as exc:
+            self.last_outcome = f"the mission on the aircraft could not be read ({exc!r})"
+            log.warning("event=mission_download_failed error=%r", exc)
+            return None
+
+    def _not_ours(self, on_board: list) -> bool:
+        """True when the mission on the aircraft is neither soarguide's edit nor, after an upload that may
+        have stopped half way (ArduPilot writes items as they arrive), anything soarguide may still own: a
+        person uploaded a new one (from a ground station), which soarguide never replaces."""
+        if self._upload_incomplete:
+            return False
+        return not journal.same_items(on_board, self._edit or [], skip_home=self._is_ardupilot())
+
+    def _someone_else_s(self, what: str) -> None:
+        """The operator's newer mission is on the aircraft: forget soarguide's edit (the journal is kept
+        aside), and say so; the app takes it as an operator override."""
+        self.foreign_mission = (f"the mission on the aircraft was changed by someone else (not soarguide's "
+                                f"edit): {what}")
+        self.last_outcome = f"refused: {self.foreign_mission}"
+        log.warning("event=mission_not_ours note=%r", self.foreign_mission)
+        self._original_mission, self._edit, self._upload_incomplete = None, None, False
+        if self.journal_path and os.path.exists(self.journal_path):
+            os.replace(self.journal_path, f"{self.journal_path}.superseded")
+
+    def _operator_item_now(self) -> int:
+        """The operator's item the aircraft would be on now, in the original mission's numbering: the item
+        it was on at the divert while the divert waypoint is still ahead, or the one after the divert it
+        flies now (ArduPlane goes on through the operator's items once the divert waypoint is passed)."""
+        c = self.state.mission_current
+        if self._edit is not None and c > self._divert_at:
+            return c - 1
+        return self._original_current
+
     async def reaim_mission(self, lat_deg: float, lon_deg: float, alt_rel_m: float,
-                            search_radius_m: float | None = None) -> bool:
+                            search_radius_m: float | None = None, may_fly: Any = None) -> bool:
         """ArduPilot: a waypoint toward the cloud inserted before the operator's current item, inside AUTO.
 
         ArduPilot keeps home as item 0 (AP_Mission), so the divert goes in at the operator's current item
         (at least 1), DO_JUMP targets at or after it move up by one, and it is made current by its own
-        index (never 0, which ArduPilot maps to 1).  The original mission and current item are kept for
-        ``restore_mission``.
+        index (never 0, which ArduPilot maps to 1).  No mode command is sent: soarguide diverts only from
+        AUTO (``vehicle.takeover_modes_ardupilot``), where making an item current is all a divert needs, so
+        an RTL chosen by a person at any moment is never undone by a mode change of soarguide's.
+        ``may_fly()`` (a ``Permission``) is asked again after the upload, right before the item is made
+        current: the upload takes seconds, in which a person may take over.  The original mission and
+        current item are kept for ``restore_mission``; the mission is downloaded before every edit, and
+        one that is not soarguide's edit (a person uploaded a new route) is never replaced.
         """
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
         from mavsdk.plugins.mission_raw import MissionItem
@@ -550,13 +603,17 @@ class MavsdkVehicle:
             self.last_outcome = f"refused: an earlier mission edit is not undone ({self.journal_path})"
             log.warning("event=reaim_refused reason=%r", self.last_outcome)
             return False
+        on_board = await self._download(mission)
+        if on_board is None:
+            return False
         if self._original_mission is None:
-            try:
-                self._original_mission = list(await asyncio.wait_for(mission.download_mission(), 10.0))
-            except Exception as exc:
-                log.warning("event=mission_download_failed error=%r (not diverting)", exc)
-                return False
+            self._original_mission = on_board
             self._original_current = max(1, self.state.mission_current)
+        elif self._not_ours(on_board):
+            self._someone_else_s("not re-aimed")
+            return False
+        else:
+            self._original_current = self._operator_item_now()
         original = self._original_mission
         if not original:
             log.warning("event=mission_empty (no home item; not diverting)")
@@ -581,68 +638,117 @@ class MavsdkVehicle:
             journal.write(self.journal_path, journal.Journal(self.url, [journal.item_to_dict(o) for o in original],
                                                              self._original_current,
                                                              [journal.item_to_dict(i) for i in items]))
-
-        async def upload_and_start() -> None:
-            await mission.upload_mission(items)
-            await mission.set_current_mission_item(at)
-            await mission.start_mission()
-        ok = await self._command("MISSION_REAIM", upload_and_start)
-        return ok and await self._effect("MISSION_REAIM", lambda: self.state.mission_current == at,
+        self._upload_incomplete = True   # until the autopilot has acknowledged the whole upload
+        if not await self._command("MISSION_UPLOAD", lambda: mission.upload_mission(items),
+                                   MISSION_TRANSFER_TIMEOUT_S):
+            return False
+        self._upload_incomplete, self._edit, self._divert_at = False, items, at
+        if may_fly is not None:
+            permission = may_fly()
+            if not permission.ok:
+                self.last_outcome = f"not made current: {permission.reason}"
+                log.warning("event=reaim_withheld reason=%r", permission.reason)
+                return False
+        ok = await self._command("MISSION_SET_CURRENT", lambda: mission.set_current_mission_item(at))
+        return ok and await self._effect("MISSION_SET_CURRENT", lambda: self.state.mission_current == at,
                                          f"the vehicle did not make item {at} current")
 
     async def restore_mission(self) -> bool:
-        """ArduPilot: put the saved mission back with the operator's current item; the mode is left alone.
+        """ArduPilot: put the saved mission back at the operator's item of now; the mode is left alone.
 
         No mode command is sent: in AUTO the restored mission simply continues, and a THERMAL climb that
         ArduSoar is flying goes on (ArduSoar returns to AUTO, now on the operator's mission, by itself).
-        MAVSDK's start_mission would send AUTO plus MISSION_START and end that climb.
+        MAVSDK's start_mission would send AUTO plus MISSION_START and end that climb.  The mission on board
+        is read first: already the operator's, nothing is sent; changed by someone else since soarguide's
+        edit, it is left as it is (``foreign_mission``).  The current item is the one the aircraft would be
+        on now (``_operator_item_now``), and exactly one item is flagged current, as MAVSDK requires.
         """
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.plugins.mission_raw import MissionItem
 
         original = self._original_mission
         if original is None:
             return True   # nothing was changed
         mission = MissionRawAsync(self._system)
-        current = min(max(1, self._original_current), max(1, len(original) - 1))
+        on_board = await self._download(mission)
+        if on_board is None:
+            return False
+        if journal.same_items(on_board, original, skip_home=self._is_ardupilot()):
+            self._forget_edit()
+            return True
+        if self._not_ours(on_board):
+            self._someone_else_s("left as it is")
+            return False
+        current = min(max(1, self._operator_item_now()), max(1, len(original) - 1))
+        items = journal.with_one_current(original, current, MissionItem)
+        self._upload_incomplete = True
+        if not await self._command("MISSION_RESTORE", lambda: mission.upload_mission(items),
+                                   MISSION_TRANSFER_TIMEOUT_S):
+            return False
+        self._upload_incomplete, self._edit = False, None
+        if len(original) > 1 and not await self._command("MISSION_SET_CURRENT",
+                                                         lambda: mission.set_current_mission_item(current)):
+            # The operator's mission is back; only its item is not (said, and the restore counted as done:
+            # sending the whole mission again would not help).
+            log.warning("event=restore_current_failed current=%d", current)
+        self._forget_edit()
+        return True
 
-        async def restore() -> None:
-            await mission.upload_mission(original)
-            if len(original) > 1:
-                await mission.set_current_mission_item(current)
-        ok = await self._command("MISSION_RESTORE", restore)
-        if ok:
-            self._original_mission = None
-            if self.journal_path:
-                journal.remove(self.journal_path)
-        return ok
+    def _forget_edit(self) -> None:
+        self._original_mission, self._edit, self._upload_incomplete = None, None, False
+        if self.journal_path:
+            journal.remove(self.journal_path)
 
-    async def recover_journal(self) -> str | None:
-        """At start: put back a mission soarguide left edited when it died; what was done, or None."""
+    async def recover_journal(self, may_restore: Any = None) -> str | None:
+        """At start (and on each tick while one waits): put back a mission soarguide left edited when it
+        died; what was done, or None when there was nothing to do.
+
+        Only on the same link the journal was written for, only while the aircraft still carries exactly
+        soarguide's edit, and only when ``may_restore()`` allows it (armed, in the air, in a take-over mode):
+        a restart on the ground or on a landing approach must not move the aircraft's current item.  Until
+        then ``journal_waiting`` says why, and the journal stays.  The operator's item is the one the
+        aircraft would be on now.
+        """
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
         from mavsdk.plugins.mission_raw import MissionItem
 
+        self.journal_waiting = None
         if not self.journal_path:
             return None
         j = journal.read(self.journal_path)
         if j is None:
             return None
+        if j.url != self.url:
+            stale = f"{self.journal_path}.stale"
+            os.replace(self.journal_path, stale)
+            return (f"a mission journal written for another link ({j.url}, this is {self.url}) may be another "
+                    f"aircraft's: not touched ({stale})")
         mission = MissionRawAsync(self._system)
-        try:
-            on_board = list(await asyncio.wait_for(mission.download_mission(), 10.0))
-        except Exception as exc:
-            return f"a mission journal exists but the mission could not be read ({exc!r}); left as it is"
-        if journal.same_items(on_board, j.original):
+        on_board = await self._download(mission)
+        if on_board is None:
+            return f"a mission journal exists but the mission could not be read ({self.last_outcome}); left as it is"
+        home = self._is_ardupilot()
+        if journal.same_items(on_board, j.original, skip_home=home):
             journal.remove(self.journal_path)
             return "the operator's mission was already back on the aircraft; journal removed"
-        if not journal.same_items(on_board, j.modified):
+        if not journal.same_items(on_board, j.modified, skip_home=home):
             stale = f"{self.journal_path}.stale"
             os.replace(self.journal_path, stale)
             return f"the mission on the aircraft is neither soarguide's edit nor the original: not touched ({stale})"
-        original = [MissionItem(**d) for d in j.original]   # as downloaded, its current flag included
-        self._original_mission, self._original_current = original, j.current
+        if may_restore is not None:
+            permission = may_restore()
+            if not permission.ok:
+                self.journal_waiting = f"the operator's mission is restored once soarguide may command: {permission.reason}"
+                return None
+        self._original_mission = [MissionItem(**d) for d in j.original]
+        self._original_current = j.current
+        self._edit = [MissionItem(**d) for d in j.modified]
+        self._divert_at = next((i for i, (a, b) in enumerate(zip(j.original, j.modified))
+                                if journal.item_meaning(a) != journal.item_meaning(b)), len(j.original))
         ok = await self.restore_mission()
         return ("the operator's mission, left edited by a soarguide that stopped mid-divert, is restored "
-                f"(current item {j.current})" if ok else f"restoring the operator's mission failed: {self.last_outcome}")
+                f"(current item {self._operator_item_now() if not ok else 'as the aircraft flies now'})" if ok
+                else f"restoring the operator's mission failed: {self.last_outcome}")
 
     async def resume_mission(self) -> bool:
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync

@@ -31,7 +31,7 @@ class CloudDivert:
         pose = ctx.latest_pose()
         if pose is None or not math.isfinite(v.alt_rel_m):
             return []
-        climb = v.climb_mps if math.isfinite(v.climb_mps) else 0.0
+        climb = ctx.lift_mps()   # the aircraft's climb, but not the motor's (soarguide.lift)
         a = ctx.settings.app
         # Guidance proposes diverts only where soarguide may command (armed, in the air, a take-over mode, no
         # operator override): soarguide.vehicle.authority.
@@ -39,7 +39,7 @@ class CloudDivert:
         hold = hold_reason(ctx.guidance_enabled, may.ok, may.reason)
         inputs = Inputs(t=ctx.flight_time(), north_m=pose.north_m, east_m=pose.east_m, alt_m=v.alt_rel_m,
                         heading_deg=pose.heading_deg, climb_mps=climb, detection_age_s=ctx.detection_age(),
-                        enabled=not hold, hold_reason=hold,
+                        enabled=not hold, hold_reason=hold, paused=not ctx.guidance_enabled,
                         scan_requested=ctx.take_scan_request(),
                         link_ok=ctx.link_ok(), destination=(a.destination_north_m, a.destination_east_m))
         intents = self.machine.tick(inputs)

@@ -56,7 +56,7 @@ class ThermalLoiter:
         if not ctx.may_divert().ok:
             self._leave()       # a person, or the firmware's own soaring, has the aircraft: hands off
             return []
-        t, climb = ctx.flight_time(), v.climb_mps
+        t, climb = ctx.flight_time(), ctx.lift_mps()   # not the motor's climb (soarguide.lift)
         limit = v.soar_params.get("SOAR_ALT_MAX", self.DEFAULT_ALT_LIMIT_M)
         out = []
         if not self.loitering:

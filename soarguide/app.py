@@ -36,6 +36,7 @@ from soarguide.camera import CameraModel
 from soarguide.detector import FrameError, create_detector
 from soarguide.detector.overlay import draw_overlay
 from soarguide.framelink import FrameLinkError, LinkFrame, read_frame
+from soarguide.lift import LiftEstimate
 from soarguide.plugins import Intent, PluginContext, PluginHost, load_plugins
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
@@ -132,6 +133,7 @@ class App:
         self._command_task: asyncio.Task | None = None
         self._queued: list[Intent] = []   # hand-backs (restore, resume) asked for while another command was in flight
         self.control = VehicleControl()   # who holds the vehicle; a hand-back still owed
+        self.lift = LiftEstimate()        # the climb that is lift, not the motor's
         v = settings.vehicle
         self.authority = CommandAuthority({"px4": v.takeover_modes_px4, "ardupilot": v.takeover_modes_ardupilot},
                                           v.override_clear_s)
@@ -330,6 +332,13 @@ class App:
                 # or position command), so it is not left with soarguide's waypoint in it.
                 self._start_command(Intent("restore", "operator override: the operator's mission back"))
 
+    def refresh(self) -> None:
+        """Once per guidance tick, before the plugins: the command authority and the lift estimate on the
+        vehicle's state of now."""
+        self.update_authority()
+        s = self.vehicle.state
+        self.lift.update(self.flight_time(), s.climb_mps, getattr(s, "throttle_pct", math.nan))
+
     def guidance_period_s(self) -> float:
         """Wall seconds between guidance ticks: GUIDANCE_PERIOD_S of flight time, as in real flight, so an
         accelerated simulation sees the same control rate (a fixed 0.5 wall s was 20 flight s at 40x, enough
@@ -340,7 +349,7 @@ class App:
     async def guide(self) -> None:
         while not self._stop.is_set():
             await asyncio.sleep(self.guidance_period_s())
-            self.update_authority()
+            self.refresh()
             for intent in self.plugins.tick(self.plugin_ctx):
                 self._start_command(intent)
             self.hand_back_if_owed()
@@ -363,7 +372,9 @@ class App:
             return
         owner = self.control.owner
         wants = owner is None or self.plugins.wants_vehicle(owner, self.plugin_ctx)
-        owed = self.control.due(self.flight_time(), self.plugins.disabled, wants)
+        a = self.authority
+        held_for_nobody = owner is None and a.held_mode is not None and a.mode == a.held_mode
+        owed = self.control.due(self.flight_time(), self.plugins.disabled, wants, held_for_nobody)
         if owed is not None:
             self.event("handback_retry", f"resume ({owed.reason}) sent: the vehicle is not yet back on its mission")
             self._start_command(owed)
@@ -444,8 +455,12 @@ class App:
             if call.name == "reaim_mission":
                 return await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m, call.search_radius_m,
                                                         may_fly=self._may_divert_now)
-            return await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
-        return await getattr(self.vehicle, call.name)()
+            ok = await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
+        else:
+            ok = await getattr(self.vehicle, call.name)()
+        if not ok and str(getattr(self.vehicle, "last_outcome", "")).startswith("refused"):
+            self.authority.withdraw_expectations()   # a refused command changes no mode
+        return ok
 
     # ------------------------------------------------------------- state
     def fps(self) -> float:

@@ -33,6 +33,8 @@ reason):
   the vehicle: THERMALLING, and the machine sends nothing until it hands
   the mission back; its hand-back (or any other plugin's command) ends what
   the machine was doing: -> IDLE (``other_command``).
+  Pausing guidance while THERMALLING after a divert hands the mission back
+  at once (pause means the operator's plan now).
 - RESUMING: the mission is handed back; -> IDLE when that was sent.
 
 Times are flight seconds (wall seconds times ``app.time_scale``), so the
@@ -78,6 +80,7 @@ class Inputs:
     detection_age_s: float       # wall seconds since the last detection (inf if none)
     enabled: bool
     hold_reason: str = ""        # why ``enabled`` is False (see ``hold_reason``), said when a diversion ends
+    paused: bool = False         # a person paused diverting: the operator's plan now, in every state
     scan_requested: bool = False
     link_ok: bool = True
     destination: tuple[float, float] | None = None   # (north, east)
@@ -249,6 +252,11 @@ class GuidanceMachine:
             lift_ended = self._sink_since is not None and x.t - self._sink_since >= s.thermal_exit_s
             if self.held_by is not None:
                 pass    # another plugin circles this lift and decides when it is over (other_command)
+            elif x.paused and self.target_pos is not None:
+                # Pause means the operator's plan now, in lift too: on PX4 the aircraft circles soarguide's
+                # Hold, on ArduPilot it carries soarguide's waypoint (ArduSoar's own THERMAL goes on).
+                self._go(State.RESUMING, x.t, "guidance paused while thermalling: the mission handed back")
+                out.append(Intent("resume", "guidance paused"))
             elif lift_ended and gained_m < s.thermal_min_gain_m and self._diversion_unfinished(x.t):
                 self._weak_lift_passed(x, gained_m, out)
             elif lift_ended:

@@ -109,6 +109,10 @@ class PluginContext:
         """Whether soarguide may command the aircraft now, with the reason (soarguide.vehicle.authority)."""
         return self._app.authority.may_divert()
 
+    def lift_mps(self) -> float:
+        """The aircraft's climb that is lift, m/s: 0 while the motor runs and just after (soarguide.lift)."""
+        return self._app.lift.lift_mps
+
     def latest_pose(self) -> Any:
         return self._app.latest_pose()
 

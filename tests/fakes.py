@@ -27,16 +27,23 @@ class FakeVehicle:
     async def read_soaring_params(self):
         return {}
 
+    def _set(self, mode: str) -> None:
+        """The mode a command the vehicle took leaves it in, as the heartbeat would report it."""
+        if self.accept:
+            self.state.firmware_mode = mode
+
     async def reposition(self, lat, lon, alt):
         self.commands_sent += 1
         self.commands.append(("reposition", lat, lon, alt))
         self.commands_acked += int(self.accept)
+        self._set("LOITER")         # PX4 Hold
         return self.accept
 
     async def resume_mission(self):
         self.commands_sent += 1
         self.commands.append(("resume",))
         self.commands_acked += int(self.accept)
+        self._set("MISSION")
         return self.accept
 
 
@@ -50,10 +57,6 @@ class FakeArduPilot(FakeVehicle):
         super().__init__(accept)
         self.state.firmware, self.state.firmware_mode, self.state.flight_mode = "ardupilot", "AUTO", "MISSION"
         self.state.autopilot = "ARDUPILOT"
-
-    def _set(self, mode: str) -> None:
-        if self.accept:
-            self.state.firmware_mode = mode
 
     async def reposition(self, lat, lon, alt):
         ok = await super().reposition(lat, lon, alt)

@@ -51,6 +51,7 @@ def test_px4_repositions_into_loiter_and_hands_back_with_mission_start():
 def test_a_failed_hand_back_keeps_what_soarguide_holds():
     a = authority("px4", "MISSION")
     calls(Intent("divert", "cloud", 900.0, 100.0), a, False)
+    a.update(1.0, "px4", "LOITER", True, True, 0.5)
     out, seen = calls(Intent("resume", "lift ended"), a, False, accept=False)
     assert not out.ok and seen == ["resume_mission"] and a.held_mode == "LOITER"   # still ours to hand back
 
@@ -67,3 +68,37 @@ def test_after_an_override_only_the_operators_mission_text_goes_out():
     assert out.ok and seen == ["restore_mission"]
     out, seen = calls(Intent("land", "?"), a, True)
     assert out.unknown and seen == []
+
+
+def test_no_mode_command_when_the_aircraft_already_flies_the_operators_mode():
+    """PX4 back in MISSION already (the loiter's orbit never took): no MISSION_START to send, none to race a
+    person's choice of mode with."""
+    a = authority("px4", "MISSION")
+    calls(Intent("divert", "cloud", 900.0, 100.0), a, False)
+    out, seen = calls(Intent("resume", "lift ended"), a, False)
+    assert out.ok and seen == []
+    a = authority("ardupilot", "AUTO")
+    calls(Intent("orbit", "360 deg overview"), a, True)      # held GUIDED, but the aircraft reads AUTO
+    out, seen = calls(Intent("resume", "overview done"), a, True)
+    assert out.ok and seen == ["restore_mission"]
+
+
+def test_a_refused_reposition_withdraws_what_it_expected_and_a_late_one_is_soarguides():
+    a = authority("px4", "MISSION")
+    a.expect(("LOITER",), 0.0)
+    a.withdraw_expectations()                                 # the reposition was refused
+    a.update(1.0, "px4", "LOITER", True, True, 0.5)           # a person chose Hold a moment later
+    assert a.override is not None and a.held_mode is None
+    b = authority("px4", "MISSION")
+    out, _ = calls(Intent("divert", "cloud", 900.0, 100.0), b, False, accept=False)   # counted as failed...
+    assert not out.ok and b.held_mode is None
+    b.update(1.0, "px4", "LOITER", True, True, 0.5)           # ...but the aircraft went to Hold all the same
+    assert b.override is None and b.held_mode == "LOITER" and b.may_hand_back().ok
+
+
+def test_a_mission_changed_from_the_ground_is_an_override():
+    a = authority("ardupilot", "AUTO")
+    a.raise_override("the mission on the aircraft was changed by someone else")
+    assert a.override and not a.may_divert().ok and not a.may_hand_back().ok
+    out, seen = calls(Intent("divert", "cloud", 900.0, 100.0), a, True)
+    assert not out.ok and seen == [] and "operator override" in out.refused

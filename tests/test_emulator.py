@@ -297,13 +297,19 @@ def test_reposition_as_each_firmware_takes_it(sim):
             mav.MAV_RESULT_FAILED
         assert gcs.command_int(mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_LOCAL_NED, -1, 1, 0, 0, lat, lon, 200).result \
             == mav.MAV_RESULT_DENIED
+    else:
+        # PX4 main (Commander.cpp): no CHANGE_MODE flag -> UNSUPPORTED, and no mode change
+        assert gcs.command_int(mav.MAV_CMD_DO_REPOSITION, rel, -1, 0, 0, 0, lat, lon, 200).result == \
+            mav.MAV_RESULT_UNSUPPORTED
+        assert gcs.modes[-1] != "LOITER"
     ack = gcs.command_int(mav.MAV_CMD_DO_REPOSITION, rel, -1, 1, 0, 0, lat, lon, 200)
     assert ack.result == mav.MAV_RESULT_ACCEPTED
     want = 15 if is_ap(kind) else (4 << 16) | (3 << 24)       # GUIDED / PX4 Hold (AUTO.LOITER)
     assert gcs.wait("HEARTBEAT", 3, since=time.monotonic(), cond=lambda m: m.custom_mode == want) is not None
-    # COMMAND_LONG form (lat/lon in degrees in params 5/6): ArduPilot converts it to COMMAND_INT.
+    # COMMAND_LONG form (lat/lon in degrees in params 5/6): real ArduPlane 4.7-dev answers UNSUPPORTED
+    # (COMMAND_INT only; seen against its SITL); PX4 takes it.
     ack = gcs.command_long(mav.MAV_CMD_DO_REPOSITION, -1, 1, 0, 0, 47.40, 8.547, 200)
-    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    assert ack.result == (mav.MAV_RESULT_UNSUPPORTED if is_ap(kind) else mav.MAV_RESULT_ACCEPTED)
 
 
 def test_guided_mission_item(sim):

@@ -277,6 +277,9 @@ class LoiterCtx:
     def flight_time(self):
         return self.t
 
+    def lift_mps(self):
+        return self.vehicle_state.climb_mps
+
     def link_ok(self):
         return True
 
@@ -346,3 +349,54 @@ def test_each_session_records_to_its_own_file_and_replay_reads_the_newest(tmp_pa
     assert main(["replay", str(legacy)]) == 0
     out = capsys.readouterr()
     assert "2 records" in out.out and "the last of 2 sessions" in out.err
+
+
+def test_pausing_while_thermalling_after_a_divert_hands_the_mission_back_at_once():
+    """Pause means the operator's plan now: on PX4 the aircraft would circle soarguide's Hold until the lift
+    ended (issue: 180 simulated seconds in LOITER with 'diverting paused' on the dashboard)."""
+    m = machine(sky_with_cloud(), thermal_confirm_s=4.0, thermal_exit_s=10.0)
+    m.tick(inputs(0.0))
+    m.tick(inputs(1.0, climb=0.8))
+    m.tick(inputs(6.0, climb=0.8))
+    assert m.state == State.THERMALLING
+    out = m.tick(inputs(7.0, climb=0.9, enabled=False, hold_reason="guidance paused", paused=True))
+    assert m.state == State.RESUMING and [i.kind for i in out] == ["resume"]
+    # Held by the firmware's own soaring (not paused by a person): the climb goes on, nothing is sent.
+    m2 = machine(sky_with_cloud(), thermal_confirm_s=4.0, thermal_exit_s=10.0)
+    m2.tick(inputs(0.0))
+    m2.tick(inputs(1.0, climb=0.8))
+    m2.tick(inputs(6.0, climb=0.8))
+    out = m2.tick(inputs(7.0, climb=0.9, enabled=False, hold_reason="guidance held: ArduSoar is thermalling"))
+    assert m2.state == State.THERMALLING and out == []
+
+
+def test_the_motors_climb_is_not_lift():
+    """Climb with the throttle open, and for MOTOR_SETTLE_S after it closes, is no thermal (a real ArduPlane
+    went DIVERTING -> THERMALLING on 'climbing 0.43 m/s' just after take-off)."""
+    from soarguide.lift import MOTOR_SETTLE_S, LiftEstimate
+    lift = LiftEstimate()
+    assert lift.update(0.0, 1.5, 0.0) == 1.5                 # gliding: climb is lift
+    assert lift.update(1.0, 2.0, 80.0) == 0.0                # motor on
+    assert lift.update(2.0, 1.0, 0.0) == 0.0                 # motor just stopped: the pull-up
+    assert lift.update(2.0 + MOTOR_SETTLE_S - 0.5, 0.6, 0.0) == 0.0
+    assert lift.update(2.0 + MOTOR_SETTLE_S, 0.6, 0.0) == 0.6
+    assert LiftEstimate().update(0.0, 0.7, math.nan) == 0.7  # no throttle reported: no motor running
+
+    from fakes import FakeVehicle
+    from soarguide.app import App
+    from soarguide.settings import load_settings
+    import asyncio
+
+    async def go():
+        app = App(load_settings(None, ["app.plugins=['cloud_divert']"]), FakeVehicle())
+        app.plugins.broadcast("on_start", app.plugin_ctx)
+        s = app.vehicle.state
+        s.climb_mps, s.throttle_pct = 1.2, 100.0                   # climbing under power near a target
+        machine_ = app.shared["guidance"]
+        machine_.state, machine_.target_pos = State.DIVERTING, (1500.0, 300.0)
+        for k in range(20):
+            app.lift.update(float(k), s.climb_mps, s.throttle_pct)
+            machine_.tick(Inputs(t=float(k), north_m=0, east_m=0, alt_m=300, heading_deg=0,
+                                 climb_mps=app.plugin_ctx.lift_mps(), detection_age_s=0.1, enabled=True))
+        return machine_.state
+    assert asyncio.run(go()) == State.DIVERTING

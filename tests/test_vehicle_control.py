@@ -124,7 +124,7 @@ class Flight:
         self.vehicle.poses.add(Pose(now, 0.0, alt_m=alt, north_m=north))
         self.north = north
         self.app._last_detection_wall = now
-        self.app.update_authority()
+        self.app.refresh()
         chosen = self.app.plugins.tick(self.app.plugin_ctx)
         if not send:
             return chosen

@@ -390,11 +390,27 @@ class AutopilotEmulator:
         if command == mav.MAV_CMD_DO_SET_MODE:
             result = self._do_set_mode(p[0], p[1], p[2])
         elif command == mav.MAV_CMD_DO_REPOSITION:
-            result = self._reposition(p, frame, is_int)
+            # Real ArduPlane (4.7-dev SITL) answers a COMMAND_LONG DO_REPOSITION UNSUPPORTED: COMMAND_INT only.
+            result = A.MAV_RESULT_UNSUPPORTED if ap and not is_int else self._reposition(p, frame, is_int)
+        elif command == mav.MAV_CMD_DO_SET_MISSION_CURRENT and ap:
+            # GCS_MAVLINK::handle_command_do_set_mission_current: param1 -1 or >= 0 (else DENIED), an invalid
+            # index FAILED; AP_Mission::set_current_cmd maps 0 to 1.  PX4 leaves it unsupported here.
+            if not (p[0] == -1 or p[0] >= 0):
+                result = A.MAV_RESULT_DENIED
+            elif p[0] == -1 or c.mission.set_current(int(p[0])):
+                c.mission_finished = False
+                result = A.MAV_RESULT_ACCEPTED
+                after = "MISSION_CURRENT"
+            else:
+                result = A.MAV_RESULT_FAILED
         elif command == mav.MAV_CMD_MISSION_START:
-            # ArduPlane/GCS_Mavlink.cpp: MISSION_START -> set_mode(AUTO), ACCEPTED; PX4 Commander: Mission.
-            ok = c.set_mode("AUTO" if ap else "MISSION", "GCS command")
-            result = A.MAV_RESULT_ACCEPTED if ok else A.MAV_RESULT_TEMPORARILY_REJECTED
+            # ArduPlane/GCS_Mavlink.cpp: MISSION_START -> set_mode(AUTO), ACCEPTED; PX4 Commander: Mission,
+            # DENIED ("Mission start denied! No valid mission") when there is none.
+            if not ap and c.mission.count() == 0:
+                result = A.MAV_RESULT_DENIED
+            else:
+                ok = c.set_mode("AUTO" if ap else "MISSION", "GCS command")
+                result = A.MAV_RESULT_ACCEPTED if ok else A.MAV_RESULT_TEMPORARILY_REJECTED
         elif command == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             c.set_mode("RTL", "GCS command")
             result = A.MAV_RESULT_ACCEPTED
@@ -435,16 +451,22 @@ class AutopilotEmulator:
             c.set_mode("GUIDED", "reposition")
             c.reposition(*c.home.to_local(lat, lon), alt, p[2] if math.isfinite(p[2]) else None)
             return A.MAV_RESULT_ACCEPTED
-        # PX4 Commander (VEHICLE_CMD_DO_REPOSITION): switches to Hold when asked; navigator_main.cpp takes the
-        # position, keeping the current one for a NaN (COMMAND_LONG) or INT32_MAX (COMMAND_INT) lat/lon.
-        if not c.armed:
-            return A.MAV_RESULT_TEMPORARILY_REJECTED
+        # PX4 main, Commander::handle_command (VEHICLE_CMD_DO_REPOSITION): without CHANGE_MODE, or with any
+        # other flag bit, UNSUPPORTED (releases before 1.14 accepted it); with it, Hold via the user mode
+        # intention, which disarmed is always allowed.  navigator_main.cpp takes the position only when
+        # armed and (CHANGE_MODE or already in AUTO_LOITER), keeping the current one for a NaN (COMMAND_LONG)
+        # or INT32_MAX (COMMAND_INT) lat/lon; it does so even for the flag-less command Commander refused.
+        flags = int(p[1]) if math.isfinite(p[1]) else 0
         unset = (is_int and (p[4] == 0x7FFFFFFF or p[5] == 0x7FFFFFFF)) or not (math.isfinite(lat) and math.isfinite(lon))
         north, east = (c.s.north_m, c.s.east_m) if unset else c.home.to_local(lat, lon)
-        if change_mode:
-            c.set_mode("LOITER", "reposition")
-        c.reposition(north, east, p[6] if math.isfinite(p[6]) else None, p[2] if math.isfinite(p[2]) else None)
-        return A.MAV_RESULT_ACCEPTED
+        result = A.MAV_RESULT_ACCEPTED
+        if not change_mode or flags & ~A.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            result = A.MAV_RESULT_UNSUPPORTED
+        elif not c.set_mode("LOITER", "reposition"):
+            return A.MAV_RESULT_TEMPORARILY_REJECTED
+        if c.armed and (change_mode or c.mode == "LOITER"):
+            c.reposition(north, east, p[6] if math.isfinite(p[6]) else None, p[2] if math.isfinite(p[2]) else None)
+        return result
 
     def _arm_disarm(self, p: list) -> int:
         c = self.core

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+REPOSITION_MODES = {"px4": ("LOITER",), "ardupilot": ("GUIDED",)}   # where a DO_REPOSITION leaves the aircraft
 EXPECT_WINDOW_S = 10.0   # wall seconds in which a commanded mode change counts as ours (the heartbeat
                          # reports it within about a second, whatever the simulation's speed-up)
 
@@ -55,9 +56,18 @@ class CommandAuthority:
         for m in modes:
             self._expected[m] = wall
 
+    def withdraw_expectations(self) -> None:
+        """The command that would have caused the expected modes was refused: a change to one of them now
+        is not soarguide's (a person choosing Hold a moment after a refused reposition)."""
+        self._expected.clear()
+
     def _own_change(self, prev: str, new: str, wall: float) -> bool:
         if new in self._expected and wall - self._expected[new] <= EXPECT_WINDOW_S:
             del self._expected[new]
+            if new in REPOSITION_MODES.get(self.firmware, ()):
+                # soarguide's own reposition put the aircraft here, whatever its command reported (the
+                # effect check missed the heartbeat, the answer came late): it is soarguide's to hand back.
+                self.held_mode = new
             return True
         if self.firmware == "ardupilot":
             # ArduSoar's own switches (ArduPlane/soaring.cpp, mode_thermal.cpp): into THERMAL from AUTO, FBWB

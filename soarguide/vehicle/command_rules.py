@@ -83,11 +83,13 @@ def command_calls(intent: Intent, authority: CommandAuthority, mission_style: bo
         return Outcome(ok)
     if mission_style:
         ok = yield Call("restore_mission")
-        if ok and a.held_mode is not None:
+        if ok and a.held_mode is not None and a.mode != (a.operator_mode or "AUTO"):
             # An overview orbit put the aircraft in GUIDED, where no mission flies: AUTO back at the operator's
             # current item (ArduPlane's AUTO resumes the mission, MIS_RESTART 0).
             a.expect((a.operator_mode or "AUTO",), wall)
             ok = yield Call("resume_mission")
+    elif a.mode == (a.operator_mode or "MISSION"):
+        ok = True   # already flying the operator's mission: no mode command to send (and none to race)
     else:
         a.expect((a.operator_mode or "MISSION",), wall)
         ok = yield Call("resume_mission")

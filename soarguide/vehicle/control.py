@@ -69,9 +69,17 @@ class VehicleControl:
         """Flight seconds from the last failed attempt to the next."""
         return min(self.retry_s * 2.0 ** max(0, self._failures - 1), self.max_retry_s)
 
-    def due(self, t: float, disabled: dict[str, str], owner_wants: bool = True) -> Intent | None:
+    def due(self, t: float, disabled: dict[str, str], owner_wants: bool = True,
+            held_for_nobody: bool = False) -> Intent | None:
         """The hand-back to send now, if any (spaced as ``wait_s`` says).  ``disabled``: the plugin host's
-        disabled plugins with why; ``owner_wants``: whether the owner still wants what it had flown."""
+        disabled plugins with why; ``owner_wants``: whether the owner still wants what it had flown;
+        ``held_for_nobody``: the aircraft is in the mode soarguide's own reposition put it in although no
+        command of soarguide's is counted as carried out (PX4's Hold after a reposition reported failed or
+        answered late): handed back, since nobody else will."""
+        if self.owner is None and held_for_nobody and self.owed is None:
+            self.owed = Intent("resume", "the aircraft holds where soarguide sent it, for nobody: handed back to "
+                               "its mission", source=APP_SOURCE)
+            self._tried_at = -math.inf
         if self.owner is None or owner_wants:
             self._unwanted_since = None
         elif self._unwanted_since is None:

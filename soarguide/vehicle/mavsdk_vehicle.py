@@ -119,6 +119,23 @@ SOAR_REREAD_S = 30.0      # wall seconds between reads of SOAR_* on ArduPilot
 RETRYABLE_RESULTS = {"BUSY", "TIMEOUT", "CONNECTION_ERROR", "NO_SYSTEM", "TEMPORARILY_REJECTED", "UNKNOWN"}
 
 
+MAV_CMD_DO_REPOSITION = 192
+MAV_FRAME_GLOBAL = 0                       # z AMSL, x/y in degE7 for COMMAND_INT
+MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1
+COMMAND_INT_SENDS = 3                      # a COMMAND_INT unanswered is sent again (UDP may drop it)
+COMMAND_ACK_WAIT_S = 1.5                   # wall seconds for its COMMAND_ACK each time
+MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                    5: "IN_PROGRESS", 6: "CANCELLED"}
+
+
+class CommandRefused(Exception):
+    """A raw command's answer other than ACCEPTED; ``result.name`` as MAVSDK's own errors carry it."""
+
+    def __init__(self, result_name: str) -> None:
+        super().__init__(result_name)
+        self.result = type("Result", (), {"name": result_name})()
+
+
 class VehicleError(RuntimeError):
     """The autopilot could not be reached or refused a command."""
 
@@ -137,6 +154,7 @@ class VehicleState:
     velocity_ned: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     climb_mps: float = math.nan
     airspeed_mps: float = math.nan
+    throttle_pct: float = math.nan   # VFR_HUD throttle, 0-100: a running motor's climb is not lift (soarguide.lift)
     flight_mode: str = "UNKNOWN"
     armed: bool = False
     in_air: bool = False
@@ -284,6 +302,7 @@ class MavsdkVehicle:
         async def hud() -> None:
             async for m in tel.subscribe_fixedwing_metrics():
                 s.vario_mps, s.airspeed_mps = m.climb_rate_m_s, m.airspeed_m_s
+                s.throttle_pct = m.throttle_percentage
 
         async def home() -> None:
             async for h in tel.subscribe_home():
@@ -471,7 +490,7 @@ class MavsdkVehicle:
         return "mission" if self.state.soar_params else "reposition"
 
     # ----------------------------------------------------------- commands
-    async def _command(self, name: str, call, timeout_s: float = COMMAND_TIMEOUT_S) -> bool:
+    async def _command(self, name: str, call, timeout_s: float | None = None) -> bool:
         """One command as a transaction; True when the autopilot accepted it.
 
         - a refusal (DENIED, UNSUPPORTED, INVALID_ARGUMENT, FAILED, ...) is final: no retry;
@@ -486,6 +505,7 @@ class MavsdkVehicle:
                 self.last_outcome = "busy: the previous command has not finished"
                 log.warning("event=command_blocked command=%s reason=%r", name, self.last_outcome)
                 return False
+        timeout_s = COMMAND_TIMEOUT_S if timeout_s is None else timeout_s
         for attempt in range(1, self.command_retries + 1):
             self.commands_sent += 1
             task = asyncio.ensure_future(call())
@@ -529,12 +549,54 @@ class MavsdkVehicle:
         log.warning("event=command_without_effect command=%s %s", name, self.last_outcome)
         return False
 
-    async def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> bool:
-        from mavsdk.asyncio.plugins.action import ActionAsync
+    async def _command_int(self, command: int, frame: int, params: tuple[float, float, float, float],
+                           x: int, y: int, z: float) -> None:
+        """One COMMAND_INT, answered by its COMMAND_ACK; raises ``CommandRefused`` (its ``result.name`` the
+        MAV_RESULT, or TIMEOUT) unless ACCEPTED.  Sent through MAVSDK's raw MAVLink access because MAVSDK's
+        ``action.goto_location`` is two commands (Hold, then DO_REPOSITION) where the firmware needs one."""
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 
-        action = ActionAsync(self._system)
-        ok = await self._command("DO_REPOSITION",
-                                 lambda: action.goto_location(lat_deg, lon_deg, alt_amsl_m, float("nan")))
+        direct = MavlinkDirectAsync(self._system)
+
+        async def ack() -> int:
+            async for m in direct.subscribe_message("COMMAND_ACK"):
+                try:
+                    f = json.loads(m.fields_json)
+                    if int(f["command"]) == command:
+                        return int(f["result"])
+                except (ValueError, KeyError, TypeError):
+                    continue
+            raise CommandRefused("CONNECTION_ERROR")
+
+        fields = {"target_system": 1, "target_component": 1, "frame": frame, "command": command, "current": 0,
+                  "autocontinue": 0, "param1": params[0], "param2": params[1], "param3": params[2],
+                  "param4": params[3], "x": x, "y": y, "z": z}
+        waiter = asyncio.ensure_future(ack())
+        try:
+            await asyncio.sleep(0)    # the subscription registers on its first iteration: before sending
+            for _ in range(COMMAND_INT_SENDS):
+                await direct.send_message(MavlinkMessage("COMMAND_INT", 0, 0, 1, 1, json.dumps(fields)))
+                done, _pending = await asyncio.wait({waiter}, timeout=COMMAND_ACK_WAIT_S)
+                if done:
+                    result = waiter.result()
+                    if result != 0:
+                        raise CommandRefused(MAV_RESULT_NAMES.get(result, str(result)))
+                    return
+            raise CommandRefused("TIMEOUT")
+        finally:
+            waiter.cancel()
+            await asyncio.gather(waiter, return_exceptions=True)
+
+    async def reposition(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> bool:
+        """DO_REPOSITION as one COMMAND_INT with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, so the firmware itself
+        switches to its reposition mode (PX4 Commander: Hold; ArduPlane: GUIDED) with the target, or
+        changes nothing when it refuses.  PX4 main answers a reposition without the flag UNSUPPORTED
+        (Commander.cpp, VEHICLE_CMD_DO_REPOSITION); there is no separate mode command that could overwrite a
+        mode a person chose a moment earlier, or leave the aircraft in Hold when the second command fails."""
+        x, y = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7))
+        ok = await self._command("DO_REPOSITION", lambda: self._command_int(
+            MAV_CMD_DO_REPOSITION, MAV_FRAME_GLOBAL, (-1.0, float(MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, 0.0),
+            x, y, float(alt_amsl_m)))
         # Accepted is not done: the heartbeat must show the mode the reposition puts the aircraft in.
         return ok and await self._effect("DO_REPOSITION", lambda: self.state.firmware_mode in ("LOITER", "GUIDED"),
                                          "the vehicle did not switch to its reposition mode")

@@ -134,6 +134,7 @@ class App:
         self._queued: list[Intent] = []   # hand-backs (restore, resume) asked for while another command was in flight
         self.control = VehicleControl()   # who holds the vehicle; a hand-back still owed
         self.lift = LiftEstimate()        # the climb that is lift, not the motor's
+        self._journal_waiting: str | None = None   # why a journal's restore waits for the flight phase
         v = settings.vehicle
         self.authority = CommandAuthority({"px4": v.takeover_modes_px4, "ardupilot": v.takeover_modes_ardupilot},
                                           v.override_clear_s)
@@ -319,6 +320,7 @@ class App:
         if foreign:
             self.vehicle.foreign_mission = None
             self.authority.raise_override(foreign)
+            self.control.person_took_over()
         for kind, message in self.authority.events:
             self.event(kind, message)
         self.authority.events.clear()
@@ -338,6 +340,26 @@ class App:
         self.update_authority()
         s = self.vehicle.state
         self.lift.update(self.flight_time(), s.climb_mps, getattr(s, "throttle_pct", math.nan))
+
+    async def recover_journal(self) -> None:
+        """Put back a mission a soarguide that died mid-divert left edited (``MavsdkVehicle.recover_journal``),
+        but only in a flight phase where moving the current item is safe: armed, in the air, in a take-over
+        mode.  Otherwise it waits (said once), and the guidance loop tries again when that holds."""
+        recover = getattr(self.vehicle, "recover_journal", None)
+        if recover is None:
+            return
+        async with self._command_lock:
+            self.update_authority()
+            try:
+                done = await recover(may_restore=self.authority.may_restore_journal)
+            except ValueError as exc:   # a damaged journal: said, nothing sent
+                done = str(exc)
+        waiting = getattr(self.vehicle, "journal_waiting", None)
+        if waiting and waiting != self._journal_waiting:
+            self.event("mission_journal", waiting)
+        self._journal_waiting = waiting
+        if done:
+            self.event("mission_journal", done)
 
     def guidance_period_s(self) -> float:
         """Wall seconds between guidance ticks: GUIDANCE_PERIOD_S of flight time, as in real flight, so an
@@ -361,6 +383,9 @@ class App:
         if (self._command_task is not None and not self._command_task.done()) or self._queued:
             return
         if not self.link_ok():
+            return
+        if self._journal_waiting and self.authority.may_restore_journal().ok:
+            self._command_task = asyncio.create_task(self.recover_journal(), name="command-journal")
             return
         if self.control.restore_due(self.flight_time(), getattr(self.vehicle, "has_mission_edit", False)):
             # The operator's own mission text back is never withheld (no mode or position command).
@@ -460,6 +485,8 @@ class App:
             ok = await getattr(self.vehicle, call.name)()
         if not ok and str(getattr(self.vehicle, "last_outcome", "")).startswith("refused"):
             self.authority.withdraw_expectations()   # a refused command changes no mode
+        if getattr(self.vehicle, "foreign_mission", None):
+            self.update_authority()   # a person's newer mission found on board: an override, at once
         return ok
 
     # ------------------------------------------------------------- state
@@ -524,14 +551,7 @@ class App:
             fence = await self.vehicle.read_fence()
             if fence is not None:
                 self.event("geofence", f"the autopilot's circular fence: {fence:.0f} m around home")
-        recover = getattr(self.vehicle, "recover_journal", None)
-        if recover is not None:
-            try:
-                done = await recover()
-            except ValueError as exc:   # a damaged journal: said, nothing sent
-                done = str(exc)
-            if done:
-                self.event("mission_journal", done)
+        await self.recover_journal()
         self.plugins.broadcast("on_start", self.plugin_ctx)
         self.event("started", f"vehicle {self.vehicle.url}, camera {self.settings.app.frame_source}")
         tasks = [asyncio.create_task(c(), name=c.__name__) for c in (self.read_frames, self.detect_frames, self.guide)]

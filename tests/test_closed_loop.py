@@ -75,7 +75,7 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
         # books say nobody holds the vehicle once the app has handed it back.
         assert any(c["source"] == "thermal_loiter" and c["kind"] == "orbit" and c["ok"] for c in snap["commands"])
         assert snap["commands"][-1]["kind"] == "resume" and snap["commands"][-1]["ok"]
-        assert snap["control"] == {"owner": None, "handback_owed": None}
+        assert snap["control"] == {"owner": None, "handback_owed": None, "restore_owed": None}
     assert mission_after == mission_before                # the operator's mission, item by item
     assert current_after == current_before
     # And what it gained: it climbed, and outlasted the same glider left alone in the same world.

@@ -9,6 +9,7 @@
 """
 
 import asyncio
+import dataclasses
 import os
 import signal
 import socket
@@ -44,12 +45,19 @@ def operator_mission(home_item: bool) -> list[tuple]:
 class Flight:
     """The emulator with a ground station on its second link, the operator's mission uploaded and flying."""
 
-    def __init__(self, autopilot: str, tmp_path, speedup: float = SPEEDUP) -> None:
+    def __init__(self, autopilot: str, tmp_path, speedup: float = SPEEDUP, relay: bool = False) -> None:
         self.autopilot = autopilot
         self.speedup = speedup
         gcs_port = free_port(socket.SOCK_DGRAM)
         self.gcs = GroundStation(gcs_port)
-        self.sim = start_sim_vehicle(DEFAULT_WORLD, speedup, 5000.0, autopilot=autopilot, gcs_port=gcs_port)
+        self.relay = None
+        port = None
+        if relay:   # the app's link through a relay the test can cut (tests/udp_relay.py)
+            from udp_relay import UdpRelay
+            port, app_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
+            self.relay = UdpRelay(port, app_port)
+        self.sim = start_sim_vehicle(DEFAULT_WORLD, speedup, 5000.0, autopilot=autopilot, gcs_port=gcs_port,
+                                     port=port)
         assert self.gcs.wait_heartbeat() is not None
         assert self.gcs.upload_mission(operator_mission(autopilot == "ardupilot")) == mav.MAV_MISSION_ACCEPTED
         assert self.gcs.command_long(mav.MAV_CMD_MISSION_START).result == mav.MAV_RESULT_ACCEPTED
@@ -58,6 +66,9 @@ class Flight:
         self.settings = closed_loop_settings(
             load_settings(None, [f"app.recorder_path={str(tmp_path / 'rec.jsonl')!r}"]), self.sim, speedup,
             load_scenario(str(DEFAULT_WORLD)))
+        if relay:
+            self.settings = dataclasses.replace(self.settings, vehicle=dataclasses.replace(
+                self.settings.vehicle, url=f"udpin://0.0.0.0:{app_port}"))
 
     def current(self) -> int:
         return self.gcs.request(lambda: None, "MISSION_CURRENT").seq
@@ -68,6 +79,11 @@ class Flight:
     def close(self) -> None:
         self.summary = self.sim.stop()
         self.gcs.close()
+        if self.relay is not None:
+            self.relay.close()
+
+    def on_board(self) -> list:
+        return [item_tuple(m) for m in self.gcs.download_mission_retrying()]
 
 
 async def until(cond, timeout: float) -> bool:
@@ -381,3 +397,149 @@ def test_a_restore_asked_for_during_another_command_waits_and_is_sent():
         return app
     app = asyncio.run(go())
     assert [c[0] for c in app.vehicle.commands] == ["resume", "restore"]
+
+
+def app_mode_commands(f: Flight, since: float) -> list:
+    """Commands from soarguide's link after ``since`` that set a mode (SET_MODE, DO_SET_MODE, MISSION_START)."""
+    return [a for a in f.app_actions(since) if a[1] == "SET_MODE" or
+            (a[1] in ("COMMAND_LONG", "COMMAND_INT") and a[2] in (mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_MISSION_START))]
+
+
+def test_a_persons_rtl_during_the_divert_upload_stays_rtl(tmp_path, monkeypatch):
+    """ArduPilot: the divert's upload takes seconds; an RTL chosen meanwhile must not be undone by the
+    divert's own mode command (MAVSDK's start_mission is DO_SET_MODE AUTO, accepted from any mode)."""
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+    f = Flight("ardupilot", tmp_path)
+    upload = MissionRawAsync.upload_mission
+    seen: dict = {}
+
+    async def upload_then_a_person_rtls(self, items):
+        await upload(self, items)
+        if "t_rtl" not in seen and len(items) == len(f.mission) + 1:    # the divert's upload has just ended
+            seen["t_rtl"] = time.monotonic()
+            ack = await asyncio.get_running_loop().run_in_executor(None, f.gcs.set_mode, "RTL")
+            seen["ack"] = ack.result
+            await until(lambda: seen["app"].vehicle.state.firmware_mode == "RTL", 5)
+    monkeypatch.setattr(MissionRawAsync, "upload_mission", upload_then_a_person_rtls)
+    try:
+        async def script(app):
+            seen["app"] = app
+            assert await until(lambda: "t_rtl" in seen, 60), "no divert upload"
+            await asyncio.sleep(4.0)
+            seen["events"] = [e["kind"] for e in app.events]
+            app.stop()
+        run_with(f, script)
+        time.sleep(0.5)
+        modes = list(f.gcs.modes)
+        mission_after = f.on_board()
+    finally:
+        f.close()
+    assert seen["ack"] == mav.MAV_RESULT_ACCEPTED
+    assert app_mode_commands(f, seen["t_rtl"]) == [], "soarguide set a mode after the person's RTL"
+    assert modes[-1] == "RTL" and "AUTO" not in modes[modes.index("RTL"):]
+    assert "operator_override" in seen["events"]
+    assert mission_after == f.mission          # the edit uploaded before the RTL is taken back out
+
+
+def test_a_mission_uploaded_from_the_ground_mid_divert_is_never_replaced(tmp_path):
+    """A person uploads a new route while soarguide diverts (no mode changes): soarguide's next edit or
+    hand-back would have put the old saved mission over it."""
+    f = Flight("ardupilot", tmp_path)
+    rel = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    new_route = [(mav.MAV_FRAME_GLOBAL, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, LAT0, LON0, 488.0),
+                 (rel, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, LAT0 + int(3000 * DEG_PER_M_E7), LON0 + 20000, 260.0),
+                 (rel, mav.MAV_CMD_NAV_LOITER_UNLIM, 0, 0, 90, 0, LAT0 + int(5000 * DEG_PER_M_E7), LON0, 240.0)]
+    seen: dict = {}
+    try:
+        async def script(app):
+            loop = asyncio.get_running_loop()
+            assert await until(lambda: diverted(app), 60), "no divert"
+            await asyncio.sleep(0.5)
+            seen["ack"] = await loop.run_in_executor(None, f.gcs.upload_mission, new_route)
+            seen["route"] = await loop.run_in_executor(None, f.on_board)
+            await asyncio.sleep(3.0)
+            app.stop()
+            seen["app"] = app
+        run_with(f, script)
+        mission_after = f.on_board()
+    finally:
+        f.close()
+    app = seen["app"]
+    assert seen["ack"] == mav.MAV_MISSION_ACCEPTED
+    assert mission_after == seen["route"]                      # the person's route, item by item
+    assert any(e["kind"] == "operator_override" and "changed by someone else" in e["message"] for e in app.events)
+    journal = app.vehicle.journal_path
+    assert not os.path.exists(journal) and os.path.exists(journal + ".superseded")   # kept aside, said
+
+
+def test_a_link_dropped_mid_upload_ends_with_the_operators_mission_once_it_is_back(tmp_path):
+    """ArduPilot writes items as they arrive: a link that drops half way leaves a half-written mission
+    flying.  The restore is owed and sent again once the link is back (it was tried once, skipped with the
+    link down, and forgotten)."""
+    from soarguide.plugins import Intent
+    f = Flight("ardupilot", tmp_path, speedup=5.0, relay=True)
+    f.settings = dataclasses.replace(f.settings, guidance=dataclasses.replace(f.settings.guidance, enabled=False))
+    edit_len = len(f.mission) + 1
+    f.relay.cut_on(lambda m: m.get_type() == "MISSION_ITEM_INT" and m.seq == edit_len - 1, seconds=12.0)
+    seen: dict = {}
+    try:
+        async def script(app):
+            loop = asyncio.get_running_loop()
+            assert await until(lambda: app.link_ok() and app.authority.may_divert().ok, 30), "never allowed"
+            app._start_command(Intent("divert", "test divert", 3000.0, 500.0, source="test"))
+            assert await until(lambda: f.relay.cut_at is not None, 30), "the upload never reached its last item"
+            await asyncio.sleep(1.0)
+            seen["during"] = await loop.run_in_executor(None, f.on_board)
+            assert await until(lambda: not f.relay.cut(), 20)
+            seen["back"] = time.monotonic()
+            restored = False
+            deadline = time.monotonic() + 40
+            while time.monotonic() < deadline and not restored:
+                await asyncio.sleep(0.5)
+                restored = (await loop.run_in_executor(None, f.on_board)) == f.mission
+            seen["restored"] = restored
+            seen["events"] = [(e["kind"], e["message"]) for e in app.events]
+            app.stop()
+        run_with(f, script)
+    finally:
+        f.close()
+    assert seen["during"] != f.mission and len(seen["during"]) != edit_len      # half-written while cut off
+    assert seen["restored"], f"the operator's mission was not restored: {seen['events'][-8:]}"
+    assert any(k == "restore_acked" for k, _ in seen["events"])
+
+
+def test_a_journal_restore_waits_for_a_take_over_mode(tmp_path):
+    """Restarted while a person has the aircraft in RTL (a landing approach, say), the journal's restore
+    must not move the current item; it is done once the aircraft is back in AUTO."""
+    f = Flight("ardupilot", tmp_path, speedup=5.0)
+    try:
+        first = _soarguide_run(f, tmp_path, "first.log")
+        deadline = time.monotonic() + 60
+        edited = False
+        while time.monotonic() < deadline and first.poll() is None and not edited:
+            count = f.gcs.request(lambda: f.gcs.conn.mav.mission_request_list_send(1, 1, 0), "MISSION_COUNT")
+            edited = count is not None and count.count == len(f.mission) + 1
+            time.sleep(0.3)
+        assert edited, "soarguide never edited the mission"
+        os.kill(first.pid, signal.SIGKILL)
+        first.wait()
+        assert f.gcs.set_mode("RTL").result == mav.MAV_RESULT_ACCEPTED
+        second = _soarguide_run(f, tmp_path, "second.log", "--set", "guidance.enabled=false")
+        time.sleep(6.0)
+        in_rtl = f.on_board()
+        current_in_rtl = f.current()
+        assert f.gcs.set_mode("AUTO").result == mav.MAV_RESULT_ACCEPTED
+        deadline = time.monotonic() + 30
+        restored = False
+        while time.monotonic() < deadline and not restored:
+            time.sleep(0.5)
+            restored = f.on_board() == f.mission
+        second.send_signal(signal.SIGTERM)
+        second.wait(timeout=30)
+        log = (tmp_path / "second.log").read_text()
+    finally:
+        f.close()
+    assert len(in_rtl) == len(f.mission) + 1          # left alone while in RTL...
+    assert "restored once soarguide may command" in log
+    assert restored                                    # ...and restored back in AUTO
+    assert current_in_rtl >= 1

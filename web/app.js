@@ -69,7 +69,8 @@ function render(s) {
     (tr ? ` \u2014 ${tr.reason}` : "") +
     (tg ? ` | target ${fmt(tg.bearing_deg, 0, "\u00b0")}, ${fmt(tg.distance_m / 1000, 2, " km")}` : "") +
     (ct.owner ? ` | the vehicle flies ${ct.owner}'s command` : "") +
-    (ct.handback_owed ? ` | hand-back not yet taken, sending again: ${ct.handback_owed}` : "");
+    (ct.handback_owed ? ` | hand-back not yet taken, sending again: ${ct.handback_owed}` : "") +
+    (ct.restore_owed ? ` | ${ct.restore_owed}` : "");
   const body = $("ranked").querySelector("tbody"), cands = gd.candidates || [];
   // An empty table looks like a broken page; say why there is nothing to rank (in the demo it happens in
   // most circles while thermalling, when a frame looking at the distant cloud scores it low).

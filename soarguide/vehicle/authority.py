@@ -131,6 +131,17 @@ class CommandAuthority:
         return Permission(False, f"{self.mode} is not a mode soarguide takes over from "
                                  f"({', '.join(self.allowed()) or 'none configured'})")
 
+    def may_restore_journal(self) -> Permission:
+        """Whether a mission edit left by an earlier soarguide may be undone now (its current item moved):
+        armed, in the air, and in a take-over mode, so that a restart on the ground or on a landing approach
+        (RTL, LAND, manual) never sends the aircraft back to an old waypoint.  An override does not forbid
+        it: the operator's own mission is what goes back, in the mode the operator chose."""
+        if not (self._armed and self._in_air):
+            return Permission(False, "not armed and in the air")
+        if self.mode not in self.allowed():
+            return Permission(False, f"in {self.mode}, not a take-over mode ({', '.join(self.allowed()) or 'none'})")
+        return Permission(True, f"in {self.mode}")
+
     def may_hand_back(self) -> Permission:
         """Handing back (resume) after an override is never sent: the person has the aircraft."""
         if self.override is not None:

@@ -99,7 +99,7 @@ SAFETY_EVENTS = {"operator_override", "override_cleared", "command_refused", "mi
                  "control_disabled",
                  "divert_failed", "resume_failed", "restore_failed"}
 # Not about control, but an operator must see them without raising the log level.
-WARNING_EVENTS = SAFETY_EVENTS | {"camera_unavailable", "camera_lost", "time_scale"}
+WARNING_EVENTS = SAFETY_EVENTS | {"camera_unavailable", "camera_lost", "time_scale", "vehicle_warning"}
 
 
 class App:
@@ -147,6 +147,8 @@ class App:
         if hasattr(vehicle, "on_status_text"):
             # The autopilot's own messages (thermal entered, mission complete, flight over) go to the events.
             vehicle.on_status_text = lambda severity, text: self.event("autopilot", f"{severity}: {text}")
+        if hasattr(vehicle, "on_warning"):
+            vehicle.on_warning = lambda text: self.event("vehicle_warning", text)
         fallback = getattr(self.detector, "fallback_reason", None)
         if fallback:
             self.event("detector_fallback", f"{fallback}; running the paper's Canny + Hough method")

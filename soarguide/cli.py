@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("run", "the service on the companion computer, against a real or SITL autopilot"),
     "fly-sim": ("fly_sim", "closed loop against the simulated glider, with the unguided baseline"),
     "sim-vehicle": ("sim_vehicle", "the simulated glider autopilot (MAVLink over UDP, camera frames over TCP)"),
+    "sim-camera": ("sim_camera", "the simulated camera following a real or SITL vehicle's telemetry (for run)"),
     "replay": ("replay", "read a flight recording back"),
     "detect": ("detect", "detect cumuliform quadrants in images, folders and videos"),
     "calibrate": ("calibrate", "tune the detector's parameters, cross-validated by video"),

@@ -102,3 +102,41 @@ def test_a_mission_changed_from_the_ground_is_an_override():
     assert a.override and not a.may_divert().ok and not a.may_hand_back().ok
     out, seen = calls(Intent("divert", "cloud", 900.0, 100.0), a, True)
     assert not out.ok and seen == [] and "operator override" in out.refused
+
+
+def test_missions_compare_by_meaning_as_a_real_arduplane_reads_them_back():
+    """Real ArduPlane returns a frame-6 item in frame 3, home and DO_JUMP in frame 0, altitudes cut to the
+    centimetre, and flags no item current: still the same mission (a field-by-field comparison made the
+    next start call the journal's edit 'neither soarguide's edit nor the original')."""
+    from soarguide.vehicle import journal
+    sent = [dict(seq=0, frame=0, command=16, current=1, autocontinue=1, param1=0.0, param2=0.0, param3=0.0,
+                 param4=0.0, x=473977000, y=85456000, z=488.0, mission_type=0),
+            dict(seq=1, frame=6, command=16, current=0, autocontinue=1, param1=0.0, param2=15.0, param3=0.0,
+                 param4=0.0, x=474000000, y=85460000, z=123.456, mission_type=0),
+            dict(seq=2, frame=2, command=177, current=0, autocontinue=1, param1=1.0, param2=1.0, param3=0.0,
+                 param4=0.0, x=0, y=0, z=0.0, mission_type=0)]
+    back = [dict(d, frame={6: 3, 2: 0}.get(d["frame"], d["frame"]), current=0,
+                 z=int(d["z"] * 100) / 100.0) for d in sent]
+    back[0]["x"] += 5                      # home moved (ArduPilot rewrites item 0)
+    assert journal.same_items(sent, back, skip_home=True)
+    assert not journal.same_items(sent, back)                                       # home counts when asked
+    moved = [dict(d) for d in back]
+    moved[1]["z"] = 124.0
+    assert not journal.same_items(sent, moved, skip_home=True)                       # a real change is one
+    absolute = [dict(d) for d in back]
+    absolute[1]["frame"] = 0
+    assert not journal.same_items(sent, absolute, skip_home=True)                    # AMSL is not relative
+    one = journal.with_one_current(back, 2, lambda **f: f)
+    assert [d["current"] for d in one] == [0, 0, 1] and [d["seq"] for d in one] == [0, 1, 2]
+
+
+def test_the_hand_back_goes_to_the_item_the_aircraft_would_be_on_now():
+    """Once ArduPlane has passed soarguide's divert waypoint it flies on through the operator's items: the
+    hand-back must not send it back to the item it was on at the first divert."""
+    from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle
+    v = MavsdkVehicle("udpin://0.0.0.0:1")
+    v._original_current, v._divert_at, v._edit = 2, 2, [object()] * 7   # divert inserted before item 2
+    v.state.mission_current = 2            # flying to the divert: the operator's item 2 is next
+    assert v._operator_item_now() == 2
+    v.state.mission_current = 4            # past it, on the edit's item 4 = the operator's item 3
+    assert v._operator_item_now() == 3

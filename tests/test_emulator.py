@@ -72,7 +72,10 @@ def test_telemetry_messages_and_consistent_boot_time(sim):
     assert abs(a.time_boot_ms - p.time_boot_ms) < 2000 * SPEEDUP   # one clock since boot for both
     assert a.time_boot_ms < 120_000                                  # not the wall clock
     cur = gcs.wait("MISSION_CURRENT")
-    assert cur.seq == (1 if is_ap(kind) else 0) and cur.total == (2 if is_ap(kind) else 1)
+    assert cur.seq == (1 if is_ap(kind) else 0) and cur.total == 1   # ArduPilot's total leaves out home
+    # ArduPlane streams EXTENDED_SYS_STATE in no default group (GCS_MAVLink_Parameters.cpp STREAM_*_msgs):
+    # a client learns in_air only by asking for it (SET_MESSAGE_INTERVAL, as MAVSDK's set_rate_in_air does)
+    assert (gcs.wait("EXTENDED_SYS_STATE", 3.0, since=time.monotonic()) is None) == is_ap(kind)
     # HOME_POSITION is streamed by PX4 (0.5 Hz), sent only on request by ArduPilot.
     home = gcs.wait("HOME_POSITION", 3.0 / SPEEDUP + 1.0)
     assert (home is None) == is_ap(kind)

@@ -337,7 +337,8 @@ def test_soar_enable_is_read_and_followed(tmp_path):
 
 
 @pytest.mark.parametrize("autopilot, params", [
-    ("ardupilot", [(b"FENCE_ENABLE", 1, mav.MAV_PARAM_TYPE_INT8), (b"FENCE_RADIUS", 1000.0, mav.MAV_PARAM_TYPE_REAL32)]),
+    ("ardupilot", [(b"FENCE_ENABLE", 1, mav.MAV_PARAM_TYPE_INT8), (b"FENCE_TYPE", 6, mav.MAV_PARAM_TYPE_INT8),
+                   (b"FENCE_RADIUS", 1000.0, mav.MAV_PARAM_TYPE_REAL32)]),   # ArduPlane default: polygon only
     ("px4", [(b"GF_MAX_HOR_DIST", 1000.0, mav.MAV_PARAM_TYPE_REAL32)]),
 ])
 def test_the_autopilots_own_fence_bounds_the_diverts(tmp_path, autopilot, params):

@@ -132,7 +132,10 @@ class AutopilotEmulator:
             state = (A.MISSION_STATE_NO_MISSION if ms.count() <= ms.first_seq else
                      A.MISSION_STATE_COMPLETE if c.mission_finished else
                      A.MISSION_STATE_ACTIVE if c.mode_def.nav == P.NAV_MISSION else A.MISSION_STATE_PAUSED)
-            mv.mission_current_send(ms.current, ms.count(), state, int(c.mode_def.nav == P.NAV_MISSION))
+            # ArduPilot's total leaves out home (GCS_MAVLINK::send_mission_current: num_commands() - 1, seen
+            # against its SITL); PX4's counts every item.
+            total = ms.count() - 1 if ms.home_item_zero else ms.count()
+            mv.mission_current_send(ms.current, max(0, total), state, int(c.mode_def.nav == P.NAV_MISSION))
         elif name == "BATTERY_STATUS":
             mv.battery_status_send(0, A.MAV_BATTERY_FUNCTION_ALL, A.MAV_BATTERY_TYPE_LIPO, 32767,
                                    [12600] + [65535] * 9, -1, -1, -1, 80)

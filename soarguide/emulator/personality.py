@@ -120,8 +120,9 @@ def ardupilot_params(alt_min: float, alt_max: float, alt_cutoff: float, enable: 
         Param("SOAR_THML_FLAP", 0, INT8),
         Param("WP_RADIUS", 90, INT16), Param("WP_LOITER_RAD", 60, INT16), Param("RTL_RADIUS", 0, INT16),
         Param("AIRSPEED_CRUISE", 13.6), Param("ROLL_LIMIT_DEG", 45.0), Param("SYSID_THISMAV", 1, INT16),
-        # libraries/AC_Fence/AC_Fence.cpp var_info: off by default; altitude, circle and polygon; 300 m circle.
-        Param("FENCE_ENABLE", 0, INT8), Param("FENCE_TYPE", 7, INT8), Param("FENCE_RADIUS", 300.0),
+        # libraries/AC_Fence/AC_Fence.cpp var_info: off by default; for ArduPlane FENCE_TYPE defaults to
+        # polygon only (AC_FENCE_TYPE_POLYGON, 4; copters 7); 300 m circle radius.
+        Param("FENCE_ENABLE", 0, INT8), Param("FENCE_TYPE", 4, INT8), Param("FENCE_RADIUS", 300.0),
         Param("SIM_SPEEDUP", 1.0),
     ]
 
@@ -144,10 +145,12 @@ def px4_params() -> list[Param]:
 PX4_STREAMS = {"SYS_STATUS": 1.0, "GPS_RAW_INT": 1.0, "GLOBAL_POSITION_INT": 5.0, "ATTITUDE": 15.0,
                "VFR_HUD": 4.0, "HOME_POSITION": 0.5, "EXTENDED_SYS_STATE": 1.0, "MISSION_CURRENT": 1.0,
                "BATTERY_STATUS": 0.5}
-# ArduPilot stream groups (GCS_Common.cpp / ArduPlane/GCS_Mavlink.cpp STREAM_* entries) at the SRn_*
-# defaults (1 Hz).  HOME_POSITION is sent on request and when home changes, not streamed.
+# ArduPilot stream groups (GCS_MAVLink/GCS_MAVLink_Parameters.cpp STREAM_*_msgs, formerly
+# ArduPlane/GCS_Mavlink.cpp) at the SRn_* defaults (1 Hz).  HOME_POSITION is sent on request and when home
+# changes, not streamed.  EXTENDED_SYS_STATE is in no group: only SET_MESSAGE_INTERVAL / REQUEST_MESSAGE
+# bring it (mavlink_id_to_ap_message_id), so MAVSDK's in_air depends on its rate request being honoured.
 AP_GROUPS = {
-    mav.MAV_DATA_STREAM_EXTENDED_STATUS: ["SYS_STATUS", "GPS_RAW_INT", "MISSION_CURRENT", "EXTENDED_SYS_STATE"],
+    mav.MAV_DATA_STREAM_EXTENDED_STATUS: ["SYS_STATUS", "GPS_RAW_INT", "MISSION_CURRENT"],
     mav.MAV_DATA_STREAM_POSITION: ["GLOBAL_POSITION_INT"],
     mav.MAV_DATA_STREAM_EXTRA1: ["ATTITUDE"],
     mav.MAV_DATA_STREAM_EXTRA2: ["VFR_HUD"],

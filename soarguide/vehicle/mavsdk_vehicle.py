@@ -191,6 +191,7 @@ class MavsdkVehicle:
         self.foreign_mission: str | None = None       # set when a person's newer mission is found on board
         self.journal_waiting: str | None = None       # why a journal's restore waits (flight phase)
         self.on_status_text: Any = None    # callable(severity_name, text), set by the app
+        self.on_warning: Any = None        # callable(text): what the operator must see, set by the app
         self.connect_timeout_s = connect_timeout_s
         self.command_retries = command_retries
         self.state = VehicleState()
@@ -381,6 +382,12 @@ class MavsdkVehicle:
                     await asyncio.wait_for(setter(hz), 3.0)
                 except Exception as exc:   # a firmware that refuses keeps its own rates
                     log.warning("event=set_rate_failed rate=%s error=%r", setter.__name__, exc)
+                    if setter == tel.set_rate_in_air and self.on_warning is not None:
+                        # ArduPlane streams EXTENDED_SYS_STATE in no default group: without this request
+                        # in_air stays unknown, and soarguide never gets permission to command.
+                        self.on_warning(f"the autopilot refused the EXTENDED_SYS_STATE rate ({exc!r}): without "
+                                        "it soarguide cannot tell that the aircraft is in the air and will not "
+                                        "divert (set SRn_ / MAV_x_RATE so it is sent)")
 
         for coro in (position, heading, attitude, velocity, hud, home, mode, in_air, battery, mission_progress,
                      heartbeat, status_text, rates, soaring_params):

@@ -12,7 +12,7 @@ import logging
 import sys
 from typing import Sequence
 
-from soarguide.settings import ConfigError, load_settings
+from soarguide.settings import ConfigError, load_settings   # light: the standard library only
 
 # name -> (module under soarguide.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -33,21 +33,44 @@ COMMANDS: dict[str, tuple[str, str]] = {
 EXIT_CONFIG = 2
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("soarguide")
+    except PackageNotFoundError:   # run from a checkout that is not installed
+        return "unknown (not installed)"
+
+
+def _chosen_command(argv: Sequence[str]) -> str | None:
+    """The sub-command named in ``argv`` (the first word that is not an option), if any."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; a command's own arguments (and so its module and what it imports: OpenCV, MAVSDK, SciPy)
+    are added only for the command named in ``argv`` (all of them when ``argv`` is None), so that
+    ``soarguide --help`` and ``--version`` start in a fraction of a second."""
     parser = argparse.ArgumentParser(prog="soarguide", description="Cloud-guided thermal search for gliders and UAVs.")
+    parser.add_argument("--version", action="version", version=f"soarguide {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    chosen = None if argv is None else _chosen_command(argv)
     for name, (module_name, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.add_argument("--config", metavar="FILE", help="TOML configuration file (partial files are fine)")
         p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                        help="override one setting, e.g. --set detector.canny.lower=120 (repeatable)")
         p.add_argument("--log-level", default="warning", choices=["debug", "info", "warning", "error"])
-        importlib.import_module(f"soarguide.commands.{module_name}").add_arguments(p)
+        if argv is None or name == chosen:
+            importlib.import_module(f"soarguide.commands.{module_name}").add_arguments(p)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s level=%(levelname)s logger=%(name)s %(message)s")

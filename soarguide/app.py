@@ -135,6 +135,8 @@ class App:
         self.control = VehicleControl()   # who holds the vehicle; a hand-back still owed
         self.lift = LiftEstimate()        # the climb that is lift, not the motor's
         self._journal_waiting: str | None = None   # why a journal's restore waits for the flight phase
+        self.stopped_by: str | None = None          # the signal that stopped the service, if one did
+        self.shutdown_note = ""                     # what the shutdown left the aircraft doing, in words
         v = settings.vehicle
         self.authority = CommandAuthority({"px4": v.takeover_modes_px4, "ardupilot": v.takeover_modes_ardupilot},
                                           v.override_clear_s)
@@ -536,11 +538,15 @@ class App:
             "plugins": {"active": [getattr(p, "name", "?") for p in self.plugins.plugins],
                         "disabled": self.plugins.disabled},
             "commands": list(self.commands_log)[-10:],
+            "stopped_by": self.stopped_by, "shutdown": self.shutdown_note,
             "events": list(self.events)[-30:],
         }
 
     # ------------------------------------------------------------ lifecycle
-    def stop(self) -> None:
+    def stop(self, by: str | None = None) -> None:
+        """Stop the service; ``by``: the signal that asked for it (SIGINT, SIGTERM), for the exit code."""
+        if by is not None and self.stopped_by is None:
+            self.stopped_by = by
         self._stop.set()
 
     async def run(self, duration_flight_s: float | None = None, web: bool = True) -> dict[str, Any]:
@@ -581,11 +587,28 @@ class App:
             # Hand back from every state in which soarguide may have changed what the aircraft does
             # (a THERMALLING that followed a divert still flies our reposition on PX4).
             holds = guidance is not None and guidance.state.value != "IDLE"
-            if (holds or self.control.owner is not None or self.control.owed is not None) and self.link_ok():
+            owed = holds or self.control.owner is not None or self.control.owed is not None
+            notes = []
+            if owed and self.link_ok():
                 last = Intent("resume", "shutdown: handing the vehicle back to its mission", source=APP_SOURCE)
-                self.control.carried_out(self.flight_time(), last, await self.execute(last))
-            if getattr(self.vehicle, "has_mission_edit", False) and self.link_ok():
-                await self.execute(Intent("restore", "shutdown: the operator's mission back"))
+                ok = await self.execute(last)
+                self.control.carried_out(self.flight_time(), last, ok)
+                notes.append("the vehicle was handed back to its mission" if ok else
+                             f"the hand-back was not taken ({getattr(self.vehicle, 'last_outcome', '') or 'refused'})")
+            elif owed:
+                notes.append("the vehicle link is down: nothing could be handed back")
+            if getattr(self.vehicle, "has_mission_edit", False):
+                ok = self.link_ok() and await self.execute(Intent("restore", "shutdown: the operator's mission back"))
+                notes.append("the operator's mission is back on the aircraft" if ok else
+                             "the operator's mission could NOT be restored: soarguide's waypoint is still in it")
+            self.update_authority()
+            if owed and not (notes and notes[0].startswith("the vehicle was handed back")):
+                a = self.authority
+                notes.append(f"the aircraft is left in {a.mode}"
+                             + (", where soarguide's divert put it: take it over from the ground station"
+                                if a.held_mode is not None and a.mode == a.held_mode else ""))
+            self.shutdown_note = "; ".join(notes) or "nothing to hand back (soarguide held nothing)"
+            self.event("shutdown", self.shutdown_note)
             self.plugins.broadcast("on_stop", self.plugin_ctx)
             if runner is not None:
                 await runner.cleanup()

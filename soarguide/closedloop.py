@@ -118,7 +118,10 @@ def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port:
            "--port", str(port), "--frame-port", str(frame_port), "--max-sim-s", str(max_sim_s),
            "--autopilot", autopilot] + (["--gcs-port", str(gcs_port)] if gcs_port else [])
     err_file = tempfile.TemporaryFile(mode="w+")   # the child's messages, read back if it fails to start
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True)
+    # Its own session: a Ctrl-C at the terminal goes to the demo's process group, and must not stop the
+    # simulated aircraft before the app has handed it back (the hand-back then timed out three times).
+    # The harness stops it (SimProcess.stop); it also stops by itself when its parent dies.
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err_file, text=True, start_new_session=True)
     deadline = time.monotonic() + ready_timeout
     assert proc.stdout is not None
     while time.monotonic() < deadline:
@@ -201,7 +204,7 @@ async def run_app(settings: Settings, duration_s: float | None, web: bool, on_re
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:
-            loop.add_signal_handler(sig, app.stop)
+            loop.add_signal_handler(sig, app.stop, sig.name)
         except (NotImplementedError, RuntimeError):
             pass
     if on_ready is not None:
@@ -261,5 +264,7 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
         "frames_processed": snap["detector"]["frames"],
         "dropped_frames": snap["detector"]["dropped_frames"],
         "sim_events": summary.get("events", [])[-12:],
+        "stopped_by": snap.get("stopped_by"),
+        "shutdown": snap.get("shutdown", ""),
     }
 

@@ -21,13 +21,13 @@ def test_json_lines_for_images_and_folders(samples_dir, capsys):
     assert not any(q["cumuliform"] for q in lines[0]["quadrants"])
 
 
-def test_unreadable_file_is_named_and_skipped(samples_dir, tmp_path, capsys):
+def test_unreadable_file_is_named_the_good_ones_processed_and_exit_2(samples_dir, tmp_path, capsys):
     broken = tmp_path / "broken.jpg"
     broken.write_bytes(b"not a jpeg")
-    assert main(["detect", str(broken), str(samples_dir / "cumulus.jpg"), "--json"]) == 0
+    assert main(["detect", str(broken), str(samples_dir / "cumulus.jpg"), "--json"]) == 2
     captured = capsys.readouterr()
-    assert "broken.jpg: cannot be read" in captured.err
-    assert len(captured.out.splitlines()) == 1
+    assert "broken.jpg: cannot be read" in captured.err and len(captured.err.strip().splitlines()) == 1
+    assert len(captured.out.splitlines()) == 1          # the good one is still processed and printed
 
 
 def test_overrides_change_the_outcome(samples_dir, capsys):

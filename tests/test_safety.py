@@ -391,6 +391,8 @@ def test_a_restore_asked_for_during_another_command_waits_and_is_sent():
 
     async def go():
         app = App(load_settings(None, ["app.plugins=['cloud_divert']"]), Edited())
+        app.vehicle.state.firmware_mode = app.authority.held_mode = "LOITER"   # held where a divert put it
+        app.authority.mode = "LOITER"
         app._start_command(Intent("resume", "slow"))
         await asyncio.sleep(0.05)
         app._start_command(Intent("restore", "operator override: the operator's mission back"))

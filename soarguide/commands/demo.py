@@ -7,10 +7,10 @@ import dataclasses
 import json
 import os
 import secrets
-import socket
 import sys
 
 from soarguide.closedloop import DEFAULT_WORLD, check_run_arguments, fly_sim
+from soarguide.commands import port_problem, stopped
 from soarguide.settings import ConfigError, Settings
 from soarguide.vehicle.mavsdk_vehicle import VehicleError
 
@@ -24,20 +24,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the emulated autopilot: PX4 fixed-wing or ArduPlane with ArduSoar")
 
 
-def port_problem(host: str, port: int) -> str | None:
-    """Why the dashboard cannot listen on host:port (checked before anything starts), or None."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-        except OSError as exc:
-            return f"the dashboard cannot listen on {host}:{port} ({exc.strerror}); choose another with --set web.port=N"
-    return None
-
-
 def run(args: argparse.Namespace, settings: Settings) -> int:
     problem = check_run_arguments(args.world, args.duration, args.speedup) or \
-        port_problem(settings.web.host, settings.web.port)
+        port_problem(settings.web.host, settings.web.port, "--set web.port=N")
+    if problem and problem.startswith("cannot listen"):
+        problem = f"the dashboard {problem}"
     if problem:
         print(f"soarguide: {problem}", file=sys.stderr)
         return 2
@@ -59,4 +50,4 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         print(f"soarguide: demo failed: {exc}", file=sys.stderr)
         return 1
     print(json.dumps(result), flush=True)
-    return 0
+    return stopped(result)

@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 from tqdm import tqdm
 
+from soarguide.commands import EXIT_BAD_INPUT
 from soarguide.detector import FrameError, create_detector
 from soarguide.detector.overlay import draw_overlay
 from soarguide.settings import Settings
@@ -86,7 +87,11 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
                     tqdm.write(f"{source}: {len(flagged)} cumuliform quadrant(s) {' '.join(flagged)}".rstrip())
                 if out_dir:
                     cv2.imwrite(str(out_dir / _overlay_name(source)), draw_overlay(result))
+    # Bad input (a missing, truncated or non-image file) is exit 2 with one line per input, said as it was
+    # met; every good input before and after it is still processed and printed.
+    if errors:
+        return EXIT_BAD_INPUT
     if frames_done == 0:
         print("soarguide: no frame could be processed", file=sys.stderr)
-        return 1
+        return EXIT_BAD_INPUT
     return 0

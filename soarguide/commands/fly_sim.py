@@ -7,6 +7,7 @@ import json
 import sys
 
 from soarguide.closedloop import DEFAULT_WORLD, check_run_arguments, fly_sim
+from soarguide.commands import stopped
 from soarguide.settings import ConfigError, Settings
 from soarguide.vehicle.mavsdk_vehicle import VehicleError
 
@@ -36,4 +37,4 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
     else:
         for k, v in result.items():
             print(f"{k}: {v}")
-    return 0
+    return stopped(result)

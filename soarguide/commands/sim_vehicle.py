@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from soarguide.closedloop import DEFAULT_WORLD
+from soarguide.commands import port_problem
 from soarguide.settings import ConfigError, Settings
 from soarguide.simulation.scenario import load_scenario
 from soarguide.simvehicle.server import SimVehicleConfig, main_sim_vehicle
@@ -39,6 +40,10 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         return 2
     if args.gcs_port is not None and args.gcs_port == args.port:
         print("soarguide: --gcs-port must differ from --port", file=sys.stderr)
+        return 2
+    problem = port_problem("127.0.0.1", args.frame_port, "--frame-port N")
+    if problem:
+        print(f"soarguide: the camera frame link {problem}", file=sys.stderr)
         return 2
     return main_sim_vehicle(world, SimVehicleConfig(port=args.port, frame_port=args.frame_port, gcs_port=args.gcs_port,
                                                     speedup=args.speedup, max_sim_s=args.max_sim_s,

@@ -22,6 +22,7 @@ import asyncio
 import json
 import logging
 import math
+import os
 import signal
 import time
 from dataclasses import dataclass
@@ -117,8 +118,12 @@ class SimVehicle:
         except asyncio.TimeoutError:
             pass
         last = time.monotonic()
+        parent = os.getppid()
         while not self._stop.is_set():
             await asyncio.sleep(0.02)
+            if os.getppid() != parent:   # the harness that started it died (it runs in its own session)
+                self._stop.set()
+                break
             now = time.monotonic()
             sim_dt = (now - last) * self.cfg.speedup
             last = now

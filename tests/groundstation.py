@@ -118,12 +118,25 @@ class GroundStation:
                     raise
         return []
 
+    def wait_request(self, seq: int, timeout: float, since: float):
+        """The autopilot's request for item ``seq``, as MISSION_REQUEST_INT or MISSION_REQUEST (ArduPilot
+        always sends the latter; PX4 the former once the peer has used an *_INT message)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                for kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                    for t, m in self.messages.get(kind, []):
+                        if t >= since and m.seq == seq:
+                            return m
+            time.sleep(0.02)
+        return None
+
     def upload_mission(self, items: list[tuple], timeout: float = 5.0) -> int:
         """``items``: (frame, command, p1, p2, p3, p4, x, y, z) each; returns the MISSION_ACK type."""
         t = time.monotonic()
         self.conn.mav.mission_count_send(1, 1, len(items), 0)
         for seq in range(len(items)):
-            req = self.wait("MISSION_REQUEST_INT", timeout, since=t, cond=lambda m, s=seq: m.seq == s)
+            req = self.wait_request(seq, timeout, since=t)   # ArduPilot asks with the plain MISSION_REQUEST
             if req is None:
                 ack = self.wait("MISSION_ACK", 0.1, since=t)
                 return ack.type if ack is not None else -1

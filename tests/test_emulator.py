@@ -111,9 +111,11 @@ def test_request_message_home_and_autopilot_version(sim):
     v = gcs.wait("AUTOPILOT_VERSION")
     assert v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     assert v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    encoding = (mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST if is_ap(kind)
-                else mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
-    assert v.capabilities & encoding
+    # ArduPilot never sets PARAM_ENCODE_C_CAST (GCS_MAVLINK::capabilities; a client knows its encoding by
+    # the autopilot type); PX4 sets BYTEWISE.  Neither advertises FTP here: the emulator serves none.
+    assert bool(v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST) is False
+    assert bool(v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) is (not is_ap(kind))
+    assert not v.capabilities & mav.MAV_PROTOCOL_CAPABILITY_FTP
     assert v.flight_sw_version >> 24 in (1, 4) and v.flight_sw_version & 0xFF == 255
     t = time.monotonic()
     ack = gcs.command_long(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION)
@@ -233,9 +235,9 @@ def test_an_upload_cut_off_half_way(sim):
     new_wp = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 475000000, 85500000, 123.45)
     gcs.conn.mav.mission_count_send(1, 1, 4, 0)        # four items announced...
     for seq in range(2):                                 # ...two sent, then the link goes quiet
-        assert gcs.wait("MISSION_REQUEST_INT", 3.0, since=t, cond=lambda m, s=seq: m.seq == s) is not None
+        assert gcs.wait_request(seq, 3.0, since=t) is not None
         gcs.conn.mav.mission_item_int_send(1, 1, seq, *new_wp[:2], 0, 1, *new_wp[2:], 0)
-    assert gcs.wait("MISSION_REQUEST_INT", 3.0, since=t, cond=lambda m: m.seq == 2) is not None
+    assert gcs.wait_request(2, 3.0, since=t) is not None
     after = gcs.download_mission()
     if is_ap(kind):
         assert len(after) == 4                                             # truncated at MISSION_COUNT
@@ -261,9 +263,14 @@ def test_mission_rules_set_current_clear_and_validation(sim):
         assert gcs.upload_mission(nan_yaw) == mav.MAV_MISSION_ACCEPTED   # param4 of a waypoint may be NaN
     bad_frame = [(mav.MAV_FRAME_LOCAL_NED, 16, 0, 0, 0, 0, 0, 0, 0.0)] * (2 if is_ap(kind) else 1)
     assert gcs.upload_mission(bad_frame) == mav.MAV_MISSION_UNSUPPORTED_FRAME
+    if is_ap(kind):
+        # AP_Mission::clear refuses while the mission runs (AUTO); out of AUTO it leaves _cmd_total 0
+        ack = gcs.request(lambda: gcs.conn.mav.mission_clear_all_send(1, 1, 0), "MISSION_ACK")
+        assert ack.type == mav.MAV_MISSION_ERROR
+        assert gcs.set_mode("RTL").result == mav.MAV_RESULT_ACCEPTED
     ack = gcs.request(lambda: gcs.conn.mav.mission_clear_all_send(1, 1, 0), "MISSION_ACK")
     assert ack.type == mav.MAV_MISSION_ACCEPTED
-    assert len(gcs.download_mission()) == (1 if is_ap(kind) else 0)   # ArduPilot keeps home
+    assert len(gcs.download_mission()) == 0            # ArduPilot counts not even home after a clear
 
 
 # ------------------------------------------------------------------- commands
@@ -281,7 +288,9 @@ def test_mode_commands_and_results(sim):
     assert gcs.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == refused
     assert gcs.command_long(mav.MAV_CMD_DO_SET_MODE, 1, 99, 0).result in (mav.MAV_RESULT_FAILED,
                                                                          mav.MAV_RESULT_UNSUPPORTED)
-    assert gcs.command_long(mav.MAV_CMD_DO_SET_MODE, 0, 10, 0).result == mav.MAV_RESULT_UNSUPPORTED
+    # Without the custom-mode flag: ArduPilot _set_mode_common DENIED; PX4 kept UNSUPPORTED (see autopilot.py)
+    assert gcs.command_long(mav.MAV_CMD_DO_SET_MODE, 0, 10, 0).result == (
+        mav.MAV_RESULT_DENIED if is_ap(kind) else mav.MAV_RESULT_UNSUPPORTED)
     assert gcs.command_long(mav.MAV_CMD_DO_FLIGHTTERMINATION, 1).result == mav.MAV_RESULT_UNSUPPORTED
     # SET_MODE (the message): ArduPilot acks it as command 11, PX4 as DO_SET_MODE.
     custom = 10 if is_ap(kind) else (4 << 16) | (4 << 24)

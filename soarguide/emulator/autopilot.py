@@ -51,6 +51,8 @@ class Link:
     next_due: dict[str, float] = field(default_factory=dict)
     last_wall: dict[str, float] = field(default_factory=dict)
     upload: Upload | None = None
+    int_mode: bool = False                  # PX4 mavlink_mission.cpp _int_mode: set by the peer's *_INT messages
+    last_upload_count: int = 0              # the last completed upload's item count (PX4 acks a repeated last item)
     received: int = 0
     # (monotonic wall time, message type, command) of what changes the vehicle: commands, modes, missions
     actions: list = field(default_factory=list)
@@ -261,6 +263,7 @@ class AutopilotEmulator:
                                                 item.param3, item.param4, item.x, item.y, item.z, item.mission_type)
 
     def on_mission_request_int(self, link: Link, msg) -> None:
+        link.int_mode = True
         self._send_item(link, msg, legacy=False)
 
     def on_mission_request(self, link: Link, msg) -> None:
@@ -281,17 +284,33 @@ class AutopilotEmulator:
         link.upload = Upload(msg.count, mtype, [], msg.get_srcSystem(), msg.get_srcComponent(), time.monotonic())
         if self.pers.name == "ardupilot":
             self.core.mission.truncate(msg.count)   # at once, before any item (see mission.py)
-        link.conn.mav.mission_request_int_send(msg.get_srcSystem(), msg.get_srcComponent(), 0, mtype)
+        self._request_item(link, link.upload, 0)
+
+    def _request_item(self, link: Link, up: Upload, seq: int) -> None:
+        """Ask for item ``seq``: ArduPilot always with the plain MISSION_REQUEST
+        (MissionItemProtocol::queued_request_send), PX4 with MISSION_REQUEST_INT only once the peer has
+        used an *_INT message (mavlink_mission.cpp ``_int_mode``); a peer must answer either."""
+        if self.pers.name == "px4" and link.int_mode:
+            link.conn.mav.mission_request_int_send(up.sysid, up.compid, seq, up.mission_type)
+        else:
+            link.conn.mav.mission_request_send(up.sysid, up.compid, seq, up.mission_type)
 
     def on_mission_item_int(self, link: Link, msg) -> None:
         if msg.current == 2:
             self._guided_item(link, msg)
             return
+        if msg.get_type() == "MISSION_ITEM_INT":
+            link.int_mode = True
         up = link.upload
         if up is None:
+            # Outside a transfer: ArduPilot GCS_MAVLINK::handle_mission_item and PX4 handle_mission_item_both
+            # answer MAV_MISSION_ERROR ("IGN MISSION_ITEM: No transfer"); PX4 acks a repeat of the last item
+            # of the upload it just finished (its ACK was lost).
+            repeat = self.pers.name == "px4" and link.last_upload_count and msg.seq == link.last_upload_count - 1
+            self._ack(link, msg, A.MAV_MISSION_ACCEPTED if repeat else A.MAV_MISSION_ERROR)
             return
         if msg.seq != up.next_seq():
-            link.conn.mav.mission_request_int_send(up.sysid, up.compid, up.next_seq(), up.mission_type)
+            self._request_item(link, up, up.next_seq())
             return
         item = MissionItem.from_msg(msg)
         result = self._check_item(item)
@@ -306,13 +325,15 @@ class AutopilotEmulator:
         up.received.append(item)
         up.last_activity = time.monotonic()
         if up.next_seq() < up.count:
-            link.conn.mav.mission_request_int_send(up.sysid, up.compid, up.next_seq(), up.mission_type)
+            self._request_item(link, up, up.next_seq())
             return
         if ap:
             self.core.mission.upload_complete()
-        else:
-            self.core.mission.replace_all(up.received)   # PX4: the new mission replaces the old whole
+        else:   # PX4: the new mission replaces the old whole, at the item it flags current
+            flagged = next((it.seq for it in up.received if it.current == 1), None)
+            self.core.mission.replace_all(up.received, flagged)
         link.upload = None
+        link.last_upload_count = up.count
         self._ack(link, msg, A.MAV_MISSION_ACCEPTED)
 
     on_mission_item = on_mission_item_int
@@ -339,9 +360,14 @@ class AutopilotEmulator:
         self._ack(link, msg, A.MAV_MISSION_ACCEPTED)
 
     def on_mission_clear_all(self, link: Link, msg) -> None:
-        if getattr(msg, "mission_type", 0) == 0:
+        mtype = getattr(msg, "mission_type", 0)
+        if mtype == 0 and self.pers.name == "ardupilot" and self.core.mode == "AUTO" and not self.core.mission_finished:
+            # AP_Mission::clear: "if (_flags.state == MISSION_RUNNING) return false" -> MAV_MISSION_ERROR
+            self._ack(link, msg, A.MAV_MISSION_ERROR, mtype)
+            return
+        if mtype == 0:
             self.core.mission.clear()
-        self._ack(link, msg, A.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0))
+        self._ack(link, msg, A.MAV_MISSION_ACCEPTED, mtype)
 
     def on_mission_set_current(self, link: Link, msg) -> None:
         if not self.core.mission.set_current(msg.seq):
@@ -363,7 +389,10 @@ class AutopilotEmulator:
 
     def _do_set_mode(self, base_mode: float, custom: float, sub: float = 0.0) -> int:
         if not int(base_mode) & A.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return A.MAV_RESULT_UNSUPPORTED
+            # GCS_MAVLINK::_set_mode_common: DENIED without the custom flag; PX4 Commander maps the base
+            # mode alone and answers ACCEPTED without a change when nothing maps (kept UNSUPPORTED here:
+            # soarguide never sends that form)
+            return A.MAV_RESULT_DENIED if self.pers.name == "ardupilot" else A.MAV_RESULT_UNSUPPORTED
         if self.pers.name == "ardupilot":
             mode = self.pers.mode_from_custom(int(custom))
             if mode is None:
@@ -398,14 +427,13 @@ class AutopilotEmulator:
         elif command == mav.MAV_CMD_DO_SET_MISSION_CURRENT and ap:
             # GCS_MAVLINK::handle_command_do_set_mission_current: param1 -1 or >= 0 (else DENIED), an invalid
             # index FAILED; AP_Mission::set_current_cmd maps 0 to 1.  PX4 leaves it unsupported here.
-            if not (p[0] == -1 or p[0] >= 0):
+            # (is_valid_index: -1, cast to unsigned, and an index past the end are DENIED)
+            if not p[0] >= 0 or not c.mission.set_current(int(p[0])):
                 result = A.MAV_RESULT_DENIED
-            elif p[0] == -1 or c.mission.set_current(int(p[0])):
+            else:
                 c.mission_finished = False
                 result = A.MAV_RESULT_ACCEPTED
                 after = "MISSION_CURRENT"
-            else:
-                result = A.MAV_RESULT_FAILED
         elif command == mav.MAV_CMD_MISSION_START:
             # ArduPlane/GCS_Mavlink.cpp: MISSION_START -> set_mode(AUTO), ACCEPTED; PX4 Commander: Mission,
             # DENIED ("Mission start denied! No valid mission") when there is none.
@@ -486,7 +514,9 @@ class AutopilotEmulator:
 
     def _set_interval(self, link: Link, msg_id: int, interval_us: float) -> int:
         name = MSG_IDS.get(msg_id)
-        if name is None or name in ("AUTOPILOT_VERSION", "HEARTBEAT"):
+        if name is None:   # ArduPilot set_message_interval: an id it cannot send -> DENIED
+            return A.MAV_RESULT_DENIED if self.pers.name == "ardupilot" else A.MAV_RESULT_FAILED
+        if name in ("AUTOPILOT_VERSION", "HEARTBEAT"):
             return A.MAV_RESULT_FAILED
         if interval_us < 0:
             link.intervals[name] = 0.0                       # -1: stop

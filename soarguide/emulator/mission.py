@@ -128,6 +128,7 @@ class MissionStore:
         self.current = 0
         self.jumps_done: dict[int, int] = {}
         self.home_item: MissionItem | None = None
+        self.cleared = False     # ArduPilot after a clear: _cmd_total 0, so a download counts no item at all
 
     # -- what a download sees
     def listing(self) -> list[MissionItem]:
@@ -138,6 +139,8 @@ class MissionStore:
             replace(it, seq=i + 1, current=int(self.current == i + 1)) for i, it in enumerate(self.items)]
 
     def count(self) -> int:
+        if self.home_item_zero and self.cleared and not self.items:
+            return 0     # AP_Mission::clear -> truncate(0): not even home is counted
         return len(self.items) + (1 if self.home_item_zero else 0)
 
     def item(self, seq: int) -> MissionItem | None:
@@ -148,12 +151,18 @@ class MissionStore:
         return self.items[k] if 0 <= k < len(self.items) else None
 
     # -- changes
-    def replace_all(self, uploaded: list[MissionItem]) -> None:
+    def replace_all(self, uploaded: list[MissionItem], current: int | None = None) -> None:
+        """The whole mission at once (PX4 at the last item; the Monte Carlo's edits).  ``current``: the item
+        the upload flagged current, which PX4 makes the active one (mavlink_mission.cpp
+        ``_transfer_current_seq``); None: the first."""
+        self.cleared = False
         body = uploaded[1:] if self.home_item_zero else uploaded
         self.items = [replace(it, seq=i + (1 if self.home_item_zero else 0)) for i, it in enumerate(body)]
         self.jumps_done.clear()
         first = 1 if self.home_item_zero else 0
         self.current = first if self.items else 0
+        if current is not None and 0 <= current < len(self.items):
+            self.current = current
 
     def truncate(self, count: int) -> None:
         """ArduPilot on MISSION_COUNT (``AP_Mission::truncate``): keep at most ``count`` items, home included."""
@@ -171,6 +180,7 @@ class MissionStore:
             return
         k = seq - 1 if self.home_item_zero else seq
         stored = replace(item, seq=seq)
+        self.cleared = False
         if k < len(self.items):
             self.items[k] = stored
         else:
@@ -183,6 +193,7 @@ class MissionStore:
             self.current = self.first_seq if self.items else 0
 
     def clear(self) -> None:
+        self.cleared = True
         self.items = []
         self.jumps_done.clear()
         self.current = 0

@@ -8,6 +8,8 @@ reason):
   -> SCANNING when an overview is requested.
 - SCANNING: orbit where we are until ``scan_coverage`` of the 360 deg has
   been seen (the paper's situation (c)) or ``scan_timeout_s``; then IDLE.
+  An overview asked for in another state is kept (``scan`` = pending) and
+  flown as soon as the machine is IDLE and may command.
 - DIVERTING: flying to the chosen cloud (upwind of it when a wind estimate
   is given: the lift leans), then on to the farthest its base can be, and
   circling there once (``search_radius_m`` for ``search_time_s``).  ->
@@ -129,6 +131,8 @@ class GuidanceMachine:
     _cloud_pos: tuple[float, float] | None = None   # the target cloud's own position (the aim may lie upwind)
     held_by: str | None = None    # another plugin whose orbit the vehicle flies: it hands back, not this machine
     _last: Inputs | None = None   # the latest tick's inputs (where the aircraft was when another plugin acted)
+    scan: str = "none"            # the dashboard's overview: none, pending, running, done, failed
+    scan_note: str = ""           # what it waits for, or how it ended
 
     def __post_init__(self) -> None:
         self.ranker = Ranker(self.ranking)
@@ -185,17 +189,26 @@ class GuidanceMachine:
             # Never command without a link; the autopilot's own failsafe rules.
             return out
 
+        if x.scan_requested and self.state != State.SCANNING:
+            # Asked for from the dashboard: carried out as soon as guidance is IDLE and may command, never
+            # dropped because it came at a busy moment.
+            self.scan, self.scan_note = "pending", self._scan_wait_reason()
         if self.state == State.IDLE:
+            held = x.hold_reason.startswith("guidance held")
             if self.climbing(x.t):
                 self._enter_thermalling(x, "on the mission")
-            elif x.scan_requested:
+            elif self.scan == "pending" and not held:
+                self.scan, self.scan_note = "running", "orbiting where the aircraft is"
                 self._go(State.SCANNING, x.t, "360 deg overview requested")
                 out.append(Intent("orbit", "360 deg overview", x.north_m, x.east_m))
+            elif self.scan == "pending":
+                self.scan_note = f"waits: {x.hold_reason}"
             elif x.enabled and fresh and best is not None and x.alt_m > self.ranking.alt_min_m:
                 self._divert(best, x, out, "best reachable cloud")
         elif self.state == State.SCANNING:
             cov = self.sky.coverage()
             if cov >= s.scan_coverage or x.t - self._since > s.scan_timeout_s:
+                self.scan, self.scan_note = "done", f"{cov:.0%} of 360 deg seen at t={x.t:.0f} s"
                 self._go(State.RESUMING, x.t, f"overview done ({cov:.0%} of 360 deg seen)")
                 out.append(Intent("resume", "overview done"))
         elif self.state == State.DIVERTING:
@@ -363,6 +376,10 @@ class GuidanceMachine:
     def command_result(self, t: float, intent: Intent, ok: bool) -> None:
         """A command's outcome decides what the machine believes: a divert the autopilot did not take is
         not flown (the target is set aside like a visited one, so it is not retried at once)."""
+        if intent.kind == "orbit" and self.state == State.SCANNING and not ok:
+            self.scan, self.scan_note = "failed", "the vehicle did not take the overview orbit"
+            self._go(State.IDLE, t, "overview orbit not accepted by the vehicle")
+            return
         if intent.kind != "divert":
             return
         if ok:
@@ -440,9 +457,14 @@ class GuidanceMachine:
         divert still flies our reposition on PX4, and RESUMING is about to hand back itself)."""
         return self.state != State.IDLE
 
+    def _scan_wait_reason(self) -> str:
+        return {State.DIVERTING: "waits for the diversion to end", State.THERMALLING: "waits for the climb to end",
+                State.RESUMING: "waits for the hand-back"}.get(self.state, "starts at the next tick")
+
     def snapshot(self) -> dict[str, Any]:
         return {
             "state": self.state.value,
+            "scan": {"state": self.scan, "note": self.scan_note},
             "target": None if self.target is None else {**self.target.to_dict(),
                                                         "north_m": round(self.target_pos[0], 1) if self.target_pos else None,
                                                         "east_m": round(self.target_pos[1], 1) if self.target_pos else None},

@@ -243,14 +243,21 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
             dest_term += s.destination_weight * max(0.0, off)
         score = evidence * elev_term * dist_term * dest_term * p_reach
         far_m = max(dist, far) if far_known else dist
+        # Words for what the numbers are, whichever detector runs: the sky map's evidence is in units of the
+        # detection threshold (the paper's line + circle count, or a learned probability scaled so that its
+        # threshold is the same 7), so it is said against the evidence floor; the reach is a chance over
+        # where in its elevation band the base may be, and the band's lower edge may be too low to range.
+        strength = f"evidence {evidence:.1f} ({evidence / s.min_evidence:.1f}x the floor)" if s.min_evidence > 0 \
+            else f"evidence {evidence:.1f}"
+        extent = f"up to {far_m:.0f} m" if far_known else "its band's lower edge too low to range, so maybe much farther"
         if not known:
             reason = f"elevation {elev:.1f} deg too low to tell the distance (assumed {dist:.0f} m)"
         elif not reachable:
-            reason = (f"{dist:.0f} m away (up to {far_m:.0f} m): {p_reach:.0%} chance within the {reach:.0f} m "
-                      "glide range")
+            reason = (f"not reachable: {dist:.0f} m away ({extent}); only {p_reach:.0%} chance the base is within "
+                      f"the {reach:.0f} m glide range (needs {s.min_reach_probability:.0%})")
         else:
-            reason = (f"evidence {evidence:.1f} primitive-equivalents, base at {elev:.1f} deg elevation, {dist:.0f} m "
-                      f"away (up to {far_m:.0f} m, {p_reach:.0%} within the {reach:.0f} m glide range)")
+            reason = (f"{strength}, base at {elev:.1f} deg elevation, {dist:.0f} m away ({extent}; "
+                      f"{p_reach:.0%} chance within the {reach:.0f} m glide range)")
         cand = Candidate(bearing, elev, dist, known, reachable, evidence, score, reason, distance_far_m=far_m,
                          reach_probability=round(p_reach, 3))
         if exclude is not None and exclude(cand):

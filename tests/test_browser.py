@@ -84,15 +84,24 @@ def test_dashboard_in_headless_chromium(demo):
               if (d[i + 3] > 0 && Math.abs(d[i + 2] - 60) <= 3 && d[i] >= 80) n++; return n; }""")
         assert drawn > 200
         assert "altitude above home" in page.inner_text("#vehicle") and "airspeed" in page.inner_text("#vehicle")
-        # A control click without a token is refused; from the demo's own link it works.
-        page.click("#pause")
-        page.wait_for_function("document.querySelector('#control-msg').textContent.includes('refused (401')",
-                               timeout=10000)
+        # Without a token the controls are shown disabled (read-only), not live-looking buttons that answer
+        # 401 after a click; from the demo's own link they work, and say what they do now.
+        assert page.is_disabled("#toggle") and page.is_disabled("#scan")
         page.goto(link)
         page.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
-        page.click("#resume")
+        assert not page.is_disabled("#toggle")
+        assert page.inner_text("#toggle") == "Pause diverting" and "diverting: on" in page.inner_text("#diverting-state")
+        page.click("#toggle")
         page.wait_for_function("document.querySelector('#control-msg').textContent.includes('/api/guidance: done')",
                                timeout=10000)
+        page.wait_for_function("document.querySelector('#toggle').textContent === 'Enable diverting'", timeout=10000)
+        assert "paused" in page.inner_text("#diverting-state")
+        # A scan asked for is shown as it goes: pending (or at once running), then running or done.
+        page.click("#scan")
+        page.wait_for_function("""['pending', 'running', 'done'].some((w) =>
+            document.querySelector('#scan-state').textContent.includes(w))""", timeout=10000)
+        page.click("#toggle")
+        page.wait_for_function("document.querySelector('#toggle').textContent === 'Pause diverting'", timeout=10000)
         out = REPO / "artifacts"
         out.mkdir(exist_ok=True)
         page.wait_for_timeout(2500)
@@ -121,6 +130,6 @@ def test_dashboard_in_headless_chromium(demo):
         browser.close()
     proc.send_signal(signal.SIGINT)
     stdout, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 0
+    assert proc.returncode == 130          # interrupted (README's exit codes), after the clean shutdown
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert "flight_time_s" in summary and "commands_acked" in summary

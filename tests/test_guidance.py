@@ -191,6 +191,24 @@ def test_scan_request_orbits_until_coverage():
     assert t.state == State.RESUMING and "overview" in out[0].reason      # and the timeout ends one too
 
 
+def test_a_scan_asked_for_while_busy_waits_and_is_flown_then_said_done():
+    """The dashboard's scan was dropped unless guidance happened to be IDLE (in the demo almost never)."""
+    m = machine(sky_with_cloud(), scan_timeout_s=30.0)
+    assert m.tick(inputs(0.0))[0].kind == "divert"                       # busy: diverting
+    assert m.tick(inputs(1.0, scan_requested=True)) == [] and m.state == State.DIVERTING
+    assert m.snapshot()["scan"] == {"state": "pending", "note": "waits for the diversion to end"}
+    m.tick(inputs(2.0, enabled=False, hold_reason="guidance paused", paused=True))   # a pause hands back...
+    m.tick(inputs(3.0, enabled=False, hold_reason="guidance paused", paused=True))   # ...IDLE, and then:
+    out = m.tick(inputs(4.0, enabled=False, hold_reason="guidance paused", paused=True))
+    assert out[0].kind == "orbit" and m.state == State.SCANNING and m.scan == "running"            # the asked-for scan, pause or not
+    m.sky.coverage = lambda: 0.95
+    m.tick(inputs(10.0))
+    assert m.scan == "done" and "95%" in m.scan_note
+    held = machine(sky_with_cloud(score=0.0))
+    held.tick(inputs(0.0, scan_requested=True, enabled=False, hold_reason="guidance held: operator override"))
+    assert held.state == State.IDLE and held.scan == "pending" and "operator override" in held.scan_note
+
+
 class Boom:
     name = "boom"
 

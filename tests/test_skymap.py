@@ -135,9 +135,12 @@ def test_an_unreachable_strong_cloud_loses_to_a_reachable_weaker_one():
     s = RankingSettings(cloud_base_agl_m=1000.0)
     cands = rank(sky, AircraftState(alt_m=300.0), s)
     strong = max(cands, key=lambda c: c.evidence)
-    assert not strong.reachable and "0% chance within" in strong.reason
+    assert not strong.reachable and strong.reason.startswith("not reachable") and "0% chance" in strong.reason
     best = cands[0]
     assert best.reachable and 170 <= best.bearing_deg <= 180
+    # The words say what the numbers are, whichever detector made the evidence (the floor is its unit).
+    assert f"({best.evidence / s.min_evidence:.1f}x the floor)" in best.reason
+    assert "primitive" not in best.reason
     assert best.evidence < strong.evidence
 
 

@@ -46,9 +46,10 @@ function render(s) {
   lastState = s;
   const v = s.vehicle, d = s.detector, gd = s.guidance;
   const au = s.authority || {};
+  controlsState(gd || {}, au);
   badge($("vlink"), v.link_ok && !au.override,
     "vehicle: " + (v.link_ok ? (au.firmware_mode || v.flight_mode) : "link down") +
-    (au.override ? " — operator override: hands off (Resume diverting re-enables)" : ""));
+    (au.override ? " — operator override: hands off (Re-enable diverting to take it back)" : ""));
   badge($("cam"), d.camera_ok, "camera: " + (d.camera_ok ? "ok" : "down"));
   const method = d.method === "tile_classifier" ? "tile classifier" : "paper's Canny + Hough";
   $("fps").textContent = `${method}${d.fallback_reason ? " (classifier model unusable: fallback)" : ""}, ` +
@@ -99,9 +100,26 @@ async function control(path, body) {
   const r = await fetch(path, { method: "POST", headers: { "Content-Type": "application/json", ...(token ? { Authorization: "Bearer " + token } : {}) }, body: JSON.stringify(body || {}) });
   $("control-msg").textContent = r.ok ? `${path}: done` : `${path}: refused (${r.status}${r.status === 401 ? ", read-only without a valid token" : ""})`;
 }
-$("pause").onclick = () => control("/api/guidance", { enabled: false });
-$("resume").onclick = () => control("/api/guidance", { enabled: true });
+// One button for diverting, saying what pressing it does now; both controls look disabled without a token
+// (read-only), rather than answering 401 after a click.
+let divertingOn = true, overridden = false;
+// After an operator override the one action is to re-enable (a person takes responsibility again).
+$("toggle").onclick = () => control("/api/guidance", { enabled: overridden || !divertingOn });
 $("scan").onclick = () => control("/api/scan");
+function controlsState(gd, au) {
+  divertingOn = gd.enabled !== false;
+  overridden = !!(au && au.override);
+  $("toggle").textContent = overridden ? "Re-enable diverting" : (divertingOn ? "Pause diverting" : "Enable diverting");
+  $("diverting-state").textContent = `diverting: ${overridden ? "hands off (operator override)" : (divertingOn ? "on" : "paused")}`;
+  const sc = gd.scan || {};
+  $("scan-state").textContent = `360\u00b0 scan: ${sc.state || "none"}${sc.note ? " \u2014 " + sc.note : ""}`;
+  const readOnly = !$("token").value;
+  for (const b of document.querySelectorAll("button.control")) {
+    b.disabled = readOnly;
+    b.title = readOnly ? "read-only: enter the control token" : "";
+  }
+}
+$("token").addEventListener("input", () => { if (lastState) controlsState(lastState.guidance || {}, lastState.authority); });
 // A demo link carries its control token in the fragment (#token=...), which never reaches the server logs.
 function tokenFromLink() {
   const fromLink = new URLSearchParams(location.hash.slice(1)).get("token");

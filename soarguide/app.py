@@ -136,6 +136,7 @@ class App:
         self.lift = LiftEstimate()        # the climb that is lift, not the motor's
         self._journal_waiting: str | None = None   # why a journal's restore waits for the flight phase
         self.stopped_by: str | None = None          # the signal that stopped the service, if one did
+        self.flight_over = False                    # the (simulated) flight has ended: its camera will close
         self.shutdown_note = ""                     # what the shutdown left the aircraft doing, in words
         v = settings.vehicle
         self.authority = CommandAuthority({"px4": v.takeover_modes_px4, "ardupilot": v.takeover_modes_ardupilot},
@@ -194,6 +195,8 @@ class App:
         return d
 
     def event(self, kind: str, message: str) -> None:
+        if kind == "flight_over":
+            self.flight_over = True
         self.events.append({"t": round(self.flight_time(), 1), "wall": round(time.time(), 3), "kind": kind,
                             "message": message})
         log.log(logging.WARNING if kind in WARNING_EVENTS else logging.INFO, "event=%s message=%r", kind, message)
@@ -220,8 +223,11 @@ class App:
                 else:
                     await self._read_cv2(src)
             except (OSError, asyncio.IncompleteReadError, FrameLinkError, ValueError) as exc:
-                # One line per outage; the retries (up to every 10 s) go on quietly.
-                if self.frame_source_ok:
+                # One line per outage; the retries (up to every 10 s) go on quietly.  After the flight is over
+                # (the simulator said so) its camera closing is expected: not an outage, nothing to say.
+                if self.flight_over:
+                    self.frame_source_ok = False
+                elif self.frame_source_ok:
                     self.event("camera_lost", f"{src}: {exc}; reconnecting")
                 elif not camera_failure_said:
                     self.event("camera_unavailable", f"camera {src!r}: {exc}; no detections until it opens "

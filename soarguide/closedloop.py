@@ -231,7 +231,7 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
 
             def flight_over(msg: dict) -> None:
                 # The simulator's glider reached its floor: say so, keep the dashboard up a moment, stop.
-                text = f"engine-off flight over after {msg.get('flight_time_s', 0):.0f} s; the demo stops"
+                text = f"engine-off flight over after {msg.get('flight_time_s', 0):.0f} s; the run stops"
                 try:
                     loop.call_soon_threadsafe(app.event, "flight_over", text)
                     loop.call_soon_threadsafe(loop.call_later, FLIGHT_OVER_LINGER_S, app.stop)

@@ -364,3 +364,33 @@ def test_a_search_divert_on_ardupilot_carries_its_radius(tmp_path):
     app = App(load_settings(None, ["app.plugins=['cloud_divert']"]), vehicle)
     asyncio.run(app.execute(Intent("divert", "search", 500.0, 0.0, data={"search_radius_m": 150.0})))
     assert vehicle.commands[0][0] == "reaim" and vehicle.commands[0][-1] == 150.0
+
+
+def test_a_bad_model_is_said_once_even_when_a_command_builds_two_detectors(tmp_path, samples_dir):
+    """detect builds a detector for stills and one for videos: the fallback warning was printed twice."""
+    import subprocess
+    bad = tmp_path / "model.json"
+    bad.write_text("not a model")
+    out = subprocess.run([sys.executable, "-m", "soarguide", "detect", str(samples_dir / "clear.jpg"), "--set",
+                          f"detector.classifier.model='{bad}'"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stderr.count("detector_fallback") == 1
+
+
+def test_after_the_flight_is_over_the_camera_closing_is_not_an_outage(tmp_path):
+    """fly-sim said 'engine-off flight over ... the run stops', then 'camera_lost ... reconnecting'."""
+    async def go():
+        async def close_at_once(writer):
+            return
+        port_holder: list = []
+        server = await _frame_server(port_holder, close_at_once)
+        app = make_app(tmp_path, f"app.frame_source='tcp://127.0.0.1:{port_holder[0]}'")
+        app.frame_source_ok = True
+        app.event("flight_over", "engine-off flight over after 400 s; the run stops")
+        task = asyncio.create_task(app.read_frames())
+        await asyncio.sleep(1.5)
+        app.stop()
+        await asyncio.wait_for(task, 15)
+        server.close()
+        return [e["kind"] for e in app.events]
+    kinds = asyncio.run(go())
+    assert "camera_lost" not in kinds and "camera_unavailable" not in kinds

@@ -51,6 +51,9 @@ def resolve_model_path(name: str) -> Path:
     return next((c for c in (relative, shipped_path(relative)) if c.exists()), relative)
 
 
+_FALLBACKS_SAID: set[tuple[str, str]] = set()   # (method, error) already warned about in this process
+
+
 def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -> Detector:
     """The configured detector; ``smoothing`` (paper method only) overrides ``detector.smoothing.enabled``."""
     if settings.method == "canny_hough":
@@ -64,7 +67,10 @@ def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -
     try:
         return detector_class(settings, load(path), source=str(path))
     except ModelError as exc:
-        log.warning("event=detector_fallback detector=%s error=%r using=canny_hough", settings.method, str(exc))
+        if (settings.method, str(exc)) not in _FALLBACKS_SAID:
+            # Said once per process: a command builds more than one detector (detect: stills and videos).
+            _FALLBACKS_SAID.add((settings.method, str(exc)))
+            log.warning("event=detector_fallback detector=%s error=%r using=canny_hough", settings.method, str(exc))
         fallback = CannyHoughDetector(settings, smoothing=smoothing)
         fallback.fallback_reason = str(exc)
         return fallback

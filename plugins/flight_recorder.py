@@ -41,6 +41,7 @@ class FlightRecorder:
         self._last_snapshot = 0.0
         self.records = 0
         self.failed = False
+        self._transitions_seen = 0
 
     def _write(self, record: dict) -> None:
         if self._fh is None or self.failed:
@@ -80,6 +81,12 @@ class FlightRecorder:
         if guidance is not None:
             self._write({"type": "guidance", "t": round(ctx.flight_time(), 2), "state": guidance.state.value,
                          "target": None if guidance.target is None else guidance.target.to_dict()})
+            # Every transition with its reason, so a replay can say why guidance diverted or resumed.
+            new = guidance.transition_count - self._transitions_seen
+            for tr in guidance.transitions[-new:] if new > 0 else []:
+                self._write({"type": "transition", "t": round(tr.t, 2), "from": tr.from_state, "to": tr.to_state,
+                             "reason": tr.reason})
+            self._transitions_seen = guidance.transition_count
         if now - self._last_snapshot >= self.SNAPSHOT_S:
             self._last_snapshot = now
             self._write({"type": "skymap", "t": round(ctx.flight_time(), 2), "skymap": ctx.sky.snapshot()})

@@ -111,6 +111,10 @@ def test_dashboard_in_headless_chromium(demo):
         phone.goto(url)
         phone.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
         assert phone.evaluate("document.documentElement.scrollWidth") <= 392
+        # The per-tile figures are readable on the phone: a grid of numbers at the page's font size.
+        phone.wait_for_function("document.querySelectorAll('#tiles td').length === 16", timeout=20000)
+        size = phone.evaluate("parseFloat(getComputedStyle(document.querySelector('#tiles td')).fontSize)")
+        assert size >= 14 and page.evaluate("getComputedStyle(document.querySelector('#tiles')).display") == "none"
         # The why of each heading, on a phone too.  The table is redrawn on every message and is empty for a
         # moment each circle while thermalling, so look for a shown reason in one poll, not in two steps.
         phone.wait_for_function("""() => [...document.querySelectorAll('#ranked tbody tr td:nth-child(6)')]

@@ -418,3 +418,24 @@ def test_the_motors_climb_is_not_lift():
                                  climb_mps=app.plugin_ctx.lift_mps(), detection_age_s=0.1, enabled=True))
         return machine_.state
     assert asyncio.run(go()) == State.DIVERTING
+
+
+def test_a_recording_keeps_each_transition_with_its_reason_and_replay_says_why(tmp_path, capsys):
+    from fakes import FakeVehicle
+    from soarguide.app import App
+    from soarguide.cli import main
+    from soarguide.settings import load_settings
+    rec = tmp_path / "rec.jsonl"
+    app = App(load_settings(None, ["app.plugins=['flight_recorder']", f"app.recorder_path='{rec}'"]), FakeVehicle())
+    app.plugins.broadcast("on_start", app.plugin_ctx)
+    m = machine(sky_with_cloud())
+    app.shared["guidance"] = m
+    m.tick(inputs(0.0))                                            # IDLE -> DIVERTING
+    app.plugins.tick(app.plugin_ctx)
+    m.tick(inputs(1.0, enabled=False, hold_reason="guidance paused"))   # -> RESUMING: guidance paused
+    app.plugins.tick(app.plugin_ctx)
+    app.plugins.broadcast("on_stop", app.plugin_ctx)
+    assert main(["replay", str(rec)]) == 0
+    out = capsys.readouterr().out
+    assert "IDLE -> DIVERTING: best reachable cloud" in out and "DIVERTING -> RESUMING: guidance paused" in out
+    assert rec.read_text().count('"type": "transition"') == 2     # each once

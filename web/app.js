@@ -42,6 +42,25 @@ function drawSky(s) {
   }
 }
 
+// The last frame's tiles as a grid of numbers (row 0 at the top): the detector's score per tile, marked when
+// cumuliform; the excluded (ground) row greyed.
+function drawTiles(quads) {
+  const body = $("tiles").querySelector("tbody");
+  const rows = Math.max(0, ...quads.map((q) => q.row + 1)), cols = Math.max(0, ...quads.map((q) => q.col + 1));
+  body.replaceChildren();
+  for (let r = 0; r < rows; r++) {
+    const tr = document.createElement("tr");
+    for (let c = 0; c < cols; c++) {
+      const q = quads.find((x) => x.row === r && x.col === c) || {};
+      const td = document.createElement("td");
+      td.textContent = q.excluded ? "-" : (typeof q.score === "number" ? q.score.toFixed(2) : "?");
+      td.className = q.excluded ? "ex" : (q.cumuliform ? "cu" : "");
+      tr.appendChild(td);
+    }
+    body.appendChild(tr);
+  }
+}
+
 function render(s) {
   lastState = s;
   const v = s.vehicle, d = s.detector, gd = s.guidance;
@@ -55,6 +74,7 @@ function render(s) {
   $("fps").textContent = `${method}${d.fallback_reason ? " (classifier model unusable: fallback)" : ""}, ` +
     `${fmt(d.fps, 1)} fps, latency ${fmt(d.latency_ms_p50, 0)} ms, dropped ${d.dropped_frames}`;
   $("fps").title = d.fallback_reason || "";
+  drawTiles(d.last_quadrants || []);
   $("coverage").textContent = `coverage ${fmt(100 * s.skymap.coverage, 0)} %`;
   const rows = [["mode", au.firmware_mode || v.flight_mode], ["stage", v.soaring_stage],
     ["altitude above home", fmt(v.alt_rel_m, 0, " m")], ["climb", fmt(v.climb_mps, 2, " m/s")],

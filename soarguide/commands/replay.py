@@ -95,4 +95,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         print(f"altitude: {min(alts):.0f} to {max(alts):.0f} m")
     if changes:
         print("guidance: " + " -> ".join(changes))
+    for r in records:
+        if r.get("type") == "transition":   # why, in the guidance's own words
+            print(f"  t={r.get('t', 0):.0f} s {r.get('from')} -> {r.get('to')}: {r.get('reason')}")
     return 0

@@ -39,7 +39,7 @@ from soarguide.framelink import LinkFrame
 from soarguide.geo import GeoOrigin
 from soarguide.pose import Pose, PoseHistory
 from soarguide.settings import load_settings
-from soarguide.synthetic import CloudSprite, render_sky
+from soarguide.sim.render import CloudSprite, render_sky
 from soarguide.vehicle.mavsdk_vehicle import VehicleState
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "drone-sky" / "frames"

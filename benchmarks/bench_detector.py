@@ -46,7 +46,7 @@ from filterpy.kalman import KalmanFilter  # noqa: E402
 from soarguide.detector import create_detector  # noqa: E402
 from soarguide.detector.colour import is_cloud_bgr  # noqa: E402
 from soarguide.settings import DetectorSettings, load_settings  # noqa: E402
-from soarguide.synthetic import CloudSprite, render_sky
+from soarguide.sim.render import CloudSprite, render_sky
 
 DEFAULT_DIR = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "drone-sky" / "frames"
 

@@ -31,10 +31,10 @@ import numpy as np  # noqa: E402
 
 from soarguide.guidance import GuidanceMachine  # noqa: E402
 from soarguide.settings import load_settings  # noqa: E402
-from soarguide.simulation.day import STRATEGIES, load_day, random_day  # noqa: E402
+from soarguide.experiments.day import STRATEGIES, load_day, random_day  # noqa: E402
 from soarguide.skymap import SkyMap  # noqa: E402
-from soarguide.simulation.guided_flight import fly_day  # noqa: E402
-from soarguide.simulation.montecarlo import detector_distribution  # noqa: E402
+from soarguide.experiments.guided_flight import fly_day  # noqa: E402
+from soarguide.experiments.montecarlo import detector_distribution  # noqa: E402
 
 
 def main() -> int:

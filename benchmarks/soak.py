@@ -28,9 +28,10 @@ import time
 import aiohttp
 import numpy as np
 
-from soarguide.closedloop import DEFAULT_WORLD, closed_loop_settings, free_port, run_app, start_sim_vehicle
+from soarguide.closedloop import DEFAULT_WORLD, closed_loop_settings, free_port, start_sim_vehicle
+from soarguide.service import run_app
 from soarguide.settings import load_settings
-from soarguide.simulation.scenario import load_scenario
+from soarguide.sim.scenario import load_scenario
 
 
 def rss_mb() -> float:

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from soarguide.synthetic import CloudSprite, render_sky
+from soarguide.sim.render import CloudSprite, render_sky
 
 
 def make_tile_dataset(root: Path, videos: int = 3, frames_per_video: int = 4, seed: int = 0) -> Path:

@@ -16,10 +16,11 @@ import socket
 import pytest
 
 from groundstation import GroundStation, item_tuple
-from soarguide.closedloop import (DEFAULT_WORLD, baseline_flight_time, closed_loop_settings, free_port, run_app,
+from soarguide.closedloop import (DEFAULT_WORLD, baseline_flight_time, closed_loop_settings, free_port,
                                   start_sim_vehicle)
+from soarguide.service import run_app
 from soarguide.settings import load_settings
-from soarguide.simulation.scenario import load_scenario
+from soarguide.sim.scenario import load_scenario
 
 DURATION_S, SPEEDUP = 560.0, 20.0   # long enough for ArduSoar to climb to SOAR_ALT_MAX and return to AUTO
 # The ArduPilot case used to fail now and then (AUTO only, never THERMAL): the guidance loop ticked every

@@ -12,7 +12,7 @@ from soarguide.detector.tile_cnn import TileCnn
 from soarguide.evaluation import cnn_train
 from soarguide.evaluation.datasets import LabelGrid, load_tile_dataset
 from soarguide.settings import load_settings
-from soarguide.synthetic import sample_scenes
+from soarguide.sim.render import sample_scenes
 from synthetic_dataset import make_tile_dataset
 
 HAVE_TORCH = importlib.util.find_spec("torch") is not None

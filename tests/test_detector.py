@@ -7,7 +7,7 @@ from soarguide.detector import FrameError, create_detector
 from soarguide.detector.canny_hough import _as_array
 from soarguide.detector.overlay import draw_overlay
 from soarguide.settings import DetectorSettings, load_settings
-from soarguide.synthetic import CloudSprite, render_sky, sample_scenes
+from soarguide.sim.render import CloudSprite, render_sky, sample_scenes
 
 
 PAPER = DetectorSettings(method="canny_hough")   # these tests are about the paper's method

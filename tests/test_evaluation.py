@@ -139,7 +139,7 @@ def test_eval_cv_video_reports_every_held_out_video(tiny, capsys):
 
 def test_class_folders_give_the_papers_table_8(tmp_path, capsys):
     import cv2
-    from soarguide.synthetic import sample_scenes
+    from soarguide.sim.render import sample_scenes
     scenes = sample_scenes()
     for cls, names in {"clear-sky": ["clear"], "thick-white": ["cumulus"], "veil": ["veil"]}.items():
         (tmp_path / cls).mkdir()
@@ -158,7 +158,7 @@ def test_photo_level_auc_and_rule_on_class_folders(tmp_path, capsys):
     """Cumulus photos against clear and veiled ones: per-class shares, AUC, the fixed rule's BA, plots;
     a listed near-duplicate is scored once."""
     import cv2
-    from soarguide.synthetic import sample_scenes
+    from soarguide.sim.render import sample_scenes
     scenes = sample_scenes()
     for cls, name in {"Cu": "cumulus", "Ci": "veil", "Clear": "clear"}.items():
         (tmp_path / cls).mkdir()

@@ -16,7 +16,7 @@ from soarguide.app import App
 from soarguide.framelink import LinkFrame, encode_frame
 from soarguide.pose import Pose, PoseHistory
 from soarguide.settings import load_settings
-from soarguide.synthetic import sample_scenes
+from soarguide.sim.render import sample_scenes
 from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle
 from fakes import FakeVehicle
 from conftest import REPO
@@ -156,7 +156,8 @@ def test_a_refused_command_is_not_retried_and_a_busy_one_a_bounded_number_of_tim
 
 def test_a_timed_out_call_is_not_stacked_under_the_next(monkeypatch):
     import soarguide.vehicle.mavsdk_vehicle as mv
-    monkeypatch.setattr(mv, "COMMAND_TIMEOUT_S", 0.2)
+    import soarguide.vehicle.commands as commands
+    monkeypatch.setattr(commands, "COMMAND_TIMEOUT_S", 0.2)
     v = MavsdkVehicle("udpin://0.0.0.0:1", command_retries=3)
     running = []
 

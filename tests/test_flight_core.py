@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from soarguide.closedloop import DEFAULT_WORLD
-from soarguide.simulation.scenario import load_scenario
-from soarguide.simvehicle.camera import SimCamera
-from soarguide.simvehicle.server import build_core
+from soarguide.sim.scenario import load_scenario
+from soarguide.sim.camera import SimCamera
+from soarguide.sim.server import build_core
 
 THERMAL_N, THERMAL_E = 2050.0, 820.0   # the strong thermal of the default world
 

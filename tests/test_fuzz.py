@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings as hsettings, strategies as 
 from soarguide.detector import FrameError, create_detector
 from soarguide.evaluation.datasets import DatasetError, load_tile_dataset
 from soarguide.settings import ConfigError, DetectorSettings, Settings, build
-from soarguide.simulation.scenario import Scenario
+from soarguide.sim.scenario import Scenario
 
 DETECTORS = {"canny_hough": create_detector(DetectorSettings(method="canny_hough"), smoothing=False),
              "tile_classifier": create_detector(DetectorSettings(method="tile_classifier"), smoothing=False)}

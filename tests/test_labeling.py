@@ -19,7 +19,7 @@ from aiohttp.test_utils import TestClient, TestServer
 from soarguide.closedloop import free_port
 from soarguide.label_server import create_label_app
 from soarguide.labeling import LabelError, LabelSession
-from soarguide.synthetic import sample_scenes
+from soarguide.sim.render import sample_scenes
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

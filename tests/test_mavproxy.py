@@ -53,7 +53,7 @@ def test_mavproxy_sees_the_firmware(tmp_path, autopilot):
         # ['RTL']: required argument is not a float", its set_mode_px4 call); the mode change on PX4 is
         # covered by test_emulator with pymavlink.
         assert "ERROR in command ['RTL']" in out or f"Mode {mode}" in out
-    from soarguide.emulator.personality import ardupilot_params, px4_params
+    from soarguide.sim.emulator.personality import ardupilot_params, px4_params
     expected_params = len(ardupilot_params(50.0, 350.0, 250.0) if autopilot == "ardupilot" else px4_params())
     assert f"Received {expected_params} parameters" in out, out[-3000:]
     parm = (tmp_path / "mav.parm").read_text()

@@ -20,9 +20,10 @@ import time
 import pytest
 
 from groundstation import GroundStation, item_tuple, mav
-from soarguide.closedloop import DEFAULT_WORLD, closed_loop_settings, free_port, run_app, start_sim_vehicle
+from soarguide.closedloop import DEFAULT_WORLD, closed_loop_settings, free_port, start_sim_vehicle
+from soarguide.service import run_app
 from soarguide.settings import load_settings
-from soarguide.simulation.scenario import load_scenario
+from soarguide.sim.scenario import load_scenario
 
 SPEEDUP = 20.0
 # Commands that change how the aircraft flies (anything else, like a REQUEST_MESSAGE, is harmless).

@@ -6,8 +6,8 @@ import pytest
 
 from soarguide.cli import main
 from soarguide.settings import ConfigError, build
-from soarguide.simulation.flight import fly
-from soarguide.simulation.scenario import Scenario, load_scenario
+from soarguide.experiments.flight import fly
+from soarguide.sim.scenario import Scenario, load_scenario
 
 # (total flight time s, distance to F m) from Table 10.
 TABLE_10 = {"paper-direct": (232, 6850), "paper-a": (1156, 250), "paper-b": (232, 7070), "paper-c": (1998, 0)}
@@ -116,7 +116,7 @@ def test_sim_glider_motor_climbs_from_the_floor_to_the_cutoff():
     """sim-vehicle's ArduPlane: below SOAR_ALT_MIN the motor runs to SOAR_ALT_CUTOFF (ArduSoar's stage 2);
     without a motor the engine-off flight ends at the floor after the paper's glide."""
     import dataclasses
-    from soarguide.simvehicle.server import build_core
+    from soarguide.sim.server import build_core
     sc = load_scenario("paper-direct")
     sc = dataclasses.replace(sc, glider=dataclasses.replace(sc.glider, motor=True))
     core = build_core(sc, "ardupilot")

@@ -10,12 +10,12 @@ from soarguide.cli import main
 from soarguide.evaluation import score_distribution as sd
 from soarguide.guidance import GuidanceMachine
 from soarguide.settings import ConfigError, load_settings
-from soarguide.simulation.airframe import POLARS
-from soarguide.simulation.atmosphere import Atmosphere, Columns, environment_sink_mps, mean_radius_m, updraft_mps
-from soarguide.simulation.day import Day, cloud_share, column_density_per_km2, load_day, random_day
-from soarguide.simulation.detector_model import SimulatedDetector
-from soarguide.simulation.guided_flight import fly_day
-from soarguide.simulation.montecarlo import detector_distribution, run_monte_carlo, summarise
+from soarguide.sim.airframe import POLARS
+from soarguide.sim.air import Atmosphere, Columns, environment_sink_mps, mean_radius_m, updraft_mps
+from soarguide.experiments.day import Day, cloud_share, column_density_per_km2, load_day, random_day
+from soarguide.experiments.detector_model import SimulatedDetector
+from soarguide.experiments.guided_flight import fly_day
+from soarguide.experiments.montecarlo import detector_distribution, run_monte_carlo, summarise
 
 SHORT = ["max_flight_s=900"]
 

@@ -18,7 +18,7 @@ from soarguide.evaluation.datasets import LabelGrid, load_tile_dataset
 from soarguide.evaluation.train import (C_GRID, COLOUR_FEATURES, DEFAULT_C, agreement_weights, collect,
                                         cross_validate, select_c, train)
 from soarguide.settings import DetectorSettings, load_settings
-from soarguide.synthetic import sample_scenes
+from soarguide.sim.render import sample_scenes
 
 from synthetic_dataset import make_tile_dataset
 

@@ -148,7 +148,7 @@ def test_camera_transforms_flip_few_cnn_decisions_on_the_shared_frames(shared_sk
 
 def test_eval_on_the_photos_a_cnn_was_trained_on_is_called_a_fit(tmp_path, capsys):
     from soarguide.cli import main
-    from soarguide.synthetic import sample_scenes
+    from soarguide.sim.render import sample_scenes
     root = tmp_path / "photos"
     for cls, name in (("Cu", "cumulus"), ("Ci", "veil")):
         (root / cls).mkdir(parents=True)

@@ -7,7 +7,8 @@ import time
 
 import pytest
 
-from soarguide.closedloop import DEFAULT_WORLD, agree_time_scale, run_app, start_sim_vehicle
+from soarguide.closedloop import DEFAULT_WORLD, start_sim_vehicle
+from soarguide.service import agree_time_scale, run_app
 from soarguide.settings import ConfigError, load_settings
 
 

@@ -15,7 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
-    from soarguide.closedloop import run_app
+    from soarguide.service import run_app
     from soarguide.plugins import PluginError
     from soarguide.vehicle.mavsdk_vehicle import VehicleError
 

@@ -28,9 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, settings: Settings) -> int:
     from soarguide.closedloop import DEFAULT_WORLD
     from soarguide.settings import ConfigError
-    from soarguide.simulation.scenario import load_scenario
-    from soarguide.simulation.world import world_from_scenario
-    from soarguide.simvehicle.follow_camera import FollowCamera
+    from soarguide.sim.scenario import load_scenario
+    from soarguide.sim.world import world_from_scenario
+    from soarguide.sim.follow_camera import FollowCamera
 
     try:
         world = world_from_scenario(load_scenario(args.world or str(DEFAULT_WORLD)))

@@ -8,8 +8,8 @@ import sys
 from soarguide.closedloop import DEFAULT_WORLD
 from soarguide.commands import port_problem
 from soarguide.settings import ConfigError, Settings
-from soarguide.simulation.scenario import load_scenario
-from soarguide.simvehicle.server import SimVehicleConfig, main_sim_vehicle
+from soarguide.sim.scenario import load_scenario
+from soarguide.sim.server import SimVehicleConfig, main_sim_vehicle
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -4,7 +4,7 @@
   the paper's idealised section 6.2 model, checked against its Table 10;
 - ``--monte-carlo N [--scenario cumulus-day]``: N random days of a sky
   regime, every strategy on each, flown by the firmware model with the
-  app's own guidance (``soarguide.simulation.guided_flight``);
+  app's own guidance (``soarguide.experiments.guided_flight``);
 - ``--sweep FILE``: a grid of such runs in one table;
 - ``--scheduler ADDRESS``: the flights run on a Dask cluster.
 
@@ -23,12 +23,12 @@ import numpy as np
 from tqdm import tqdm
 
 from soarguide.settings import ConfigError, Settings
-from soarguide.simulation.day import STRATEGIES as DAY_STRATEGIES
-from soarguide.simulation.day import is_day_scenario, load_day
-from soarguide.simulation.flight import fly
-from soarguide.simulation.montecarlo import markdown_table, run_monte_carlo, summarise
-from soarguide.simulation.scenario import STRATEGIES, load_scenario
-from soarguide.simulation.world import world_from_scenario
+from soarguide.experiments.day import STRATEGIES as DAY_STRATEGIES
+from soarguide.experiments.day import is_day_scenario, load_day
+from soarguide.experiments.flight import fly
+from soarguide.experiments.montecarlo import markdown_table, run_monte_carlo, summarise
+from soarguide.sim.scenario import STRATEGIES, load_scenario
+from soarguide.sim.world import world_from_scenario
 
 DEFAULT_DAY = "cumulus-day"
 
@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"Monte Carlo: the strategies to fly (default all: {', '.join(DAY_STRATEGIES)})")
     parser.add_argument("--monte-carlo", type=int, default=0, metavar="N", help="fly N random days per strategy")
     parser.add_argument("--sweep", metavar="FILE", help="a grid of Monte Carlo runs (TOML, see "
-                        "soarguide.simulation.sweep)")
+                        "soarguide.experiments.sweep)")
     parser.add_argument("--scheduler", metavar="ADDRESS", help="run the flights on this Dask distributed scheduler "
                         "(e.g. tcp://10.0.0.5:8786); default: the local process pool")
     parser.add_argument("--seed", type=int, default=0, help="Monte Carlo seed")
@@ -112,7 +112,7 @@ def run_days(args: argparse.Namespace, settings: Settings, name: str, out: Path 
     else:
         print(table)
     if out:
-        from soarguide.simulation.plots import plot_distribution, plot_strategy_boxes
+        from soarguide.experiments.plots import plot_distribution, plot_strategy_boxes
         out.mkdir(parents=True, exist_ok=True)
         (out / "monte_carlo.md").write_text(table + "\n")
         (out / "flights.json").write_text(json.dumps([r.to_dict() for r in results]) + "\n")
@@ -123,7 +123,7 @@ def run_days(args: argparse.Namespace, settings: Settings, name: str, out: Path 
 
 
 def run_sweep_command(args: argparse.Namespace, settings: Settings, out: Path | None) -> int:
-    from soarguide.simulation.sweep import load_sweep, run_sweep, sweep_table
+    from soarguide.experiments.sweep import load_sweep, run_sweep, sweep_table
     spec = load_sweep(args.sweep)
     total = spec.flights * len(spec.cells())
     with tqdm(total=total, unit="day", desc="sweep", file=sys.stderr, leave=False, dynamic_ncols=True, disable=not sys.stderr.isatty()) as bar:
@@ -160,7 +160,7 @@ def run_paper_flight(args: argparse.Namespace, sc, out: Path | None) -> int:
             print(f"| {s.name} | {s.start_alt_m:.0f} | {s.climb_rate_mps:.3f} | {s.duration_s:.2f} | "
                   f"{s.distance_m:.0f} | {s.end_alt_m:.0f} |")
     if out:
-        from soarguide.simulation.plots import plot_flights
+        from soarguide.experiments.plots import plot_flights
         world = world_from_scenario(sc)
         plot_flights(out, world, [fly(sc, s, world) for s in dict.fromkeys([result.strategy, "direct"])], sc.name)
     return 0

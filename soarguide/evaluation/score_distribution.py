@@ -1,7 +1,7 @@
 """The evidence a detector gives cumuliform and other tiles, as measured by ``soarguide eval``.
 
 The flight simulation's detector draws each tile's evidence from these
-distributions (``soarguide.simulation.detector_model``), so a better
+distributions (``soarguide.experiments.detector_model``), so a better
 detector moves the Monte Carlo through its real, measured numbers rather
 than through a guessed hit rate.  Evidence is in the sky map's unit,
 primitive-equivalents: the paper's method gives lines + circles directly;

@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 from soarguide.settings import ConfigError, Settings, read_toml
-from soarguide.simulation.day import RELEASE_BANDS, STRATEGIES, load_day
-from soarguide.simulation.montecarlo import run_monte_carlo, summarise
+from soarguide.experiments.day import RELEASE_BANDS, STRATEGIES, load_day
+from soarguide.experiments.montecarlo import run_monte_carlo, summarise
 
 GRID_KEYS = ("scenario", "camera_pitch_deg", "detector", "release")
 

@@ -19,8 +19,8 @@ from soarguide.evaluation import score_distribution
 from soarguide.parallel import parallel_map
 from soarguide.resources import resolve_user_path, shipped_path
 from soarguide.settings import ConfigError, Settings
-from soarguide.simulation.day import STRATEGIES, DayScenario, random_day
-from soarguide.simulation.guided_flight import FlightOutcome, fly_day
+from soarguide.experiments.day import STRATEGIES, DayScenario, random_day
+from soarguide.experiments.guided_flight import FlightOutcome, fly_day
 
 PERCEPTION_DIR = shipped_path("config/perception")
 
@@ -67,7 +67,7 @@ def run_monte_carlo(sc: DayScenario, settings: Settings, flights: int, seed: int
     dist = distribution if distribution is not None else detector_distribution(sc, settings)
     jobs = [FlightJob(sc, settings, dist, seed, i, strategies) for i in range(flights)]
     if scheduler:
-        from soarguide.simulation.cluster import dask_map
+        from soarguide.experiments.cluster import dask_map
         chunks = dask_map(run_job, jobs, scheduler, progress)
     else:
         chunks = parallel_map(run_job, jobs, workers, progress, chunksize=4, min_jobs=8)

@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from soarguide.emulator import personality as P
-from soarguide.emulator.flight import FlightCore
-from soarguide.emulator.mission import (GLOBAL_FRAMES, RELATIVE_FRAMES, MissionItem, Upload, ardupilot_download_form,
+from soarguide.sim.emulator import personality as P
+from soarguide.sim.emulator.flight import FlightCore
+from soarguide.sim.emulator.mission import (GLOBAL_FRAMES, RELATIVE_FRAMES, MissionItem, Upload, ardupilot_download_form,
                                         ardupilot_stored, check_params_ardupilot)
 
-log = logging.getLogger("soarguide.emulator")
+log = logging.getLogger("soarguide.sim.emulator")
 MAX_WALL_HZ = 50.0
 HEARTBEAT_HZ = 1.0
 A = mav  # MAVLink constants

@@ -4,15 +4,15 @@ Every cloud within +-hfov/2 of the heading and within visibility is seen at
 its true bearing and elevation (``SkyMap.add_sightings``); while circling
 the aircraft sees all around.  Only the paper's Table 10 flights use it:
 the Monte Carlo sees through the configured camera, grid and a detector
-with measured score distributions (``soarguide.simulation.detector_model``).
+with measured score distributions (``soarguide.experiments.detector_model``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from soarguide.simulation.scenario import Scenario
-from soarguide.simulation.world import World
+from soarguide.sim.scenario import Scenario
+from soarguide.sim.world import World
 from soarguide.skymap import SkyMap
 
 

@@ -40,24 +40,24 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from soarguide.camera import CameraModel
-from soarguide.emulator.flight import FlightCore
-from soarguide.emulator.mission import MissionItem, MissionStore
-from soarguide.emulator.personality import make_personality, param_table
+from soarguide.sim.emulator.flight import FlightCore
+from soarguide.sim.emulator.mission import MissionItem, MissionStore
+from soarguide.sim.emulator.personality import make_personality, param_table
 from soarguide.geo import GeoOrigin
 from soarguide.guidance import GuidanceMachine, Inputs, hold_reason
 from soarguide.plugins import Intent
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings
-from soarguide.simulation.airframe import Polar
-from soarguide.simulation.atmosphere import updraft_mps
-from soarguide.simulation.day import Day, DayScenario
-from soarguide.simulation.detector_model import SimulatedDetector
-from soarguide.simulation.world import World
-from soarguide.simvehicle.glider import GliderPhysics, GliderState
+from soarguide.sim.airframe import Polar
+from soarguide.sim.air import updraft_mps
+from soarguide.experiments.day import Day, DayScenario
+from soarguide.experiments.detector_model import SimulatedDetector
+from soarguide.sim.world import World
+from soarguide.sim.glider import GliderPhysics, GliderState
 from soarguide.skymap import SkyMap
 from soarguide.vehicle.authority import CommandAuthority
 from soarguide.vehicle.command_rules import Call, command_calls, run_calls
-from soarguide.vehicle.mavsdk_vehicle import DIVERT_ACCEPTANCE_M, divert_item_fields
+from soarguide.vehicle.missions import DIVERT_ACCEPTANCE_M, divert_item_fields
 
 HOME = GeoOrigin(47.3977, 8.5456, 488.0)
 ORACLE_MIN_CLIMB_MPS = 0.2

@@ -3,7 +3,7 @@
 This module reproduces the paper's own simulation so the code can be
 checked against its published figures (``tests/test_simulation.py``).  It
 is not how soarguide's benefit is estimated: the Monte Carlo
-(``soarguide.simulation.guided_flight``) flies the firmware model with the
+(``soarguide.experiments.guided_flight``) flies the firmware model with the
 app's own ``GuidanceMachine``; nothing here is used by it.
 
 The model is the paper's (section 6.2): constant speed and sink while
@@ -41,9 +41,9 @@ from soarguide.angles import angle_diff
 from soarguide.camera import CameraModel
 from soarguide.ranking import AircraftState, Candidate, Ranker, rank
 from soarguide.settings import CameraSettings
-from soarguide.simulation.perception import Perception
-from soarguide.simulation.scenario import Scenario
-from soarguide.simulation.world import World, world_from_scenario
+from soarguide.experiments.perception import Perception
+from soarguide.sim.scenario import Scenario
+from soarguide.sim.world import World, world_from_scenario
 from soarguide.skymap import SkyMap
 
 VISITED_RADIUS_M = 600.0      # a candidate this close to a used or visited spot is ignored

@@ -31,8 +31,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from soarguide.framelink import encode_frame  # noqa: E402
 from soarguide.geo import GeoOrigin  # noqa: E402
-from soarguide.simulation.world import World  # noqa: E402
-from soarguide.simvehicle.camera import SimCamera  # noqa: E402
+from soarguide.sim.world import World  # noqa: E402
+from soarguide.sim.camera import SimCamera  # noqa: E402
 
 log = logging.getLogger("soarguide.follow_camera")
 

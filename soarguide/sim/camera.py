@@ -4,7 +4,7 @@ Each cloud of the world is projected through the same pinhole camera model
 the app uses (``CameraModel``), inverted: the ray toward the cloud base
 centre is rotated from the level frame into the body and camera frames and
 mapped to a pixel.  Its apparent size follows its distance.  The frame is
-painted by ``soarguide.synthetic`` (sky gradient, sunlit cumulus with crisp
+painted by ``soarguide.sim.render`` (sky gradient, sunlit cumulus with crisp
 edges and darker bases, ground below the horizon).  The detector then has to
 find the clouds in the pixels: nothing of the world model reaches it.
 """
@@ -17,8 +17,8 @@ import numpy as np
 
 from soarguide.camera import CameraModel, _rot_x, _rot_y
 from soarguide.settings import CameraSettings
-from soarguide.simulation.world import World
-from soarguide.synthetic import CloudSprite, render_sky
+from soarguide.sim.world import World
+from soarguide.sim.render import CloudSprite, render_sky
 
 CLOUD_DIAMETER_M = 900.0
 MAX_SPRITE_PX = 230.0

@@ -32,7 +32,7 @@ from scipy.special import ndtr as _phi   # the standard normal CDF (scipy comes 
 from soarguide.camera import CameraModel
 from soarguide.pose import Pose
 from soarguide.settings import Settings
-from soarguide.simulation.atmosphere import Atmosphere
+from soarguide.sim.air import Atmosphere
 from soarguide.skymap import Observation, SkyMap
 
 DEPTH_PER_DIAMETER = 0.5        # cumulus humilis to mediocris: about half as tall as wide (an assumption, stated)

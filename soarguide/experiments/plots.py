@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from soarguide.plotting import finish, pyplot
-from soarguide.simulation.flight import FlightResult
-from soarguide.simulation.world import World
+from soarguide.experiments.flight import FlightResult
+from soarguide.sim.world import World
 
 COLOURS = {"direct": "tab:red", "heading-only": "tab:orange", "ranked": "tab:green", "scan-first": "tab:blue",
            "oracle": "tab:purple"}

@@ -6,16 +6,16 @@
   core climbs at the thermal's stated rate.  The updraft tapers to zero over
   the top ``THERMAL_TAPER_M`` below the thermal's top: above the top there is
   no lift at all, so a glider that arrives high simply glides on through.
-- Or, for the Monte Carlo, any ``Air`` (``soarguide.simulation.atmosphere``:
+- Or, for the Monte Carlo, any ``Air`` (``soarguide.sim.air``:
   Allen's updrafts, lean, life cycles) with a uniform wind that carries the
   aircraft.
 - Airframe: constant airspeed and a still-air sink rate that grows with bank
   as ``sink / cos(bank)^1.5`` (the load factor on a parabolic polar), or a
-  speed polar in ArduSoar's form (``soarguide.simulation.airframe``);
+  speed polar in ArduSoar's form (``soarguide.sim.airframe``);
   bank-limited coordinated turns (turn rate ``g tan(bank) / V``) with a
   finite roll rate; an optional motor that climbs at a fixed rate.
 
-The autopilot (``soarguide.emulator.flight``) decides what to fly and hands
+The autopilot (``soarguide.sim.emulator.flight``) decides what to fly and hands
 this module a ``Demand`` each step: a heading, or a circle to fly.
 """
 
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from soarguide.angles import angle_diff
-from soarguide.simulation.airframe import Polar
-from soarguide.simulation.world import World
+from soarguide.sim.airframe import Polar
+from soarguide.sim.world import World
 
 G = 9.81
 ROLL_RATE_DPS = 30.0           # roll-in rate of a small sailplane

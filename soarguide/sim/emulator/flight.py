@@ -32,12 +32,12 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from soarguide.emulator.mission import (DO_JUMP, NAV_LAND, NAV_LOITER_TURNS, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF,
+from soarguide.sim.emulator.mission import (DO_JUMP, NAV_LAND, NAV_LOITER_TURNS, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF,
                                         MissionStore)
-from soarguide.emulator.params import ParamTable
-from soarguide.emulator import personality as P
+from soarguide.sim.emulator.params import ParamTable
+from soarguide.sim.emulator import personality as P
 from soarguide.geo import GeoOrigin
-from soarguide.simvehicle.glider import Demand, GliderPhysics, GliderState
+from soarguide.sim.glider import Demand, GliderPhysics, GliderState
 
 CENTRING_TAU_S = 15.0
 # ArduSoar's netto filter: filtered_reading = TE_FILT x reading + (1 - TE_FILT) x filtered_reading with

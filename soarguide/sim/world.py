@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from soarguide.simulation.scenario import Scenario
+from soarguide.sim.scenario import Scenario
 
 
 @dataclass

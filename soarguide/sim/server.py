@@ -1,6 +1,6 @@
 """``soarguide sim-vehicle``: the simulated glider, its autopilot emulator and its camera, in one process.
 
-- MAVLink: ``soarguide.emulator`` with the PX4 or ArduPlane personality,
+- MAVLink: ``soarguide.sim.emulator`` with the PX4 or ArduPlane personality,
   sending to 127.0.0.1:PORT (the app listens with ``udpin://0.0.0.0:PORT``)
   and, with ``gcs_port``, a second stream to 127.0.0.1:GCS_PORT for a ground
   station (MAVProxy, QGroundControl, pymavlink), both served at once, as SITL
@@ -29,16 +29,16 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from soarguide.emulator.autopilot import AutopilotEmulator
-from soarguide.emulator.flight import FlightCore
-from soarguide.emulator.mission import MissionItem, MissionStore
-from soarguide.emulator.personality import make_personality, param_table
+from soarguide.sim.emulator.autopilot import AutopilotEmulator
+from soarguide.sim.emulator.flight import FlightCore
+from soarguide.sim.emulator.mission import MissionItem, MissionStore
+from soarguide.sim.emulator.personality import make_personality, param_table
 from soarguide.framelink import encode_frame
 from soarguide.geo import GeoOrigin
-from soarguide.simulation.scenario import Scenario
-from soarguide.simulation.world import world_from_scenario
-from soarguide.simvehicle.camera import SimCamera
-from soarguide.simvehicle.glider import GliderPhysics, GliderState
+from soarguide.sim.scenario import Scenario
+from soarguide.sim.world import world_from_scenario
+from soarguide.sim.camera import SimCamera
+from soarguide.sim.glider import GliderPhysics, GliderState
 
 log = logging.getLogger("soarguide.sim_vehicle")
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from soarguide.emulator.params import FLOAT, INT8, INT16, INT32, Param, ParamTable
+from soarguide.sim.emulator.params import FLOAT, INT8, INT16, INT32, Param, ParamTable
 
 # What each mode makes the aircraft do (the emulator's own classification).
 NAV_MISSION, NAV_LOITER_HERE, NAV_LOITER_TARGET, NAV_RTL, NAV_HEADING, NAV_THERMAL = (

@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from soarguide.settings import ConfigError, param, read_toml
-from soarguide.simulation.airframe import POLARS, Polar
-from soarguide.simulation.atmosphere import (Atmosphere, Columns, cloud_size_factor, environment_sink_mps,
+from soarguide.sim.airframe import POLARS, Polar
+from soarguide.sim.air import (Atmosphere, Columns, cloud_size_factor, environment_sink_mps,
                                              mean_radius_m)
-from soarguide.simulation.scenario import load_scenario_as, scenario_path
+from soarguide.sim.scenario import load_scenario_as, scenario_path
 
 DIAMETER_SIGMA = 0.4    # log-normal spread of cloud diameters (an assumption, stated)
 STRATEGIES = ("direct", "heading-only", "ranked", "scan-first", "oracle")

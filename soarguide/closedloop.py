@@ -32,6 +32,12 @@ from soarguide.sim.scenario import Scenario, load_scenario
 from soarguide.sim.server import build_core
 
 DEFAULT_WORLD = shipped_path("config/worlds/default.toml")
+# Wall seconds to wait for sim-vehicle's "ready" line.  An upper bound, not a guess at the start-up time:
+# the wait ends on the line itself.  Measured (benchmarks/bench_startup_sim.py, 2026-12-20, two cores):
+# 0.24 s median with the test suite running beside it, 0.42 s (max 0.60 s) with two CPU hogs as well; a
+# 30 s bound once failed on a busy CI machine (a fresh clone compiles every module first), so the bound is
+# generous: a start-up that needs it is a broken one, said with the child's own messages.
+SIM_READY_TIMEOUT_S = 120.0
 FLIGHT_OVER_LINGER_S = 5.0   # wall seconds the dashboard shows a finished flight before the demo stops
 
 
@@ -113,7 +119,7 @@ class SimProcess:
 
 
 def start_sim_vehicle(world: str | Path, speedup: float, max_sim_s: float, port: int | None = None,
-                      frame_port: int | None = None, ready_timeout: float = 30.0,
+                      frame_port: int | None = None, ready_timeout: float = SIM_READY_TIMEOUT_S,
                       autopilot: str = "px4", gcs_port: int | None = None) -> SimProcess:
     port = port or free_port(socket.SOCK_DGRAM)
     frame_port = frame_port or free_port()

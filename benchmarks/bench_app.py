@@ -50,7 +50,8 @@ class StubVehicle:
 
     def __init__(self) -> None:
         self.state = VehicleState(connected=True, alt_rel_m=300, alt_amsl_m=800, heading_deg=0, climb_mps=-0.4,
-                                  home=GeoOrigin(47, 8, 500), last_update=time.monotonic(), lat_deg=47, lon_deg=8)
+                                  home=GeoOrigin(47, 8, 500), last_update=time.monotonic(), lat_deg=47, lon_deg=8,
+                                  fence_read=True)
         self.poses = PoseHistory()
         self.commands_sent = self.commands_acked = 0
 

@@ -16,7 +16,8 @@ class FakeVehicle:
         self.state = VehicleState(connected=True, autopilot="GENERIC", lat_deg=47.0, lon_deg=8.0, alt_rel_m=300.0,
                                   alt_amsl_m=800.0, heading_deg=0.0, climb_mps=-0.37, flight_mode="MISSION",
                                   home=GeoOrigin(47.0, 8.0, 500.0), last_update=time.monotonic(),
-                                  armed=True, in_air=True, firmware="px4", firmware_mode="MISSION")
+                                  armed=True, in_air=True, firmware="px4", firmware_mode="MISSION",
+                                  fence_read=True)
         self.poses = PoseHistory()
         self.poses.add(Pose(time.monotonic(), 0.0, alt_m=300.0))
         self.accept = accept

@@ -131,17 +131,19 @@ class GroundStation:
             time.sleep(0.02)
         return None
 
-    def upload_mission(self, items: list[tuple], timeout: float = 5.0) -> int:
-        """``items``: (frame, command, p1, p2, p3, p4, x, y, z) each; returns the MISSION_ACK type."""
+    def upload_mission(self, items: list[tuple], timeout: float = 5.0, mission_type: int = 0) -> int:
+        """``items``: (frame, command, p1, p2, p3, p4, x, y, z) each; returns the MISSION_ACK type.
+        ``mission_type``: 0 the mission, 1 the fence."""
         t = time.monotonic()
-        self.conn.mav.mission_count_send(1, 1, len(items), 0)
+        self.conn.mav.mission_count_send(1, 1, len(items), mission_type)
         for seq in range(len(items)):
             req = self.wait_request(seq, timeout, since=t)   # ArduPilot asks with the plain MISSION_REQUEST
             if req is None:
                 ack = self.wait("MISSION_ACK", 0.1, since=t)
                 return ack.type if ack is not None else -1
             frame, command, p1, p2, p3, p4, x, y, z = items[seq]
-            self.conn.mav.mission_item_int_send(1, 1, seq, frame, command, 0, 1, p1, p2, p3, p4, x, y, z, 0)
+            self.conn.mav.mission_item_int_send(1, 1, seq, frame, command, 0, 1, p1, p2, p3, p4, x, y, z,
+                                                mission_type)
         ack = self.wait("MISSION_ACK", timeout, since=t)
         return ack.type if ack is not None else -1
 

@@ -372,6 +372,44 @@ def test_the_autopilots_own_fence_bounds_the_diverts(tmp_path, autopilot, params
     assert snap["vehicle"]["commands_sent"] == 0
 
 
+def test_a_polygon_fence_from_the_ground_station_bounds_every_divert(tmp_path):
+    """ArduPlane's default fence is a polygon (FENCE_TYPE 4), PX4's geofence lives in the fence mission: the
+    circle parameters alone miss both.  An exclusion polygon around the strong cloud: no divert into or
+    through it, and the veto says why."""
+    gcs_port = free_port(socket.SOCK_DGRAM)
+    gcs = GroundStation(gcs_port)
+    sim = start_sim_vehicle(DEFAULT_WORLD, SPEEDUP, 5000.0, autopilot="px4", gcs_port=gcs_port)
+    box = [(1200.0, 300.0), (1200.0, 1500.0), (3200.0, 1500.0), (3200.0, 300.0)]   # north, east of home
+    vertex = lambda n, e: (mav.MAV_FRAME_GLOBAL, 5002, 4, 0, 0, 0, LAT0 + int(n * DEG_PER_M_E7),
+                           LON0 + int(e * DEG_PER_M_E7 / 0.6743), 0.0)   # cos(47.4 deg) for east
+    try:
+        assert gcs.wait_heartbeat() is not None
+        assert gcs.upload_mission([vertex(n, e) for n, e in box], mission_type=1) == mav.MAV_MISSION_ACCEPTED
+        settings = closed_loop_settings(load_settings(None, [f"app.recorder_path={str(tmp_path / 'r.jsonl')!r}"]),
+                                        sim, SPEEDUP, load_scenario(str(DEFAULT_WORLD)))
+        seen = {}
+
+        async def script(app):
+            await until(lambda: any(e["kind"] == "geofence_veto" for e in app.events), 40)
+            await asyncio.sleep(2.0)
+            seen["events"] = [(e["kind"], e["message"]) for e in app.events]
+            seen["fence"] = app.vehicle.state.fence
+            app.stop()
+        asyncio.run(run_app(settings, None, web=False,
+                            on_ready=lambda app: asyncio.get_running_loop().create_task(script(app))))
+    finally:
+        summary = sim.stop()
+        gcs.close()
+    from soarguide.geofence import inside_polygon
+    assert seen["fence"] is not None and len(seen["fence"].exclusion_polygons) == 1
+    vetoes = [m for k, m in seen["events"] if k == "geofence_veto" and "not read yet" not in m]
+    assert vetoes and "autopilot's fence (inside an exclusion polygon)" in vetoes[0]
+    targets = [tuple(float(w) for w in e.split("reposition to ")[1].replace(" E", "").split(" N "))
+               for e in summary["events"] if "reposition to" in e]
+    zone = seen["fence"].exclusion_polygons[0]
+    assert all(not inside_polygon(n, e, zone) for n, e in targets), targets
+
+
 def test_a_restore_asked_for_during_another_command_waits_and_is_sent():
     """An override noticed while a command is in flight: the operator's mission is restored right after it."""
     from fakes import FakeVehicle

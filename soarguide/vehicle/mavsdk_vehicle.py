@@ -174,7 +174,28 @@ class MavsdkVehicle(TelemetryMixin, CommandsMixin, MissionsMixin):
         except Exception as exc:   # no fence parameters: the configured fence applies
             log.warning("event=fence_unread error=%r (the configured fence applies)", exc)
         self.state.fence_radius_m = radius
+        await self.read_fence_zones()
         return radius
+
+    async def read_fence_zones(self) -> None:
+        """The fence mission (polygons and circles, MAV_MISSION_TYPE_FENCE) into ``state.fence``: ArduPlane's
+        default FENCE_TYPE is polygon only, so the circle parameters alone miss its usual fence, and PX4
+        keeps its geofence only there.  None when the autopilot has none or cannot say."""
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from soarguide.geofence import fence_from_items
+
+        home = self.state.home
+        if home is None:
+            return
+        try:
+            items = list(await asyncio.wait_for(MissionRawAsync(self._system).download_geofence(), 10.0))
+        except Exception as exc:   # no fence protocol: the circle and the configured radius apply
+            log.warning("event=fence_zones_unread error=%r (the circle fence and app.geofence_radius_m apply)", exc)
+            self.state.fence_read = True
+            return
+        fence = fence_from_items(items, home.to_local)
+        self.state.fence = None if fence.empty() else fence
+        self.state.fence_read = True
 
     async def read_soaring_params(self) -> dict[str, float]:
         from mavsdk.asyncio.plugins.param import ParamAsync

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from soarguide.geo import GeoOrigin
+from soarguide.geofence import Fence
 
 
 @dataclass
@@ -35,6 +36,8 @@ class VehicleState:
     soar_params: dict[str, float] = field(default_factory=dict)
     mission_current: int = 0
     fence_radius_m: float | None = None   # the autopilot's own circular fence, when enabled
+    fence: Fence | None = None            # the autopilot's fence zones (polygons, circles), metres from home
+    fence_read: bool = False              # whether the fence zones have been asked for (once home is known)
     vario_mps: float = math.nan      # VFR_HUD climb: barometric (PX4) or ArduSoar's netto (ArduPlane)
     home_source: str = ""
     firmware: str = "generic"        # from the heartbeat: px4, ardupilot, generic

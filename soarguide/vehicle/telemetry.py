@@ -95,7 +95,11 @@ class TelemetryMixin:
                 if s.home != new:
                     if s.home is not None:
                         log.warning("event=home_changed from=%s to=%s", s.home, new)
+                    first = s.home is None
                     s.home, s.home_source = new, "autopilot HOME_POSITION"
+                    if first or s.fence is not None:
+                        # The fence zones are placed from home: read (again) now, not at the next 30 s read.
+                        self._tasks.append(asyncio.create_task(self.read_fence_zones(), name="fence-zones"))
 
         async def soaring_params() -> None:
             # SOAR_* may be changed in flight from a ground station: read them again now and then.

@@ -26,6 +26,9 @@ from soarguide.sim.emulator.mission import (GLOBAL_FRAMES, RELATIVE_FRAMES, Miss
 
 log = logging.getLogger("soarguide.sim.emulator")
 MAX_WALL_HZ = 50.0
+FENCE = mav.MAV_MISSION_TYPE_FENCE
+# MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION / _EXCLUSION, _CIRCLE_INCLUSION / _EXCLUSION (and RETURN_POINT)
+FENCE_COMMANDS = {5000, 5001, 5002, 5003, 5004}
 HEARTBEAT_HZ = 1.0
 A = mav  # MAVLink constants
 
@@ -71,6 +74,7 @@ class AutopilotEmulator:
             conn.mav.srcSystem, conn.mav.srcComponent = 1, mav.MAV_COMP_ID_AUTOPILOT1
             self.links.append(Link(name, conn, {k: 1.0 / v for k, v in self.pers.default_streams.items() if v > 0}))
         self.commands_received = 0
+        self.fence: list[MissionItem] = []   # the fence mission (type 1): polygons and circles
         self.commands_acked = 0
         self.mode_sequence: list[str] = []
         self._home_sent_for: tuple | None = None
@@ -237,17 +241,23 @@ class AutopilotEmulator:
 
     # -- missions
     def on_mission_request_list(self, link: Link, msg) -> None:
-        count = self.core.mission.count() if getattr(msg, "mission_type", 0) == 0 else 0
-        link.conn.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), count,
-                                         getattr(msg, "mission_type", 0))
+        mtype = getattr(msg, "mission_type", 0)
+        count = self.core.mission.count() if mtype == 0 else len(self.fence) if mtype == FENCE else 0
+        link.conn.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), count, mtype)
 
     def _send_item(self, link: Link, msg, legacy: bool) -> None:
-        item = self.core.mission.item(msg.seq) if getattr(msg, "mission_type", 0) == 0 else None
+        mtype = getattr(msg, "mission_type", 0)
+        if mtype == FENCE:
+            item = self.fence[msg.seq] if 0 <= msg.seq < len(self.fence) else None
+        else:
+            item = self.core.mission.item(msg.seq) if mtype == 0 else None
         if item is None:
             link.conn.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), A.MAV_MISSION_INVALID_SEQUENCE,
                                            getattr(msg, "mission_type", 0))
             return
-        if self.pers.name == "ardupilot":
+        if mtype == FENCE:
+            current = 0
+        elif self.pers.name == "ardupilot":
             item = ardupilot_download_form(item, self.core.mission.current)
             current = item.current
         else:
@@ -274,15 +284,19 @@ class AutopilotEmulator:
 
     def on_mission_count(self, link: Link, msg) -> None:
         mtype = getattr(msg, "mission_type", 0)
-        if mtype != 0:
-            self._ack(link, msg, A.MAV_MISSION_UNSUPPORTED, mtype)   # fence and rally are not emulated
+        if mtype not in (0, FENCE):
+            self._ack(link, msg, A.MAV_MISSION_UNSUPPORTED, mtype)   # rally points are not emulated
+            return
+        if mtype == FENCE and msg.count == 0:
+            self.fence = []
+            self._ack(link, msg, A.MAV_MISSION_ACCEPTED, mtype)
             return
         if msg.count == 0:
             self.core.mission.clear()
             self._ack(link, msg, A.MAV_MISSION_ACCEPTED)
             return
         link.upload = Upload(msg.count, mtype, [], msg.get_srcSystem(), msg.get_srcComponent(), time.monotonic())
-        if self.pers.name == "ardupilot":
+        if self.pers.name == "ardupilot" and mtype == 0:
             self.core.mission.truncate(msg.count)   # at once, before any item (see mission.py)
         self._request_item(link, link.upload, 0)
 
@@ -313,6 +327,9 @@ class AutopilotEmulator:
             self._request_item(link, up, up.next_seq())
             return
         item = MissionItem.from_msg(msg)
+        if up.mission_type == FENCE:
+            self._fence_item(link, msg, up, item)
+            return
         result = self._check_item(item)
         if result != A.MAV_MISSION_ACCEPTED:
             link.upload = None
@@ -337,6 +354,23 @@ class AutopilotEmulator:
         self._ack(link, msg, A.MAV_MISSION_ACCEPTED)
 
     on_mission_item = on_mission_item_int
+
+    def _fence_item(self, link: Link, msg, up: Upload, item: MissionItem) -> None:
+        """A fence upload (mission type 1): polygon vertices and circles, kept whole once the last item is
+        in, on both firmwares (ArduPilot MissionItemProtocol_Fence builds the new fence in a buffer and
+        writes it at the end; PX4 geofence.cpp reads the dataman fence slot after the transfer)."""
+        if item.command not in FENCE_COMMANDS:
+            link.upload = None
+            self._ack(link, msg, A.MAV_MISSION_UNSUPPORTED, FENCE)
+            return
+        up.received.append(item)
+        up.last_activity = time.monotonic()
+        if up.next_seq() < up.count:
+            self._request_item(link, up, up.next_seq())
+            return
+        self.fence = list(up.received)
+        link.upload = None
+        self._ack(link, msg, A.MAV_MISSION_ACCEPTED, FENCE)
 
     def _check_item(self, item: MissionItem) -> int:
         if item.is_nav() and item.command not in (mav.MAV_CMD_NAV_RETURN_TO_LAUNCH,) and item.frame not in GLOBAL_FRAMES:

@@ -76,6 +76,8 @@ _process_detector = None
 OVERLAY_PERIOD_S = 0.25
 GUIDANCE_PERIOD_S = 0.5      # flight seconds between guidance ticks
 GUIDANCE_MIN_WALL_S = 0.02   # wall seconds: the fastest the guidance loop runs in an accelerated simulation
+TARGET_SETTLE_S = 3.0        # wall seconds after soarguide's reposition before the reported target must be its own
+TARGET_TOLERANCE_M = 60.0    # a reported target farther than this from soarguide's own is someone else's
 
 
 def _overlay_jpeg(result) -> bytes | None:
@@ -137,6 +139,8 @@ class App:
         self._journal_waiting: str | None = None   # why a journal's restore waits for the flight phase
         self.stopped_by: str | None = None          # the signal that stopped the service, if one did
         self.flight_over = False                    # the (simulated) flight has ended: its camera will close
+        self._own_target: tuple[float, float] | None = None   # soarguide's last reposition point (north, east)
+        self._own_target_wall = 0.0
         self.shutdown_note = ""                     # what the shutdown left the aircraft doing, in words
         v = settings.vehicle
         self.authority = CommandAuthority({"px4": v.takeover_modes_px4, "ardupilot": v.takeover_modes_ardupilot},
@@ -326,6 +330,9 @@ class App:
         self.authority.soaring_off = s.soar_params.get("SOAR_ENABLE", 1.0) < 1.0
         self.authority.update(self.flight_time(), getattr(s, "firmware", "generic"),
                               getattr(s, "firmware_mode", s.flight_mode), s.armed, s.in_air, time.monotonic())
+        moved = self._target_moved_by_someone_else()
+        if moved:
+            self.authority.raise_override(moved)
         foreign = getattr(self.vehicle, "foreign_mission", None)
         if foreign:
             self.vehicle.foreign_mission = None
@@ -476,6 +483,27 @@ class App:
             self.event(f"{intent.kind}_{'acked' if ok else 'failed'}", intent.reason + detail)
             return ok
 
+    def _target_moved_by_someone_else(self) -> str | None:
+        """A person's "Go here", or Hold pressed, while the aircraft holds at soarguide's reposition changes no
+        mode, only where the position controller goes (POSITION_TARGET_GLOBAL_INT): a target other than
+        soarguide's own, reported after soarguide's command has settled, is an operator override."""
+        a, s = self.authority, self.vehicle.state
+        own = self._own_target
+        if own is None or a.override is not None or a.held_mode is None or a.mode != a.held_mode:
+            return None
+        t_target = getattr(s, "target_t", 0.0)
+        if t_target - self._own_target_wall < TARGET_SETTLE_S or not math.isfinite(getattr(s, "target_lat_deg", math.nan)):
+            return None
+        if s.home is None:
+            return None
+        n, e = s.home.to_local(s.target_lat_deg, s.target_lon_deg)
+        off = math.hypot(n - own[0], e - own[1])
+        if off <= TARGET_TOLERANCE_M:
+            return None
+        self._own_target = None
+        return (f"the aircraft's target was moved {off:.0f} m from soarguide's (a 'Go here' or Hold from the "
+                "ground station), not by soarguide")
+
     def _may_divert_now(self):
         """Permission asked again right before a command that changes how the aircraft flies, on the
         vehicle's state of this moment (a mission upload takes seconds, in which a person may take over)."""
@@ -490,9 +518,13 @@ class App:
             if call.name == "reaim_mission":
                 return await self.vehicle.reaim_mission(lat, lon, s.alt_rel_m, call.search_radius_m,
                                                         may_fly=self._may_divert_now)
+            self._own_target, self._own_target_wall = (call.north_m, call.east_m), time.monotonic()
             ok = await self.vehicle.reposition(lat, lon, s.alt_amsl_m)
+            self._own_target_wall = time.monotonic()   # the settle time counts from its answer
         else:
             ok = await getattr(self.vehicle, call.name)()
+            if ok and call.name == "resume_mission":
+                self._own_target = None
         if not ok and str(getattr(self.vehicle, "last_outcome", "")).startswith("refused"):
             self.authority.withdraw_expectations()   # a refused command changes no mode
         if getattr(self.vehicle, "foreign_mission", None):

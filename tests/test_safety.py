@@ -585,3 +585,37 @@ def test_a_journal_restore_waits_for_a_take_over_mode(tmp_path):
     assert "restored once soarguide may command" in log
     assert restored                                    # ...and restored back in AUTO
     assert current_in_rtl >= 1
+
+
+def test_a_persons_go_here_in_soarguides_hold_is_an_override(tmp_path):
+    """PX4: a ground station's "Go here" (DO_REPOSITION) or Hold while the aircraft holds at soarguide's
+    divert changes no mode, only the position target: soarguide must see it and keep its hands off (no
+    hand-back to the mission over the person's choice, shutdown included)."""
+    f = Flight("px4", tmp_path)
+    seen: dict = {}
+    try:
+        async def script(app):
+            loop = asyncio.get_running_loop()
+            assert await until(lambda: diverted(app) and app.vehicle.state.firmware_mode == "LOITER", 60), "no divert"
+            await asyncio.sleep(4.0)                       # soarguide's target settled and reported
+            seen["override_before"] = app.authority.override
+            seen["t_gcs"] = time.monotonic()
+            ack = await loop.run_in_executor(None, lambda: f.gcs.command_int(
+                mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, -1, 1, 0, 0,
+                LAT0 - int(1500 * DEG_PER_M_E7), LON0, 250.0))
+            seen["ack"] = ack.result
+            await until(lambda: app.authority.override is not None, 15)
+            await asyncio.sleep(2.0)
+            seen["events"] = [(e["kind"], e["message"]) for e in app.events]
+            app.stop()
+        run_with(f, script)
+        time.sleep(0.5)
+        modes = list(f.gcs.modes)
+    finally:
+        f.close()
+    assert seen["override_before"] is None and seen["ack"] == mav.MAV_RESULT_ACCEPTED
+    overrides = [m for k, m in seen["events"] if k == "operator_override"]
+    assert overrides and "target was moved" in overrides[0]
+    assert app_mode_commands(f, seen["t_gcs"] + 0.3) == []
+    reposition = [a for a in f.app_actions(seen["t_gcs"] + 0.3) if a[1] == "COMMAND_INT" and a[2] == mav.MAV_CMD_DO_REPOSITION]
+    assert reposition == [] and modes[-1] == "LOITER"     # the person's Go here stands

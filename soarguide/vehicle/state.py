@@ -37,6 +37,9 @@ class VehicleState:
     mission_current: int = 0
     fence_radius_m: float | None = None   # the autopilot's own circular fence, when enabled
     fence: Fence | None = None            # the autopilot's fence zones (polygons, circles), metres from home
+    target_lat_deg: float = math.nan      # POSITION_TARGET_GLOBAL_INT: where the position controller is going
+    target_lon_deg: float = math.nan
+    target_t: float = 0.0                 # CLOCK_MONOTONIC of the last one
     fence_read: bool = False              # whether the fence zones have been asked for (once home is known)
     vario_mps: float = math.nan      # VFR_HUD climb: barometric (PX4) or ArduSoar's netto (ArduPlane)
     home_source: str = ""

@@ -136,6 +136,17 @@ class TelemetryMixin:
                 except (ValueError, KeyError, TypeError):
                     s.samples_rejected += 1
 
+        async def position_target() -> None:
+            # Where the autopilot's position controller is going (PX4 streams it; ArduPlane in its
+            # EXTENDED_STATUS group): a person's "Go here" or Hold moves it without a mode change.
+            async for m in MavlinkDirectAsync(self._system).subscribe_message("POSITION_TARGET_GLOBAL_INT"):
+                try:
+                    f = json.loads(m.fields_json)
+                    s.target_lat_deg, s.target_lon_deg = int(f["lat_int"]) / 1e7, int(f["lon_int"]) / 1e7
+                    s.target_t = time.monotonic()
+                except (ValueError, KeyError, TypeError):
+                    s.samples_rejected += 1
+
         async def heartbeat() -> None:
             # The autopilot's own heartbeat: firmware, mode in its own words, armed (soarguide.vehicle.modes).
             async for m in MavlinkDirectAsync(self._system).subscribe_message("HEARTBEAT"):
@@ -175,5 +186,5 @@ class TelemetryMixin:
                                         "divert (set SRn_ / MAV_x_RATE so it is sent)")
 
         for coro in (position, heading, attitude, velocity, hud, home, mode, in_air, battery, mission_progress,
-                     heartbeat, status_text, rates, soaring_params):
+                     position_target, heartbeat, status_text, rates, soaring_params):
             self._tasks.append(asyncio.create_task(coro(), name=f"telemetry-{coro.__name__}"))

@@ -38,7 +38,8 @@ MSG_IDS = {mav.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS", mav.MAVLINK_MSG_ID_GPS_R
            mav.MAVLINK_MSG_ID_VFR_HUD: "VFR_HUD", mav.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
            mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
            mav.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT", mav.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
-           mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION", mav.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT"}
+           mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION", mav.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT",
+           mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: "POSITION_TARGET_GLOBAL_INT"}
 ACTION_MESSAGES = {"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_COUNT", "MISSION_SET_CURRENT",
                    "MISSION_CLEAR_ALL", "MISSION_ITEM_INT", "MISSION_ITEM", "SET_POSITION_TARGET_GLOBAL_INT"}
 SENSORS = (A.MAV_SYS_STATUS_SENSOR_3D_GYRO | A.MAV_SYS_STATUS_SENSOR_3D_ACCEL | A.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -149,6 +150,17 @@ class AutopilotEmulator:
             mv.autopilot_version_send(self.pers.capabilities, self.pers.flight_sw_version, 0, 0, 0,
                                       [0] * 8, [0] * 8, [0] * 8, 0x1209 if self.pers.name == "ardupilot" else 0x26AC,
                                       0x5741 if self.pers.name == "ardupilot" else 0x0011, 0x534F4152)
+        elif name == "POSITION_TARGET_GLOBAL_INT":
+            # Where the position controller is going: the loiter / reposition point in Hold, GUIDED and
+            # LOITER, the current waypoint in a mission (PX4 streams/POSITION_TARGET_GLOBAL_INT.hpp from the
+            # position setpoint triplet; ArduPlane GCS_MAVLINK_Plane::send_position_target_global_int from
+            # next_WP_loc).  A person's "Go here" or Hold moves it without changing the mode.
+            n_e = c.target_point()
+            if n_e is None:
+                return
+            tl, tn = c.home.to_global(*n_e)
+            mv.position_target_global_int_send(self.boot_ms(), A.MAV_FRAME_GLOBAL_INT, 0xFF8, int(round(tl * 1e7)),
+                                               int(round(tn * 1e7)), amsl, 0, 0, 0, 0, 0, 0, 0, 0)
         elif name == "HEARTBEAT":
             self.heartbeat(link)
 

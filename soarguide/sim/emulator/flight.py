@@ -337,6 +337,19 @@ class FlightCore:
                 self.text(SEV_INFO, f"Soaring: {reason}, restoring {th.previous_mode}")
                 self.set_mode(th.previous_mode, f"soaring: {reason.lower()}")
 
+    def target_point(self) -> tuple[float, float] | None:
+        """Where the position controller is going (north, east), as POSITION_TARGET_GLOBAL_INT reports it."""
+        nav = self.mode_def.nav
+        if nav == P.NAV_LOITER_TARGET:
+            return self.target or self.loiter_centre
+        if nav == P.NAV_LOITER_HERE:
+            return self.loiter_centre
+        if nav == P.NAV_MISSION:
+            item = self.mission.item(self.mission.current)
+            if item is not None and item.is_nav() and item.command != NAV_RETURN_TO_LAUNCH:
+                return self.home.to_local(item.x / 1e7, item.y / 1e7)
+        return None
+
     # ---------------------------------------------------------------------- tick
     def demand(self) -> Demand:
         nav = self.mode_def.nav

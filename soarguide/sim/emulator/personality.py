@@ -155,13 +155,13 @@ def px4_params() -> list[Param]:
 # MISSION_CURRENT is sent by the mission manager (mavlink_mission.cpp) at 1 Hz and on change.
 PX4_STREAMS = {"SYS_STATUS": 1.0, "GPS_RAW_INT": 1.0, "GLOBAL_POSITION_INT": 5.0, "ATTITUDE": 15.0,
                "VFR_HUD": 4.0, "HOME_POSITION": 0.5, "EXTENDED_SYS_STATE": 1.0, "MISSION_CURRENT": 1.0,
-               "BATTERY_STATUS": 0.5}
+               "BATTERY_STATUS": 0.5, "POSITION_TARGET_GLOBAL_INT": 1.5}
 # ArduPilot stream groups (GCS_MAVLink/GCS_MAVLink_Parameters.cpp STREAM_*_msgs, formerly
 # ArduPlane/GCS_Mavlink.cpp) at the SRn_* defaults (1 Hz).  HOME_POSITION is sent on request and when home
 # changes, not streamed.  EXTENDED_SYS_STATE is in no group: only SET_MESSAGE_INTERVAL / REQUEST_MESSAGE
 # bring it (mavlink_id_to_ap_message_id), so MAVSDK's in_air depends on its rate request being honoured.
 AP_GROUPS = {
-    mav.MAV_DATA_STREAM_EXTENDED_STATUS: ["SYS_STATUS", "GPS_RAW_INT", "MISSION_CURRENT"],
+    mav.MAV_DATA_STREAM_EXTENDED_STATUS: ["SYS_STATUS", "GPS_RAW_INT", "MISSION_CURRENT", "POSITION_TARGET_GLOBAL_INT"],
     mav.MAV_DATA_STREAM_POSITION: ["GLOBAL_POSITION_INT"],
     mav.MAV_DATA_STREAM_EXTRA1: ["ATTITUDE"],
     mav.MAV_DATA_STREAM_EXTRA2: ["VFR_HUD"],

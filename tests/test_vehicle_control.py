@@ -354,3 +354,51 @@ def test_an_orbit_carried_out_after_the_loiter_ended_is_handed_back():
             await f.step(1.0)
         assert f.sent() == ["reposition", "resume"] and f.app.control.owner is None
     asyncio.run(go())
+
+
+def test_an_edit_left_by_a_command_given_up_is_taken_back_out_until_it_is_gone():
+    """A re-aim that timed out may still land (MAVSDK's upload goes on underneath): the edit it leaves is
+    the operator's mission changed.  The app restores it, and while it is on board and nobody holds the
+    vehicle keeps restoring (at doubling intervals), not once."""
+    from fakes import FakeArduPilot
+    from soarguide.plugins import Intent
+
+    class LateEdit(FakeArduPilot):
+        def __init__(self):
+            super().__init__()
+            self.has_mission_edit = False
+            self.restores_refused = 2
+
+        async def reaim_mission(self, lat, lon, alt, search_radius_m=None, may_fly=None):
+            self.commands.append(("reaim",))
+            self.has_mission_edit = True          # it landed after all...
+            self.last_outcome = "timed out after 30 s"
+            return False                          # ...but was given up
+
+        async def restore_mission(self):
+            self.commands.append(("restore",))
+            if self.restores_refused:
+                self.restores_refused -= 1
+                self.last_outcome = "timed out after 30 s"
+                return False
+            self.has_mission_edit = False
+            return True
+
+    async def go():
+        vehicle = LateEdit()
+        app = App(load_settings(None, ["app.plugins=[]"]), vehicle)
+        t = [0.0]
+        app.flight_time = lambda: t[0]
+        app.update_authority()
+        await app._run_command(Intent("divert", "test", 1000.0, 0.0, source="test"))
+        for _ in range(60):                       # a minute of flight, one tick a second
+            t[0] += 1.0
+            vehicle.state.last_update = time.monotonic()
+            app.hand_back_if_owed()
+            if app._command_task is not None:
+                await app._command_task
+        return vehicle, app
+    vehicle, app = asyncio.run(go())
+    kinds = [c[0] for c in vehicle.commands]
+    assert kinds[0] == "reaim" and kinds.count("restore") == 3 and not vehicle.has_mission_edit
+    assert app.snapshot()["control"]["restore_owed"] is None

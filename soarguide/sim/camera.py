@@ -11,7 +11,10 @@ find the clouds in the pixels: nothing of the world model reaches it.
 
 from __future__ import annotations
 
+import asyncio
 import math
+import time
+from typing import Callable
 
 import numpy as np
 
@@ -98,3 +101,34 @@ class SimCamera:
         below = np.arange(self.model.height)[:, None] >= rows[None, :]
         img[below] = ground.astype(np.uint8)
         return img
+
+
+Pose6 = tuple[float, float, float, float, float, float]   # north, east, alt (m), heading, pitch, roll (deg)
+
+
+async def serve_frames(writer: asyncio.StreamWriter, camera: SimCamera, shot: Callable[[], tuple[Pose6, dict] | None],
+                       period_s: float, running: Callable[[], bool] = lambda: True) -> None:
+    """Render and send frames on one frame-link connection (``soarguide.framelink``) every ``period_s`` wall
+    seconds while ``running()``: ``shot()`` gives the pose to render from and extra header fields, or None to
+    skip this frame (no trusted pose).  Each frame carries its capture time on CLOCK_MONOTONIC and a
+    sequence number (also the render's noise seed).  Rendering runs off the event loop."""
+    from soarguide.framelink import encode_frame
+
+    loop = asyncio.get_running_loop()
+    seq = 0
+    try:
+        while running():
+            t_capture = time.monotonic()
+            taken = shot()
+            if taken is not None:
+                pose, header = taken
+                seq += 1
+                img = await loop.run_in_executor(None, lambda p=pose, q=seq: camera.render(*p, frame_seed=q))
+                writer.write(encode_frame(img, {"t": t_capture, "seq": seq, **header}))
+                await writer.drain()
+            await asyncio.sleep(max(0.0, period_s - (time.monotonic() - t_capture)))
+    except (ConnectionError, asyncio.CancelledError):
+        pass
+    finally:
+        writer.close()
+

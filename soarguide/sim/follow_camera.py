@@ -29,10 +29,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
-from soarguide.framelink import encode_frame  # noqa: E402
 from soarguide.geo import GeoOrigin  # noqa: E402
 from soarguide.sim.world import World  # noqa: E402
-from soarguide.sim.camera import SimCamera  # noqa: E402
+from soarguide.sim.camera import SimCamera, serve_frames  # noqa: E402
 
 log = logging.getLogger("soarguide.follow_camera")
 
@@ -129,25 +128,14 @@ class FollowCamera:
             await asyncio.sleep(0.01)
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        loop = asyncio.get_running_loop()
-        period = 1.0 / self.frame_hz
-        try:
-            while True:
-                t_capture = time.monotonic()
-                p = self.pose
-                if p.fresh() and math.isfinite(p.heading_deg):
-                    self.frames += 1
-                    seq = self.frames
-                    args = (p.north_m, p.east_m, p.alt_m, p.heading_deg, p.pitch_deg, p.roll_deg)
-                    img = await loop.run_in_executor(None, lambda a=args, q=seq: self.camera.render(*a, frame_seed=q))
-                    writer.write(encode_frame(img, {"t": t_capture, "seq": seq, "north_m": round(p.north_m, 1),
-                                                    "east_m": round(p.east_m, 1), "alt_m": round(p.alt_m, 1)}))
-                    await writer.drain()
-                await asyncio.sleep(max(0.0, period - (time.monotonic() - t_capture)))
-        except (ConnectionError, asyncio.CancelledError):
-            pass
-        finally:
-            writer.close()
+        def shot():
+            p = self.pose
+            if not (p.fresh() and math.isfinite(p.heading_deg)):
+                return None    # no trusted pose: no frame (the app's pose would not match it)
+            self.frames += 1
+            return ((p.north_m, p.east_m, p.alt_m, p.heading_deg, p.pitch_deg, p.roll_deg),
+                    {"north_m": round(p.north_m, 1), "east_m": round(p.east_m, 1), "alt_m": round(p.alt_m, 1)})
+        await serve_frames(writer, self.camera, shot, 1.0 / self.frame_hz)
 
     async def run(self, stop: asyncio.Event, on_ready=None) -> None:
         server = await asyncio.start_server(self._serve, "127.0.0.1", self.frame_port)

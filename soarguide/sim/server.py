@@ -33,11 +33,10 @@ from soarguide.sim.emulator.autopilot import AutopilotEmulator
 from soarguide.sim.emulator.flight import FlightCore
 from soarguide.sim.emulator.mission import MissionItem, MissionStore
 from soarguide.sim.emulator.personality import make_personality, param_table
-from soarguide.framelink import encode_frame
 from soarguide.geo import GeoOrigin
 from soarguide.sim.scenario import Scenario
 from soarguide.sim.world import world_from_scenario
-from soarguide.sim.camera import SimCamera
+from soarguide.sim.camera import SimCamera, serve_frames
 from soarguide.sim.glider import GliderPhysics, GliderState
 
 log = logging.getLogger("soarguide.sim_vehicle")
@@ -139,24 +138,12 @@ class SimVehicle:
                 self._stop.set()
 
     async def _serve_frames(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        loop = asyncio.get_running_loop()
-        period = 1.0 / self.cfg.frame_hz
         self._released.set()
-        try:
-            while not self._stop.is_set():
-                s = self.core.s
-                t_capture = time.monotonic()
-                pose = (s.north_m, s.east_m, s.alt_m, s.heading_deg, s.pitch_deg, s.roll_deg)
-                self._frame_seq += 1
-                seq = self._frame_seq
-                img = await loop.run_in_executor(None, lambda p=pose, q=seq: self.camera.render(*p, frame_seed=q))
-                writer.write(encode_frame(img, {"t": t_capture, "seq": seq, "sim_t": round(self.core.t, 2)}))
-                await writer.drain()
-                await asyncio.sleep(max(0.0, period - (time.monotonic() - t_capture)))
-        except (ConnectionError, asyncio.CancelledError):
-            pass
-        finally:
-            writer.close()
+
+        def shot():
+            s = self.core.s
+            return (s.north_m, s.east_m, s.alt_m, s.heading_deg, s.pitch_deg, s.roll_deg), {"sim_t": round(self.core.t, 2)}
+        await serve_frames(writer, self.camera, shot, 1.0 / self.cfg.frame_hz, lambda: not self._stop.is_set())
 
     @property
     def flight_time_s(self) -> float:

@@ -121,8 +121,12 @@ def test_missions_compare_by_meaning_as_a_real_arduplane_reads_them_back():
     assert journal.same_items(sent, back, skip_home=True)
     assert not journal.same_items(sent, back)                                       # home counts when asked
     moved = [dict(d) for d in back]
-    moved[1]["z"] = 124.0
+    moved[1]["z"] = 123.5
     assert not journal.same_items(sent, moved, skip_home=True)                       # a real change is one
+    # 629.16 m goes out as float32 629.15997 and ArduPilot keeps 62915 cm: still the same item
+    cut = [dict(d) for d in sent]
+    cut[1]["z"], back[1]["z"] = 629.16, 629.15
+    assert journal.same_items(cut, back, skip_home=True)
     absolute = [dict(d) for d in back]
     absolute[1]["frame"] = 0
     assert not journal.same_items(sent, absolute, skip_home=True)                    # AMSL is not relative

@@ -30,11 +30,15 @@ ALTITUDE_REFERENCE = {0: "amsl", 5: "amsl", 3: "relative", 6: "relative", 10: "t
 NAV_LAST = 95   # MAV_CMD_NAV_LAST: the frame of a command above it (DO_JUMP, ...) carries no meaning
 
 
+ALTITUDE_TOLERANCE_M = 0.02   # ArduPilot keeps whole centimetres, cut toward zero from a float32 (AP_Mission::
+                              # mavlink_int_to_mission_cmd: 629.16 m goes out as 629.15997 and comes back 629.15)
+
+
 def item_meaning(item: Any) -> tuple:
-    """What an item does, in a form that survives a firmware's round trip: the command, where (x, y to the
-    1e-7 degree they are sent in; altitude to the centimetre ArduPilot stores, ``Location::alt``), with
-    which altitude reference, and its parameters to float32 precision.  ``seq`` and ``current`` are left
-    out (position and state, not content)."""
+    """What an item does, apart from its altitude, in a form that survives a firmware's round trip: the
+    command, where (x, y to the 1e-7 degree they are sent in), with which altitude reference, and its
+    parameters to float32 precision.  ``seq`` and ``current`` are left out (position and state, not
+    content); the altitude is compared with ``ALTITUDE_TOLERANCE_M`` (``same_item``)."""
     d = item if isinstance(item, dict) else item_to_dict(item)
     command = int(d["command"])
     reference = ALTITUDE_REFERENCE.get(int(d["frame"]), int(d["frame"])) if command <= NAV_LAST else "-"
@@ -43,19 +47,24 @@ def item_meaning(item: Any) -> tuple:
         v = float(v)
         return "nan" if v != v else round(v, digits)
     params = tuple(num(d[f], 4) for f in ("param1", "param2", "param3", "param4"))
-    # Centimetres, cut toward zero as ArduPilot stores them; a hair added so 123.45 m (12344.9999 cm in
-    # float32) lands on the same centimetre on both sides.
-    z_cm = int(float(d["z"]) * 100.0 + (1e-3 if float(d["z"]) >= 0 else -1e-3))
-    return (command, reference, int(d["autocontinue"]), params, int(d["x"]), int(d["y"]), z_cm,
-            int(d.get("mission_type", 0)))
+    return (command, reference, int(d["autocontinue"]), params, int(d["x"]), int(d["y"]), int(d.get("mission_type", 0)))
+
+
+def _altitude(item: Any) -> float:
+    return float(item["z"] if isinstance(item, dict) else item.z)
+
+
+def same_item(a: Any, b: Any) -> bool:
+    """The same item by meaning (``item_meaning``), altitudes within ``ALTITUDE_TOLERANCE_M``."""
+    return item_meaning(a) == item_meaning(b) and abs(_altitude(a) - _altitude(b)) <= ALTITUDE_TOLERANCE_M
 
 
 def same_items(a: list[Any], b: list[Any], skip_home: bool = False) -> bool:
-    """The same mission by meaning (``item_meaning``), item by item.  ``skip_home``: ArduPilot's item 0 is
+    """The same mission by meaning (``same_item``), item by item.  ``skip_home``: ArduPilot's item 0 is
     home, which the firmware rewrites whenever home moves (AP_Mission::write_home_to_storage): not the
     operator's content."""
     start = 1 if skip_home else 0
-    return len(a) == len(b) and all(item_meaning(x) == item_meaning(y) for x, y in zip(a[start:], b[start:]))
+    return len(a) == len(b) and all(same_item(x, y) for x, y in zip(a[start:], b[start:]))
 
 
 def with_one_current(items: list[Any], current: int, make: Any) -> list[Any]:

@@ -246,7 +246,7 @@ class MissionsMixin:
         self._original_current = j.current
         self._edit = [MissionItem(**d) for d in j.modified]
         self._divert_at = next((i for i, (a, b) in enumerate(zip(j.original, j.modified))
-                                if journal.item_meaning(a) != journal.item_meaning(b)), len(j.original))
+                                if not journal.same_item(a, b)), len(j.original))
         ok = await self.restore_mission()
         return ("the operator's mission, left edited by a soarguide that stopped mid-divert, is restored "
                 f"(current item {self._operator_item_now() if not ok else 'as the aircraft flies now'})" if ok

@@ -163,3 +163,27 @@ def test_camera_horizon_follows_roll_and_hides_nothing_below_it():
     assert ground.size and (ground.max(axis=0) - ground.min(axis=0)).max() == 0
     above = img[~below].reshape(-1, 3).astype(int)
     assert (above.max(axis=0) - above.min(axis=0)).max() > 50                    # sky with a cloud
+
+
+@pytest.mark.parametrize("mode", ["AUTO", "RTL", "LOITER", "GUIDED", "CIRCLE", "FBWB", "CRUISE"])
+def test_the_motor_follows_ardusoars_altitude_rule_in_every_auto_throttle_mode(mode):
+    """AP_Soaring::suppress_throttle runs whatever the mode: after "Mission complete -> RTL" a running motor
+    stopped at the cutoff and a stopped one started below SOAR_ALT_MIN (it ran only in AUTO, FBWB, CRUISE:
+    2679 s of motor and a 1094 m peak against a 250 m cutoff in a 10 km-finish run)."""
+    c = core("ardupilot", motor=True)
+    assert c.set_mode(mode, "test") and c.mode == mode
+    c.motor_on, c.s.alt_m = True, 260.0                       # above the cutoff with the motor running
+    c.step(0.1)
+    assert not c.motor_on
+    c.s.alt_m = 90.0                                          # below SOAR_ALT_MIN (100 m) with it stopped
+    c.step(0.1)
+    assert c.motor_on and c.log.motor_runs >= 1
+
+
+@pytest.mark.parametrize("mode", ["MANUAL", "FBWA"])
+def test_in_the_pilots_throttle_modes_the_motor_is_left_alone(mode):
+    c = core("ardupilot", motor=True)
+    assert c.set_mode(mode, "test") and c.mode == mode
+    c.motor_on, c.s.alt_m = True, 260.0
+    c.step(0.1)
+    assert c.motor_on

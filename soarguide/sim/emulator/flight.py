@@ -65,6 +65,11 @@ class FlightLog:
     events: list[str] = field(default_factory=list)
 
 
+# ArduPlane modes whose throttle the autopilot sets (Mode::does_auto_throttle): the soaring throttle rule acts in
+# these; MANUAL, STABILIZE, ACRO, TRAINING and FBWA leave the throttle to the pilot's stick.
+AUTO_THROTTLE_MODES = ("AUTO", "RTL", "LOITER", "GUIDED", "CIRCLE", "FBWB", "CRUISE", "THERMAL", "TAKEOFF")
+
+
 class FlightCore:
     def __init__(self, pers: P.Personality, params: ParamTable, mission: MissionStore, home: GeoOrigin,
                  state: GliderState, physics: GliderPhysics, has_motor: bool, floor_m: float = 50.0) -> None:
@@ -298,8 +303,11 @@ class FlightCore:
         alt = self.s.alt_m
         alt_min, alt_max = self.soar_param("SOAR_ALT_MIN", 50.0), self.soar_param("SOAR_ALT_MAX", 350.0)
         cutoff = self.soar_param("SOAR_ALT_CUTOFF", 250.0)
-        if self.mode in ("AUTO", "FBWB", "CRUISE"):
-            # AP_Soaring::suppress_throttle: throttle enabled below SOAR_ALT_MIN, suppressed above the cutoff.
+        if self.mode in AUTO_THROTTLE_MODES:
+            # AP_Soaring::suppress_throttle, called by Plane::update_soaring whenever soaring is active,
+            # whatever the mode (the thermal entry below is what only AUTO, FBWB and CRUISE allow): throttle
+            # enabled below SOAR_ALT_MIN, suppressed above the cutoff; it acts in the auto-throttle modes
+            # (RTL after "Mission complete" included), the pilot's stick has it in the manual ones.
             if self.motor_on and alt >= cutoff:
                 self.motor_on = False
                 self.text(SEV_INFO, f"Soaring: throttle suppressed above {cutoff:.0f} m")
@@ -307,6 +315,7 @@ class FlightCore:
                 self.motor_on = True
                 self.log.motor_runs += 1
                 self.text(SEV_INFO, "Soaring: below SOAR_ALT_MIN, throttle enabled")
+        if self.mode in ("AUTO", "FBWB", "CRUISE"):
             if (not self.motor_on and self.t - self.cruise_since >= self.soar_param("SOAR_MIN_CRSE_S", 10)
                     and alt < alt_max
                     and self.netto_filtered - self._expected_thermal_sink() > self.soar_param("SOAR_VSPEED", 0.7)):

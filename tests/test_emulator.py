@@ -349,17 +349,20 @@ def test_mode_change_takes_effect_in_the_physics(sim):
         east = gcs.command_int(mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, -1, 1, 0, 0,
                                HOME_LAT_E7, HOME_LON_E7 + 400000, 200)   # about 3 km east of home
         assert east.result == mav.MAV_RESULT_ACCEPTED
-        time.sleep(40.0 / SPEEDUP)                     # a 90 deg turn at 45 deg of bank takes about 4 s
-        p1 = gcs.wait("GLOBAL_POSITION_INT", since=time.monotonic())
-        assert p1.vy > 1000 and abs(p1.vx) < 400       # now east
 
         def from_home_m(p) -> float:
             return math.hypot((p.lat - HOME_LAT_E7) * 0.0111, (p.lon - HOME_LON_E7) * 0.0111 * math.cos(0.8273))
-        assert from_home_m(p1) > 350
+        # Waits on what the vehicle reports, not on a guess at how long it takes (a 90 deg turn at 45 deg
+        # of bank is about 4 simulated seconds; the way back some 40): each ends as soon as it is seen.
+        t = time.monotonic()
+        p1 = gcs.wait("GLOBAL_POSITION_INT", 60.0, since=t, cond=lambda p: p.vy > 1000 and abs(p.vx) < 400)
+        assert p1 is not None                          # now east
+        p1 = gcs.wait("GLOBAL_POSITION_INT", 60.0, since=t, cond=lambda p: from_home_m(p) > 350 and p.vy > 1000)
+        assert p1 is not None
         assert gcs.set_mode("RTL").result == mav.MAV_RESULT_ACCEPTED
-        time.sleep(80.0 / SPEEDUP)
-        p2 = gcs.wait("GLOBAL_POSITION_INT", since=time.monotonic())
-        assert from_home_m(p2) < 200                    # back, circling home
+        t = time.monotonic()
+        p2 = gcs.wait("GLOBAL_POSITION_INT", 120.0, since=t, cond=lambda p: from_home_m(p) < 200)
+        assert p2 is not None                           # back, circling home
         assert gcs.modes[-2:] == (["GUIDED", "RTL"] if is_ap(kind) else ["LOITER", "RTL"])
     finally:
         cam.close()

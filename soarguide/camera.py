@@ -115,3 +115,19 @@ class CameraModel:
         _, low = self.ray_angles((cc + 0.5) * cw, (rr + 1.0) * ch, pitch_deg, roll_deg)
         _, high = self.ray_angles((cc + 0.5) * cw, rr * ch, pitch_deg, roll_deg)
         return QuadrantAngles(left, centre, right, elevation, np.minimum(low, elevation), np.maximum(high, elevation))
+
+    def below_horizon_share(self, rows: int, cols: int, pitch_deg: float, roll_deg: float,
+                            margin_deg: float = 0.0, samples: int = 5) -> np.ndarray:
+        """(rows, cols) share of each tile's area that lies more than ``margin_deg`` below the true horizon for
+        this body pitch and roll, from ``samples`` x ``samples`` points per tile.  The level-flight rule of the
+        grid ("the bottom row is ground") holds only wings level; in a banked turn the ground tilts into the
+        lower tiles on the low wing's side."""
+        cw, ch = self.width / cols, self.height / rows
+        f = (np.arange(samples) + 0.5) / samples
+        uu = (np.arange(cols)[:, None] + f[None, :]).ravel() * cw
+        vv = (np.arange(rows)[:, None] + f[None, :]).ravel() * ch
+        u, v = np.meshgrid(uu, vv)
+        _, elevation = self.ray_angles(u, v, pitch_deg, roll_deg)
+        below = (elevation < -margin_deg).reshape(rows, samples, cols, samples)
+        return below.mean(axis=(1, 3))
+

@@ -191,6 +191,13 @@ class SkyMapSettings:
     half_life_s: float = param(180.0, "s", "evidence halves after this long without a new sighting", min=1.0, max=1e6)
     coverage_window_s: float = param(120.0, "s", "a bin counts as covered when seen within this window", min=1.0, max=1e6)
     max_pose_age_s: float = param(0.5, "s", "frames farther than this from any pose sample are dropped", min=0.0, max=60.0)
+    horizon_margin_deg: float = param(2.0, "deg", "a tile's point counts as below the true horizon (from the pose's "
+                                      "pitch and roll) when it is this far below it: the attitude's error", min=0.0, max=20.0)
+    max_below_horizon: float = param(0.1, "-", "a tile with more than this share of its area below the true horizon "
+                                     "never enters the sky map: a banked turn tilts the ground into the frame's lower "
+                                     "tiles, and the detectors judge a whole tile, so a tilted ground edge through "
+                                     "one reads as a cloud edge (judging its sky part only is not built yet)",
+                                     min=0.0, max=1.0)
 
     def check(self) -> None:
         bands = self.elevation_bands_deg

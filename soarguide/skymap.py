@@ -66,6 +66,7 @@ class SkyMap:
         self.time = -np.inf           # time the evidence refers to (decay reference)
         self.frames_used = 0
         self.frames_dropped_no_pose = 0
+        self.tiles_below_horizon = 0   # analysed tiles kept out because the pose put them below the horizon
         self._angle_cache: dict[tuple[int, int, float, float], Any] = {}
 
     # ------------------------------------------------------------------ time
@@ -85,6 +86,14 @@ class SkyMap:
         return float(np.mean(self.az_last_seen >= now - self.settings.coverage_window_s))
 
     # --------------------------------------------------------------- updates
+    def _below_horizon(self, rows: int, cols: int, pitch: float, roll: float) -> np.ndarray:
+        key = ("horizon", rows, cols, round(pitch * 2) / 2, round(roll * 2) / 2)
+        share = self._angle_cache.get(key)
+        if share is None:
+            share = self.camera.below_horizon_share(rows, cols, key[3], key[4], self.settings.horizon_margin_deg)
+            self._angle_cache[key] = share
+        return share
+
     def _angles(self, rows: int, cols: int, pitch: float, roll: float):
         # Quantise attitude to 0.5 deg for the cache: far below the bin size.
         key = (rows, cols, round(pitch * 2) / 2, round(roll * 2) / 2)
@@ -121,7 +130,11 @@ class SkyMap:
         rows, cols = obs.score.shape
         ang = self._angles(rows, cols, pose.pitch_deg, pose.roll_deg)
         self.advance(obs.t)
-        sel = obs.analysed.ravel()
+        # Ground is not sky: tiles mostly below the true horizon at this attitude stay out, whatever the
+        # detector made of them (a tilted ground edge reads as a cloud edge).
+        ground = self._below_horizon(rows, cols, pose.pitch_deg, pose.roll_deg) > self.settings.max_below_horizon
+        self.tiles_below_horizon += int((obs.analysed & ground).sum())
+        sel = (obs.analysed & ~ground).ravel()
         left = ang.left.ravel()[sel] + pose.heading_deg
         right = ang.right.ravel()[sel] + pose.heading_deg
         q_low = ang.elevation_low.ravel()[sel]

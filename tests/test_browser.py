@@ -89,7 +89,7 @@ def test_dashboard_in_headless_chromium(demo):
         assert page.is_disabled("#toggle") and page.is_disabled("#scan")
         page.goto(link)
         page.wait_for_function("document.querySelector('#vehicle').textContent.includes(' m')", timeout=20000)
-        assert not page.is_disabled("#toggle")
+        page.wait_for_function("!document.querySelector('#toggle').disabled", timeout=10000)
         assert page.inner_text("#toggle") == "Pause diverting" and "diverting: on" in page.inner_text("#diverting-state")
         page.click("#toggle")
         page.wait_for_function("document.querySelector('#control-msg').textContent.includes('/api/guidance: done')",

@@ -144,6 +144,7 @@ $("token").addEventListener("input", () => { if (lastState) controlsState(lastSt
 function tokenFromLink() {
   const fromLink = new URLSearchParams(location.hash.slice(1)).get("token");
   if (fromLink) { $("token").value = fromLink; $("control-msg").textContent = "Control token from the link."; }
+  if (lastState) controlsState(lastState.guidance || {}, lastState.authority);   // live at once, not at the next message
 }
 tokenFromLink();
 window.addEventListener("hashchange", tokenFromLink);

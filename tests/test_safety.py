@@ -254,9 +254,14 @@ def test_a_second_soarguide_on_the_same_link_refuses(tmp_path):
             acquire(url)
         out = subprocess.run([sys.executable, "-m", "soarguide", "run", "--no-web", "--set", f"vehicle.url='{url}'"],
                              capture_output=True, text=True, timeout=60)
+        port = free_port()
+        with_web = subprocess.run([sys.executable, "-m", "soarguide", "run", "--set", f"vehicle.url='{url}'",
+                                   "--set", f"web.port={port}"], capture_output=True, text=True, timeout=60)
     finally:
         held.close()
     assert out.returncode == 1 and "already using the vehicle link" in out.stderr
+    # Refused: no line announcing a dashboard that never existed
+    assert with_web.returncode == 1 and "dashboard" not in with_web.stderr
     acquire(url).close()   # released with its holder
 
 

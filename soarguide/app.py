@@ -629,9 +629,11 @@ class App:
             notes = []
             if owed and self.link_ok():
                 last = Intent("resume", "shutdown: handing the vehicle back to its mission", source=APP_SOURCE)
+                permission = self.authority.may_hand_back()
                 ok = await self.execute(last)
                 self.control.carried_out(self.flight_time(), last, ok)
                 notes.append("the vehicle was handed back to its mission" if ok else
+                             f"not handed back: {permission.reason}" if not permission.ok else
                              f"the hand-back was not taken ({getattr(self.vehicle, 'last_outcome', '') or 'refused'})")
             elif owed:
                 notes.append("the vehicle link is down: nothing could be handed back")

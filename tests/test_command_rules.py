@@ -144,3 +144,20 @@ def test_the_hand_back_goes_to_the_item_the_aircraft_would_be_on_now():
     assert v._operator_item_now() == 2
     v.state.mission_current = 4            # past it, on the edit's item 4 = the operator's item 3
     assert v._operator_item_now() == 3
+
+
+def test_an_upload_cut_off_by_a_crash_is_recognised_as_soarguides_own():
+    """soarguide killed mid-upload on ArduPilot (items written as they arrive): the mission on board is
+    half the new edit over the one before.  The next start must recognise it as its own and restore, not
+    call it 'neither soarguide's edit nor the original' and leave it flying."""
+    from soarguide.vehicle import journal
+    wp = lambda n, z: dict(seq=0, frame=6, command=16, current=0, autocontinue=1, param1=0.0, param2=0.0,
+                           param3=0.0, param4=0.0, x=474000000 + n, y=85460000, z=z, mission_type=0)
+    home = dict(wp(0, 488.0), frame=0)
+    previous = [home, wp(1, 200.0), wp(2, 210.0), wp(3, 220.0)]
+    new = [home, wp(1, 200.0), wp(9, 300.0), wp(2, 210.0), wp(3, 220.0)]
+    cut = [home, wp(1, 200.0), wp(9, 300.0), wp(3, 220.0)]        # items 0-2 written, 3 still the old one
+    assert journal.half_written(cut, new, previous, skip_home=True)
+    assert journal.half_written(new, new, previous, skip_home=True) and journal.half_written(previous, new, previous, True)
+    someone = [home, wp(5, 250.0), wp(6, 260.0)]
+    assert not journal.half_written(someone, new, previous, skip_home=True)

@@ -138,7 +138,9 @@ class CommandAuthority:
         it: the operator's own mission is what goes back, in the mode the operator chose."""
         if not (self._armed and self._in_air):
             return Permission(False, "not armed and in the air")
-        if self.mode not in self.allowed():
+        # ArduSoar's own THERMAL, entered from AUTO, counts as AUTO: the restore sends no mode command, and
+        # ArduSoar returns to AUTO on the operator's mission by itself.
+        if self.mode not in self.allowed() and not (self.firmware == "ardupilot" and self.mode == "THERMAL"):
             return Permission(False, f"in {self.mode}, not a take-over mode ({', '.join(self.allowed()) or 'none'})")
         return Permission(True, f"in {self.mode}")
 

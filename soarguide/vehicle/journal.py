@@ -87,7 +87,25 @@ class Journal:
     url: str
     original: list[dict[str, Any]]
     current: int
-    modified: list[dict[str, Any]]
+    modified: list[dict[str, Any]]            # the edit being uploaded
+    previous: list[dict[str, Any]] | None = None   # the mission on board just before that upload
+
+
+def half_written(on_board: list[Any], new: list[Any], previous: list[Any], skip_home: bool = False) -> bool:
+    """Whether ``on_board`` is what an upload of ``new`` over ``previous`` leaves when it stops part way on a
+    firmware that writes items as they arrive (ArduPilot: MISSION_COUNT truncates to the new count, then
+    each item replaces or appends its slot): every item is the new one or the previous one at its index,
+    and its length lies between the two's."""
+    lo, hi = sorted((len(previous), len(new)))
+    if not lo <= len(on_board) <= hi:
+        return False
+    start = 1 if skip_home else 0
+    for i in range(start, len(on_board)):
+        ok_new = i < len(new) and same_item(on_board[i], new[i])
+        ok_prev = i < len(previous) and same_item(on_board[i], previous[i])
+        if not (ok_new or ok_prev):
+            return False
+    return True
 
 
 def write(path: str | Path, journal: Journal) -> None:
@@ -108,7 +126,9 @@ def read(path: str | Path) -> Journal | None:
         return None
     try:
         d = json.loads(path.read_text())
-        return Journal(str(d["url"]), list(d["original"]), int(d["current"]), list(d["modified"]))
+        previous = d.get("previous")
+        return Journal(str(d["url"]), list(d["original"]), int(d["current"]), list(d["modified"]),
+                       None if previous is None else list(previous))
     except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"mission journal {path} is damaged: {exc}") from None
 

@@ -139,7 +139,8 @@ class MissionsMixin:
             # a crash puts the operator's mission back.
             journal.write(self.journal_path, journal.Journal(self.url, [journal.item_to_dict(o) for o in original],
                                                              self._original_current,
-                                                             [journal.item_to_dict(i) for i in items]))
+                                                             [journal.item_to_dict(i) for i in items],
+                                                             [journal.item_to_dict(o) for o in on_board]))
         self._upload_incomplete = True   # until the autopilot has acknowledged the whole upload
         if not await self._command("MISSION_UPLOAD", lambda: mission.upload_mission(items),
                                    MISSION_TRANSFER_TIMEOUT_S):
@@ -233,7 +234,9 @@ class MissionsMixin:
         if journal.same_items(on_board, j.original, skip_home=home):
             journal.remove(self.journal_path)
             return "the operator's mission was already back on the aircraft; journal removed"
-        if not journal.same_items(on_board, j.modified, skip_home=home):
+        # soarguide's edit, whole, or cut off part way by the crash (an upload written item by item).
+        cut_off = j.previous is not None and journal.half_written(on_board, j.modified, j.previous, skip_home=home)
+        if not journal.same_items(on_board, j.modified, skip_home=home) and not cut_off:
             stale = f"{self.journal_path}.stale"
             os.replace(self.journal_path, stale)
             return f"the mission on the aircraft is neither soarguide's edit nor the original: not touched ({stale})"
@@ -245,6 +248,7 @@ class MissionsMixin:
         self._original_mission = [MissionItem(**d) for d in j.original]
         self._original_current = j.current
         self._edit = [MissionItem(**d) for d in j.modified]
+        self._upload_incomplete = cut_off and not journal.same_items(on_board, j.modified, skip_home=home)
         self._divert_at = next((i for i, (a, b) in enumerate(zip(j.original, j.modified))
                                 if not journal.same_item(a, b)), len(j.original))
         ok = await self.restore_mission()

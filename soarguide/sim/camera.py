@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from soarguide.camera import CameraModel, _rot_x, _rot_y
+from soarguide.framelink import encode_frame
 from soarguide.settings import CameraSettings
 from soarguide.sim.world import World
 from soarguide.sim.render import CloudSprite, render_sky
@@ -112,8 +113,6 @@ async def serve_frames(writer: asyncio.StreamWriter, camera: SimCamera, shot: Ca
     seconds while ``running()``: ``shot()`` gives the pose to render from and extra header fields, or None to
     skip this frame (no trusted pose).  Each frame carries its capture time on CLOCK_MONOTONIC and a
     sequence number (also the render's noise seed).  Rendering runs off the event loop."""
-    from soarguide.framelink import encode_frame
-
     loop = asyncio.get_running_loop()
     seq = 0
     try:

@@ -65,9 +65,13 @@ class VehicleControl:
         operator's mission text, which the app restores on its own path."""
         self.owner, self.owed, self._failures = None, None, 0
 
+    def _backoff_s(self, failures: int) -> float:
+        """Flight seconds before the next attempt after ``failures`` in a row: doubling, capped."""
+        return min(self.retry_s * 2.0 ** max(0, failures - 1), self.max_retry_s)
+
     def wait_s(self) -> float:
         """Flight seconds from the last failed attempt to the next."""
-        return min(self.retry_s * 2.0 ** max(0, self._failures - 1), self.max_retry_s)
+        return self._backoff_s(self._failures)
 
     def due(self, t: float, disabled: dict[str, str], owner_wants: bool = True,
             held_for_nobody: bool = False) -> Intent | None:
@@ -108,8 +112,7 @@ class VehicleControl:
             return False
         if self.owner is not None:
             return False
-        wait = min(self.retry_s * 2.0 ** max(0, self._restore_failures - 1), self.max_retry_s)
-        if self._restore_failures and t - self._restore_tried_at < wait:
+        if self._restore_failures and t - self._restore_tried_at < self._backoff_s(self._restore_failures):
             return False
         self._restore_tried_at, self._restore_failures = t, self._restore_failures + 1
         return True

@@ -116,6 +116,7 @@ class MavsdkVehicle(TelemetryMixin, CommandsMixin, MissionsMixin):
         self._mavsdk: Any = None
         self._system: Any = None
         self._tasks: list[asyncio.Task] = []
+        self._mission_transfer_lock = asyncio.Lock()   # one mission-protocol transfer at a time (missions.py)
 
     async def connect(self) -> None:
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -188,7 +189,8 @@ class MavsdkVehicle(TelemetryMixin, CommandsMixin, MissionsMixin):
         if home is None:
             return
         try:
-            items = list(await asyncio.wait_for(MissionRawAsync(self._system).download_geofence(), 10.0))
+            items = list(await asyncio.wait_for(self._transfer(MissionRawAsync(self._system).download_geofence),
+                                                10.0))
         except Exception as exc:   # no fence protocol: the circle and the configured radius apply
             log.warning("event=fence_zones_unread error=%r (the circle fence and app.geofence_radius_m apply)", exc)
             self.state.fence_read = True

@@ -44,14 +44,27 @@ class MissionsMixin:
     def _is_ardupilot(self) -> bool:
         return self.state.firmware == "ardupilot" or self.divert_method == "mission"
 
+    async def _transfer(self, call: Any) -> Any:
+        """One mission-protocol transfer at a time (mission or fence, up or down): MAVSDK took a fence
+        download's MISSION_COUNT 0, running beside a mission download at start, for the mission's, and
+        gave an empty mission (seen in the journal test: the edit then looked like someone else's)."""
+        async with self._mission_transfer_lock:
+            return await call()
+
     async def _download(self, mission: Any) -> list | None:
-        """The mission on the aircraft as it is now, or None (said in the log) when it cannot be read."""
+        """The mission on the aircraft as it is now, or None (said in the log) when it cannot be read.  An
+        empty ArduPilot mission is no reading: home is always its item 0."""
         try:
-            return list(await asyncio.wait_for(mission.download_mission(), MISSION_TRANSFER_TIMEOUT_S))
+            items = list(await asyncio.wait_for(self._transfer(mission.download_mission), MISSION_TRANSFER_TIMEOUT_S))
         except Exception as exc:
             self.last_outcome = f"the mission on the aircraft could not be read ({exc!r})"
             log.warning("event=mission_download_failed error=%r", exc)
             return None
+        if not items and self._is_ardupilot():
+            self.last_outcome = "the mission on the aircraft read back empty (ArduPilot always has home)"
+            log.warning("event=mission_download_failed error=%r", self.last_outcome)
+            return None
+        return items
 
     def _not_ours(self, on_board: list) -> bool:
         """True when the mission on the aircraft is neither soarguide's edit nor, after an upload that may
@@ -142,7 +155,7 @@ class MissionsMixin:
                                                              [journal.item_to_dict(i) for i in items],
                                                              [journal.item_to_dict(o) for o in on_board]))
         self._upload_incomplete = True   # until the autopilot has acknowledged the whole upload
-        if not await self._command("MISSION_UPLOAD", lambda: mission.upload_mission(items),
+        if not await self._command("MISSION_UPLOAD", lambda: self._transfer(lambda: mission.upload_mission(items)),
                                    MISSION_TRANSFER_TIMEOUT_S):
             return False
         self._upload_incomplete, self._edit, self._divert_at = False, items, at
@@ -185,7 +198,7 @@ class MissionsMixin:
         current = min(max(1, self._operator_item_now()), max(1, len(original) - 1))
         items = journal.with_one_current(original, current, MissionItem)
         self._upload_incomplete = True
-        if not await self._command("MISSION_RESTORE", lambda: mission.upload_mission(items),
+        if not await self._command("MISSION_RESTORE", lambda: self._transfer(lambda: mission.upload_mission(items)),
                                    MISSION_TRANSFER_TIMEOUT_S):
             return False
         self._upload_incomplete, self._edit = False, None
@@ -235,8 +248,10 @@ class MissionsMixin:
             journal.remove(self.journal_path)
             return "the operator's mission was already back on the aircraft; journal removed"
         # soarguide's edit, whole, or cut off part way by the crash (an upload written item by item).
-        cut_off = j.previous is not None and journal.half_written(on_board, j.modified, j.previous, skip_home=home)
-        if not journal.same_items(on_board, j.modified, skip_home=home) and not cut_off:
+        whole = journal.same_items(on_board, j.modified, skip_home=home)
+        cut_off = not whole and j.previous is not None and journal.half_written(on_board, j.modified, j.previous,
+                                                                                skip_home=home)
+        if not (whole or cut_off):
             stale = f"{self.journal_path}.stale"
             os.replace(self.journal_path, stale)
             return f"the mission on the aircraft is neither soarguide's edit nor the original: not touched ({stale})"
@@ -248,10 +263,10 @@ class MissionsMixin:
         self._original_mission = [MissionItem(**d) for d in j.original]
         self._original_current = j.current
         self._edit = [MissionItem(**d) for d in j.modified]
-        self._upload_incomplete = cut_off and not journal.same_items(on_board, j.modified, skip_home=home)
+        self._upload_incomplete = cut_off
         self._divert_at = next((i for i, (a, b) in enumerate(zip(j.original, j.modified))
                                 if not journal.same_item(a, b)), len(j.original))
         ok = await self.restore_mission()
         return ("the operator's mission, left edited by a soarguide that stopped mid-divert, is restored "
-                f"(current item {self._operator_item_now() if not ok else 'as the aircraft flies now'})" if ok
+                "(at the item the aircraft would be on now)" if ok
                 else f"restoring the operator's mission failed: {self.last_outcome}")

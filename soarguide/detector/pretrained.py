@@ -1,0 +1,168 @@
+"""The pretrained-feature detector: EfficientNet-Lite0 features pooled per tile, one logistic head.
+
+Per frame: the analysed part (the grid's analysed rows), with the ground painted out where the camera's pose
+puts it (``sky`` mask), goes once through the backbone (``backbone.py``); each tile's descriptor is its
+sky-weighted average of the feature map; the head sees each tile's descriptor beside the mean descriptor of
+the frame (*context*: the same bright tile means something else under overcast than against blue sky) and
+gives P(cumuliform).  A tile with no sky is excluded.  Training: ``evaluation/backbone_train.py``.
+
+The model file (``pretrained-lite0.json``) names its backbone file and its SHA-256, and carries a self-check:
+the scores of a fixed synthetic frame that the training run computed, which the runtime here must reproduce,
+or the file is refused (and the app falls back to the paper's method with the reason).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from soarguide.detector.backbone import Backbone, input_tensor, sky_share_of_cells, tile_pool_weights
+from soarguide.detector.canny_hough import FrameResult, prepare_frame
+from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
+from soarguide.detector.tile_model import ModelError
+
+FORMAT = "soarguide-pretrained-head"
+VERSION = 1
+PARTS = ("tile", "context", "relative")     # what a head may see of a tile (see ``design``)
+
+
+def descriptors(backbone: Backbone, analysed_bgr: np.ndarray, rows: int, cols: int,
+                sky: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """((rows * cols, C) float32 tile descriptors, (rows * cols,) share of sky per tile) of the analysed part
+    of a frame ((H, W, 3) uint8 BGR) and its sky mask ((H, W) bool, None: all sky)."""
+    tensor = input_tensor(analysed_bgr, sky)
+    fmap = backbone.features(tensor)                                     # (C, Hf, Wf)
+    cells = sky_share_of_cells(tensor.shape[2:], sky)
+    weights = tile_pool_weights(rows, cols, cells)
+    sky_share = tile_pool_weights(rows, cols, np.ones_like(cells)) @ cells.ravel()
+    return (weights @ fmap.reshape(fmap.shape[0], -1).T).astype(np.float32), sky_share
+
+
+def design(desc: np.ndarray, parts: tuple[str, ...], usable: np.ndarray | None = None) -> np.ndarray:
+    """(T, C * len(parts)) head input from one frame's (T, C) descriptors: ``tile`` as is, ``context`` the mean
+    of the frame's usable tiles, ``relative`` the tile minus that mean."""
+    usable = np.ones(len(desc), bool) if usable is None else usable
+    mean = desc[usable].mean(axis=0) if usable.any() else desc.mean(axis=0)
+    out = {"tile": desc, "context": np.broadcast_to(mean, desc.shape), "relative": desc - mean}
+    return np.concatenate([out[p] for p in parts], axis=1)
+
+
+@dataclass
+class PretrainedHead:
+    parts: tuple[str, ...]
+    mean: np.ndarray           # (D,) standardisation
+    scale: np.ndarray          # (D,)
+    w: np.ndarray              # (D,)
+    b: float
+    threshold: float
+    backbone: str              # file name beside the model file
+    backbone_sha256: str
+    trained_on: dict[str, Any] = field(default_factory=dict)
+    figures: dict[str, Any] = field(default_factory=dict)
+
+    def logits(self, x: np.ndarray) -> np.ndarray:
+        return ((x - self.mean) / self.scale) @ self.w + self.b
+
+    def probability(self, x: np.ndarray) -> np.ndarray:
+        return 1.0 / (1.0 + np.exp(-np.clip(self.logits(x), -40, 40)))
+
+    def to_doc(self, self_check: list[float]) -> dict[str, Any]:
+        return {"format": FORMAT, "version": VERSION, "parts": list(self.parts), "mean": self.mean.tolist(),
+                "scale": self.scale.tolist(), "w": self.w.tolist(), "b": self.b, "threshold": self.threshold,
+                "backbone": self.backbone, "backbone_sha256": self.backbone_sha256,
+                "self_check": {"frame": "self_check_frame()", "probabilities": self_check},
+                "trained_on": self.trained_on, "figures": self.figures}
+
+    @classmethod
+    def from_doc(cls, doc: dict[str, Any], source: str) -> "PretrainedHead":
+        if doc.get("format") != FORMAT or doc.get("version") != VERSION:
+            raise ModelError(f"{source}: not a {FORMAT} file of version {VERSION}")
+        try:
+            head = cls(tuple(doc["parts"]), np.asarray(doc["mean"], np.float32), np.asarray(doc["scale"], np.float32),
+                       np.asarray(doc["w"], np.float32), float(doc["b"]), float(doc["threshold"]),
+                       str(doc["backbone"]), str(doc["backbone_sha256"]), dict(doc.get("trained_on", {})),
+                       dict(doc.get("figures", {})))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(f"{source}: malformed head: {exc}") from None
+        if any(p not in PARTS for p in head.parts) or not (len(head.mean) == len(head.scale) == len(head.w)):
+            raise ModelError(f"{source}: head parts or sizes do not fit this code")
+        return head
+
+
+def self_check_frame() -> np.ndarray:
+    """A fixed synthetic 1024 x 576 frame (smooth colour noise) whose tile probabilities a model file records."""
+    rng = np.random.default_rng(0)
+    small = rng.integers(0, 256, (9, 16, 3)).astype(np.uint8)
+    import cv2
+    return cv2.resize(small, (1024, 576), interpolation=cv2.INTER_CUBIC)
+
+
+@dataclass
+class PretrainedModel:
+    head: PretrainedHead
+    backbone: Backbone
+
+
+def load_pretrained(path: Path, read_doc) -> PretrainedModel:
+    """The head file and its backbone, checked: the backbone's digest, and the self-check probabilities
+    reproduced by this runtime (within 0.01)."""
+    doc = read_doc(path)
+    head = PretrainedHead.from_doc(doc, str(path))
+    backbone = Backbone(path.parent / head.backbone, head.backbone_sha256)
+    model = PretrainedModel(head, backbone)
+    expected = np.asarray(doc.get("self_check", {}).get("probabilities", []), np.float32)
+    got = frame_probabilities(model, self_check_frame(), rows=3, cols=4)[0].ravel()
+    if expected.shape != got.shape or not np.allclose(got, expected, atol=0.01):
+        raise ModelError(f"{path}: {backbone.runtime} does not reproduce the training run's self-check scores "
+                         f"({np.round(got[:3], 3).tolist()} vs {np.round(expected[:3], 3).tolist()})")
+    return model
+
+
+def frame_probabilities(model: PretrainedModel, frame: np.ndarray, rows: int, cols: int,
+                        sky: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """((rows, cols) P(cumuliform), (rows, cols) sky share) of the analysed part of a frame (the top ``rows``
+    grid rows are taken to be the whole of ``frame`` here)."""
+    desc, share = descriptors(model.backbone, frame[: frame.shape[0]], rows, cols, sky)
+    usable = share > 0
+    p = model.head.probability(design(desc, model.head.parts, usable))
+    return np.where(usable, p, 0.0).reshape(rows, cols), share.reshape(rows, cols)
+
+
+class PretrainedDetector:
+    """``detect(image, sky=None) -> FrameResult`` with the head's P(cumuliform) per tile as ``score``."""
+
+    name = "pretrained"
+
+    def __init__(self, settings, model: PretrainedModel, source: str = "model") -> None:
+        self.settings = settings
+        self.model = model
+        self.source = source
+        override = settings.classifier.probability_threshold
+        self.threshold = override if override > 0 else model.head.threshold
+        self.smoothing = False
+
+    def reset(self) -> None:
+        """Nothing carries over between frames."""
+
+    def detect(self, image: np.ndarray, sky: np.ndarray | None = None) -> FrameResult:
+        t0 = time.perf_counter()
+        bgr, grid, analysed_h = prepare_frame(image, self.settings)
+        rows = grid.analysed_rows
+        excluded = grid.excluded_mask()
+        score = np.zeros(excluded.shape)
+        analysed_sky = None if sky is None else sky[:analysed_h]
+        p, share = frame_probabilities(self.model, bgr[:analysed_h], rows, grid.cols, analysed_sky)
+        score[:rows] = p
+        excluded[:rows] |= share < 0.5
+        score[excluded] = 0.0
+        cumuliform = (score > self.threshold) & ~excluded
+        zeros = np.zeros_like(score)
+        return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=zeros, raw_circles=zeros,
+                           lines=zeros, circles=zeros, score=score, cumuliform=cumuliform, excluded=excluded,
+                           primitives=NO_PRIMITIVES, image=bgr, elapsed_ms=(time.perf_counter() - t0) * 1000.0,
+                           evidence=score / self.threshold * EVIDENCE_AT_THRESHOLD, score_kind="probability",
+                           counts_used=False)

@@ -20,7 +20,11 @@ Prints one line:
   filter object per count (the original code's structure);
   paper_speedup_vs_naive is naive_p50_ms / paper_p50_ms: the same method,
   both implementations.
-All four are timed on the same frames, interleaved frame by frame.
+- learned detectors: ``tile_classifier_p50_ms``, ``tile_cnn_p50_ms`` and ``pretrained_p50_ms``, each the
+  detector alone (smoothing off), and ``pretrained_banked_p50_ms`` with a 30 deg bank's horizon given
+  (the mask, painting out the ground and the sky-weighted pooling included);
+All are timed on the same frames, interleaved frame by frame, on one core (onnxruntime is given one
+thread, as in the service).
 With ``--memory N`` it also runs N frames and adds rss_start_mb / rss_end_mb.
 """
 
@@ -43,10 +47,12 @@ import numpy as np  # noqa: E402
 from filterpy.common import Q_discrete_white_noise  # noqa: E402
 from filterpy.kalman import KalmanFilter  # noqa: E402
 
+from soarguide.camera import CameraModel  # noqa: E402
 from soarguide.detector import create_detector  # noqa: E402
+from soarguide.detector.horizon import Horizon  # noqa: E402
 from soarguide.detector.colour import is_cloud_bgr  # noqa: E402
 from soarguide.settings import DetectorSettings, load_settings  # noqa: E402
-from soarguide.sim.render import CloudSprite, render_sky
+from soarguide.sim.render import CloudSprite, render_sky  # noqa: E402
 
 DEFAULT_DIR = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "drone-sky" / "frames"
 
@@ -192,14 +198,25 @@ def main() -> int:
     for f in frames[:5]:
         detector.detect(f)  # warm-up
         paper.detect(f)
-    full, paper_ms, floor, naive = time_interleaved(
-        [detector.detect, paper.detect, floor_fn(paper_settings), naive_fn(paper_settings)], frames)
+    learned = {m: create_detector(DetectorSettings(method=m), smoothing=False)
+               for m in ("tile_classifier", "tile_cnn", "pretrained")}
+    camera = CameraModel(load_settings(args.config).camera)
+    banked = Horizon(camera, 2.0, 30.0, 2.0)
+    for f in frames[:5]:
+        for d in learned.values():
+            d.detect(f)
+    full, paper_ms, floor, naive, *rest = time_interleaved(
+        [detector.detect, paper.detect, floor_fn(paper_settings), naive_fn(paper_settings),
+         *(d.detect for d in learned.values()), lambda f: learned["pretrained"].detect(f, banked)], frames)
     p50 = float(np.percentile(full, 50))
     paper_p50 = float(np.percentile(paper_ms, 50))
     line = (f"method={detector.name} p50_ms={p50:.2f} p95_ms={np.percentile(full, 95):.2f} "
             f"fps={1000.0 / full.mean():.1f} frames={len(full)} paper_p50_ms={paper_p50:.2f} "
             f"ratio_to_paper={p50 / paper_p50:.2f} floor_p50_ms={np.percentile(floor, 50):.2f} "
             f"naive_p50_ms={np.percentile(naive, 50):.2f} paper_speedup_vs_naive={np.percentile(naive, 50) / paper_p50:.2f}")
+    for (name, d), ms in zip(learned.items(), rest):
+        line += f" {name}_p50_ms={np.percentile(ms, 50):.2f}" if d.name == name else f" {name}_p50_ms=unavailable"
+    line += f" pretrained_banked_p50_ms={np.percentile(rest[-1], 50):.2f}"
     if args.memory:
         start = rss_mb()
         for i in range(args.memory):

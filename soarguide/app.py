@@ -34,6 +34,7 @@ import numpy as np
 
 from soarguide.camera import CameraModel
 from soarguide.detector import FrameError, create_detector
+from soarguide.detector.horizon import Horizon
 from soarguide.detector.overlay import draw_overlay
 from soarguide.framelink import FrameLinkError, LinkFrame, read_frame
 from soarguide.lift import LiftEstimate
@@ -85,13 +86,13 @@ def _overlay_jpeg(result) -> bytes | None:
     return jpg.tobytes() if ok else None
 
 
-def _detect_in_process(settings_dict: dict, image: np.ndarray):
+def _detect_in_process(settings_dict: dict, image: np.ndarray, horizon: Horizon | None = None):
     """Process-pool entry: one detector per worker process (smoothing state lives there)."""
     global _process_detector
     if _process_detector is None:
         from soarguide.settings import DetectorSettings, build
         _process_detector = create_detector(build(DetectorSettings, settings_dict))
-    r = _process_detector.detect(image)
+    r = _process_detector.detect(image, horizon)
     r.image = np.zeros((0, 0, 3), np.uint8)  # do not ship the frame back
     return r
 
@@ -282,12 +283,14 @@ class App:
         det_settings = to_dict(self.settings.detector)
         while not self._stop.is_set():
             frame = await self.slot.get()
+            horizon = self.horizon_at(frame.t)
             try:
                 if process:
-                    result = await loop.run_in_executor(self.executor, _detect_in_process, det_settings, frame.image)
+                    result = await loop.run_in_executor(self.executor, _detect_in_process, det_settings, frame.image,
+                                                        horizon)
                     result.image = frame.image
                 else:
-                    result = await loop.run_in_executor(self.executor, self.detector.detect, frame.image)
+                    result = await loop.run_in_executor(self.executor, self.detector.detect, frame.image, horizon)
             except FrameError as exc:
                 self.detector_errors += 1
                 self.event("frame_rejected", f"frame {frame.seq}: {exc}")
@@ -314,6 +317,14 @@ class App:
                 "t": round(self.flight_time(), 2), "seq": frame.seq, "placed": placed,
                 "cumuliform": [[q["row"], q["col"]] for q in self.last_quadrants if q["cumuliform"]],
                 "score": np.round(result.score, 2).tolist()})
+
+    def horizon_at(self, t: float) -> Horizon | None:
+        """The true horizon at a frame's capture time (its pose's pitch and roll), None without a pose: the
+        detector then keeps the level-flight rule alone."""
+        pose = self.vehicle.poses.at(t)
+        if pose is None:
+            return None
+        return Horizon(self.camera, pose.pitch_deg, pose.roll_deg, self.settings.skymap.horizon_margin_deg)
 
     async def _encode_overlay(self, result) -> None:
         try:

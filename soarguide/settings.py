@@ -135,6 +135,10 @@ class ClassifierSettings:
     cnn_model: str = param("tile-cnn-drone-ccsn", "name or path",
                            "tile CNN model (detector.method = 'tile_cnn'): a name in config/models/ or a file path; "
                            "made by 'soarguide train --model cnn'")
+    pretrained_model: str = param("pretrained-lite0", "name or path",
+                                  "pretrained-feature detector's head (detector.method = 'pretrained'): a name in "
+                                  "config/models/ or a file path, its ONNX backbone beside it; made by "
+                                  "'soarguide train --model pretrained'")
 
 
 @dataclass(frozen=True)
@@ -143,7 +147,7 @@ class DetectorSettings:
                         "cloud-sky boundary and colour features, leave-one-video-out BA 0.907 against 0.741 for "
                         "the paper's; falls back to 'canny_hough' when its model cannot be used) or "
                         "'canny_hough' (the paper's method alone)",
-                        choices=("canny_hough", "tile_classifier", "tile_cnn"))
+                        choices=("canny_hough", "tile_classifier", "tile_cnn", "pretrained"))
     frame: FrameSettings = field(default_factory=FrameSettings)
     preprocess: PreprocessSettings = field(default_factory=PreprocessSettings)
     canny: CannySettings = field(default_factory=CannySettings)

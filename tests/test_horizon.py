@@ -49,3 +49,57 @@ def test_a_cloud_free_banked_sky_puts_no_evidence_in_the_sky_map(roll):
         sky.add_with_pose(Observation(float(k), r.evidence, ~r.excluded),
                           Pose(float(k), float(heading), pitch_deg=2.0, roll_deg=roll))
     assert sky.evidence.max() < settings.ranking.min_evidence, sky.evidence.max()
+
+
+# ---------------------------------------------------------------- the detectors see only the sky
+from soarguide.detector.horizon import Horizon  # noqa: E402
+from soarguide.settings import DetectorSettings, build, to_dict  # noqa: E402
+from soarguide.sim.world import Cloud  # noqa: E402
+
+DETECTORS = ("canny_hough", "tile_classifier", "tile_cnn", "pretrained")
+
+
+def _detector(method: str):
+    d = to_dict(Settings().detector)
+    d["method"] = method
+    det = create_detector(build(DetectorSettings, d), smoothing=False)
+    assert det.name == method, getattr(det, "fallback_reason", "")
+    return det
+
+
+@pytest.mark.parametrize("method", DETECTORS)
+@pytest.mark.parametrize("roll", [-45.0, -30.0, -15.0, 15.0, 30.0, 45.0])
+def test_a_cloud_free_banked_sky_gives_no_detection_with_the_pose(method, roll):
+    """Every detector, given the camera's horizon at capture time, flags nothing in a clear banked sky (the
+    tile classifier flagged up to 4 tiles of the tilted ground edge without it) and leaves the tiles that
+    are mostly ground out of the analysis."""
+    camera = SimCamera(World((0.0, 10000.0), 1000.0))
+    model = CameraModel(Settings().camera)
+    det = _detector(method)
+    for k, heading in enumerate((0.0, 90.0, 200.0)):
+        img = camera.render(0.0, 0.0, 300.0, heading, pitch_deg=2.0, roll_deg=roll, frame_seed=k)
+        r = det.detect(img, Horizon(model, 2.0, roll, 2.0))
+        assert not r.cumuliform.any(), (heading, np.argwhere(r.cumuliform).tolist())
+        share = model.below_horizon_share(4, 4, 2.0, roll, -2.0)      # below 2 deg above the horizon
+        assert r.excluded[share > 0.5].all()
+
+
+@pytest.mark.parametrize("method", DETECTORS)
+@pytest.mark.parametrize("roll", [-30.0, 30.0])
+def test_a_cloud_above_a_tilted_horizon_is_still_found(method, roll):
+    world = World((0.0, 10000.0), 1000.0)
+    world.clouds.append(Cloud(0.0, 1800.0, 1.0))                  # dead ahead, about 22 deg up
+    img = SimCamera(world).render(0.0, 0.0, 300.0, 0.0, pitch_deg=2.0, roll_deg=roll, frame_seed=1)
+    r = _detector(method).detect(img, Horizon(CameraModel(Settings().camera), 2.0, roll, 2.0))
+    assert r.cumuliform[:2].sum() >= 2, np.argwhere(r.cumuliform).tolist()
+
+
+def test_the_horizon_mask_follows_the_camera_model():
+    model = CameraModel(Settings().camera)
+    level = Horizon(model, 0.0, 0.0, 2.0).sky_mask(1024, 576)
+    rows = np.flatnonzero(~level[:, 512])
+    # Level flight with the mount's 12 deg up-tilt: the horizon lies below the image centre.
+    assert 288 < rows[0] < 576 and level[:rows[0]].all()
+    banked = Horizon(model, 0.0, 30.0, 2.0).sky_mask(1024, 576)
+    first_ground = [int(np.flatnonzero(~banked[:, c])[0]) for c in (100, 900)]
+    assert first_ground[1] < first_ground[0]                       # right wing down: ground higher on the right

@@ -10,8 +10,10 @@ from pathlib import Path
 import cv2
 from tqdm import tqdm
 
+from soarguide.camera import CameraModel
 from soarguide.commands import EXIT_BAD_INPUT
 from soarguide.detector import FrameError, create_detector
+from soarguide.detector.horizon import Horizon
 from soarguide.detector.overlay import draw_overlay
 from soarguide.settings import Settings
 from soarguide.sources import iter_sequences
@@ -21,6 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("paths", nargs="+", metavar="PATH", help="image files, folders or video files")
     parser.add_argument("--json", action="store_true", help="print one JSON object per frame")
     parser.add_argument("--out", metavar="DIR", help="write overlay images (like the paper's Figure 2) here")
+    parser.add_argument("--roll", type=float, metavar="DEG",
+                        help="the aircraft's roll when the frames were taken (positive right wing down): only the sky "
+                             "above the true horizon is analysed, as in flight; without --roll and --pitch, the "
+                             "level-flight rule (the grid's bottom row is ground) alone applies")
+    parser.add_argument("--pitch", type=float, metavar="DEG", help="the aircraft's pitch, positive nose up (with "
+                        "--roll; the camera's mount pitch comes from camera.mount_pitch_deg)")
 
 
 def _overlay_name(source: str) -> str:
@@ -59,6 +67,14 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         errors.append(message)
         tqdm.write(f"soarguide: {message}", file=sys.stderr)
 
+    horizon = None
+    if args.roll is not None or args.pitch is not None:
+        attitude = (args.roll or 0.0, args.pitch or 0.0)
+        if not all(-90.0 <= a <= 90.0 for a in attitude):
+            print(f"soarguide: --roll and --pitch must lie in -90..90 degrees, got {attitude[0]:g} and "
+                  f"{attitude[1]:g}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        horizon = Horizon(CameraModel(settings.camera), attitude[1], attitude[0], settings.skymap.horizon_margin_deg)
     out_dir = Path(args.out) if args.out else None
     if out_dir:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -74,7 +90,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
             detector.reset()
             for source, image in seq.frames():
                 try:
-                    result = detector.detect(image)
+                    result = detector.detect(image, horizon)
                 except FrameError as exc:
                     on_error(f"{source}: {exc}, skipped")
                     continue

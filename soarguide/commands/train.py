@@ -11,6 +11,7 @@ import numpy as np
 from tqdm import tqdm
 
 from soarguide.detector.tile_features import FEATURE_NAMES
+from soarguide.detector.tile_model import ModelError
 from soarguide.evaluation.datasets import DatasetError, LabelGrid, load_tile_dataset
 from soarguide.evaluation.metrics import Confusion
 from soarguide.evaluation.report import metrics_table
@@ -19,6 +20,10 @@ from soarguide.evaluation.train import (C_GRID, COLOUR_FEATURES, TrainingUnavail
 from soarguide.commands import bad_input
 from soarguide.settings import Settings
 from soarguide.sources import read_image
+
+
+BACKBONE_FILE = "efficientnet-lite0-block10.onnx"
+PRETRAINED_COPIES = 2     # augmented copies of every frame and photo for the pretrained head
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,11 +38,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "every frame, about five times the cost; the default model has no counts)")
     parser.add_argument("--workers", type=int, default=0, help="processes (default: all cores)")
     parser.add_argument("--json", action="store_true", help="print the cross-validation summary as JSON")
-    parser.add_argument("--model", choices=("logistic", "cnn"), default="logistic",
-                        help="'logistic' (the tile classifier on hand features) or 'cnn' (the tile CNN on pixels, "
-                             "needs PyTorch from the cnn extra)")
+    parser.add_argument("--model", choices=("logistic", "cnn", "pretrained"), default="logistic",
+                        help="'logistic' (the tile classifier on hand features), 'cnn' (the tile CNN on pixels, "
+                             "needs PyTorch from the cnn extra) or 'pretrained' (the logistic head over the shipped "
+                             "EfficientNet-Lite0 features; scikit-learn only)")
     parser.add_argument("--ccsn", metavar="DIR", default=None,
-                        help="with --model cnn: CCSN-layout class folders trained on as a second camera domain")
+                        help="with --model cnn or pretrained: CCSN-layout class folders trained on as a second "
+                             "camera domain")
     parser.add_argument("--cv-folds", type=int, default=4,
                         help="with --model cnn: grouped folds of the selection cross-validation (0: skip it)")
     parser.add_argument("--seed", type=int, default=0, help="with --model cnn: random seed")
@@ -138,6 +145,52 @@ def run_cnn(args: argparse.Namespace, settings: Settings) -> int:
     return 0
 
 
+def run_pretrained(args: argparse.Namespace, settings: Settings) -> int:
+    """The pretrained-feature head: selection figures on grouped folds of the non-frozen data, then the shipped
+    head fitted on all of it and scored once on the frozen set (soarguide.evaluation.backbone_train).  The
+    backbone file is written beside the head."""
+    import hashlib
+    import shutil
+
+    from soarguide.detector import resolve_model_path
+    from soarguide.detector.backbone import Backbone
+    from soarguide.evaluation import backbone_train as bt
+    g = settings.detector.grid
+    out = Path(args.out)
+    backbone_path = resolve_model_path(settings.detector.classifier.pretrained_model).parent / BACKBONE_FILE
+    try:
+        ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
+        ccsn = Path(args.ccsn) if args.ccsn else None
+        if ccsn is not None and not ccsn.is_dir():
+            raise DatasetError(f"{ccsn}: not a folder")
+        backbone = Backbone(backbone_path)
+        total = len(ds.frames) + (sum(1 for d in ccsn.iterdir() if d.is_dir() for _ in d.iterdir()) if ccsn else 0)
+        with tqdm(total=total, unit="image", desc="features", file=sys.stderr, dynamic_ncols=True, leave=False) as bar:
+            units = bt.build_units(backbone, ds, ccsn, settings.detector, copies=PRETRAINED_COPIES, seed=args.seed,
+                                   progress=bar.update)
+        say = lambda m: print(f"soarguide: fold {m} done", file=sys.stderr, flush=True)  # noqa: E731
+        recipe = bt.SHIPPED_RECIPE
+        selection = bt.selection_figures(units, recipe, say) if args.cv_folds > 1 else {}
+        params, frozen = bt.frozen_figures(units, recipe)
+    except (DatasetError, TrainingUnavailable, ModelError) as exc:
+        return bad_input(exc)
+    digest = hashlib.sha256(backbone_path.read_bytes()).hexdigest()
+    head = bt.make_head(params, recipe, backbone_path, digest,
+                        bt.provenance(units, args.dataset, args.ccsn, PRETRAINED_COPIES, backbone_path),
+                        {"selection": selection, "frozen": frozen})
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if (out.parent / BACKBONE_FILE).resolve() != backbone_path.resolve():
+            shutil.copyfile(backbone_path, out.parent / BACKBONE_FILE)
+        out.write_text(json.dumps(head.to_doc(bt.self_check_scores(head, backbone)), default=float) + "\n")
+    except OSError as exc:
+        print(f"soarguide: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    summary = {"model": str(out), "selection": selection, "frozen": frozen}
+    print(json.dumps(summary, default=float) if args.json else json.dumps(summary, indent=1, default=float))
+    return 0
+
+
 def print_cv(cv_summary: dict, pooled: Confusion, videos: dict[str, Confusion]) -> None:
     print("Leave-one-video-out (the classifier trained on the other videos only)")
     print(metrics_table({"pooled": pooled, **videos}, "Video"))
@@ -150,6 +203,8 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         return run_rethreshold(args, settings)
     if args.model == "cnn":
         return run_cnn(args, settings)
+    if args.model == "pretrained":
+        return run_pretrained(args, settings)
     if args.c is not None and not args.c > 0:
         print("soarguide: --c must be positive", file=sys.stderr)
         return 2

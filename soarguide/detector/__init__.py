@@ -1,8 +1,10 @@
-"""Cumuliform cloud detection: the paper's Canny + Hough method and the learned tile classifier.
+"""Cumuliform cloud detection: the paper's Canny + Hough method, the learned tile classifier, the tile CNN and
+the pretrained-feature detector (EfficientNet-Lite0 features, ``pretrained.py``).
 
 ``create_detector(settings)`` returns the detector named by
-``detector.method``; every detector has ``name``, ``detect(image) ->
-FrameResult`` and ``reset()``.  A tile classifier whose model file cannot
+``detector.method``; every detector has ``name``, ``detect(image, horizon=None) ->
+FrameResult`` (with the camera's horizon at capture time, only the sky is analysed: ``horizon.py``) and
+``reset()``.  A tile classifier whose model file cannot
 be used falls back to the paper's method with a warning naming the file
 (``fallback_reason`` on the returned detector says why).
 """
@@ -16,6 +18,7 @@ from typing import Union
 from soarguide.detector.canny_hough import CannyHoughDetector, FrameResult, Primitives
 from soarguide.detector.frames import FrameError
 from soarguide.detector.grid import Grid
+from soarguide.detector.pretrained import PretrainedDetector, PretrainedModel, load_pretrained
 from soarguide.detector.tile_classifier import TileClassifierDetector
 from soarguide.detector.tile_cnn import TileCnn, TileCnnDetector
 from soarguide.detector.tile_model import ModelError, load_model, read_model_doc
@@ -26,7 +29,7 @@ __all__ = ["CannyHoughDetector", "Detector", "FrameError", "FrameResult", "Grid"
            "TileClassifierDetector", "TileCnn", "TileCnnDetector", "create_detector", "load_cnn",
            "resolve_model_path"]
 
-Detector = Union[CannyHoughDetector, TileClassifierDetector, TileCnnDetector]
+Detector = Union[CannyHoughDetector, TileClassifierDetector, TileCnnDetector, PretrainedDetector]
 log = logging.getLogger("soarguide.detector")
 
 
@@ -59,7 +62,8 @@ def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -
     if settings.method == "canny_hough":
         return CannyHoughDetector(settings, smoothing=smoothing)
     learned = {"tile_classifier": (settings.classifier.model, load_model, TileClassifierDetector),
-               "tile_cnn": (settings.classifier.cnn_model, load_cnn, TileCnnDetector)}
+               "tile_cnn": (settings.classifier.cnn_model, load_cnn, TileCnnDetector),
+               "pretrained": (settings.classifier.pretrained_model, load_pretrained_model, PretrainedDetector)}
     if settings.method not in learned:
         raise ValueError(f"detector.method: unknown detector {settings.method!r}")
     name, load, detector_class = learned[settings.method]
@@ -74,6 +78,12 @@ def create_detector(settings: DetectorSettings, smoothing: bool | None = None) -
         fallback = CannyHoughDetector(settings, smoothing=smoothing)
         fallback.fallback_reason = str(exc)
         return fallback
+
+
+def load_pretrained_model(path: Path) -> PretrainedModel:
+    """A pretrained-feature head and its backbone, checked (digest, self-check scores); ModelError naming the
+    file."""
+    return load_pretrained(path, read_model_doc)
 
 
 def load_cnn(path: Path) -> TileCnn:

@@ -19,6 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from soarguide.detector.horizon import paint_ground
 from soarguide.detector.tile_model import ModelError
 
 INPUT_W = 512
@@ -37,11 +38,7 @@ def input_tensor(bgr: np.ndarray, sky: np.ndarray | None = None) -> np.ndarray:
     from the analysed part of a frame, (H, W, 3) uint8 BGR.  Pixels outside ``sky`` ((H, W) bool), when given,
     are painted with the mean colour of the sky pixels first, so the network's receptive fields see no ground
     texture and no horizon edge."""
-    img = bgr
-    if sky is not None and not sky.all():
-        img = bgr.copy()
-        fill = bgr[sky].mean(axis=0) if sky.any() else np.full(3, 127.0)
-        img[~sky] = fill.astype(np.uint8)
+    img = paint_ground(bgr, sky)
     rows, cols = input_size(*bgr.shape[:2])
     small = cv2.resize(img, (cols, rows), interpolation=cv2.INTER_AREA)
     rgb = small[:, :, ::-1].astype(np.float32)

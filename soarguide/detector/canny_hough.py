@@ -26,6 +26,7 @@ from soarguide.detector.frames import normalise_frame
 from soarguide.detector.grid import Grid
 from soarguide.detector.smoothing import CountSmoother
 from soarguide.settings import DetectorSettings
+from soarguide.detector.horizon import Horizon, ground_band, prepare_sky
 
 
 @dataclass
@@ -102,8 +103,10 @@ def prepare_frame(image: object, settings: DetectorSettings) -> tuple[np.ndarray
     return bgr, grid, min(grid.analysed_height, bgr.shape[0])
 
 
-def find_primitives(bgr: np.ndarray, analysed_height: int, settings: DetectorSettings) -> Primitives:
-    """Canny + Hough on the analysed rows of ``bgr`` (H, W, 3 uint8), with the colour test."""
+def find_primitives(bgr: np.ndarray, analysed_height: int, settings: DetectorSettings,
+                    sky: np.ndarray | None = None) -> Primitives:
+    """Canny + Hough on the analysed rows of ``bgr`` (H, W, 3 uint8), with the colour test; edges on the
+    ground and along the horizon (``sky``: the analysed rows' sky mask, see horizon.py) are not taken."""
     roi = bgr[:analysed_height]
     c = settings.canny
     pre = settings.preprocess
@@ -116,6 +119,8 @@ def find_primitives(bgr: np.ndarray, analysed_height: int, settings: DetectorSet
         edge_input = cv2.cvtColor(lab, cv2.COLOR_LAB2BGR)
     lower, upper = canny_thresholds(edge_input, c.lower, c.upper, c.adaptive_percentile)
     edges = cv2.Canny(edge_input, lower, upper, apertureSize=c.aperture, L2gradient=c.l2_gradient)
+    if sky is not None:
+        edges[ground_band(sky)] = 0
     lines = np.zeros((0, 4), dtype=np.float32)
     circles = np.zeros((0, 3), dtype=np.float32)
     if settings.lines.enabled:
@@ -183,14 +188,16 @@ class CannyHoughDetector:
     def reset(self) -> None:
         self._smoother.reset()
 
-    def detect(self, image: np.ndarray) -> FrameResult:
-        """Detect cumuliform quadrants in ``image`` (BGR uint8, any size; see frames.py)."""
+    def detect(self, image: np.ndarray, horizon: Horizon | None = None) -> FrameResult:
+        """Detect cumuliform quadrants in ``image`` (BGR uint8, any size; see frames.py); with the camera's
+        ``horizon`` at capture time, only the sky is analysed (horizon.py)."""
         t0 = time.perf_counter()
         s = self.settings
         g = s.grid
         bgr, grid, analysed_h = prepare_frame(image, s)
-        prims = find_primitives(bgr, analysed_h, s)
-        excluded = grid.excluded_mask()
+        painted, sky, ground_tiles = prepare_sky(bgr, grid, analysed_h, horizon)
+        prims = find_primitives(painted, analysed_h, s, sky)
+        excluded = grid.excluded_mask() | ground_tiles
         raw_lines = grid.attribute_lines(prims.lines[prims.lines_cloud])
         raw_circles = grid.attribute_circles(prims.circles[prims.circles_cloud])
         raw_lines[excluded] = 0.0

@@ -22,6 +22,7 @@ import numpy as np
 
 from soarguide.detector.backbone import Backbone, input_tensor, sky_share_of_cells, tile_pool_weights
 from soarguide.detector.canny_hough import FrameResult, prepare_frame
+from soarguide.detector.horizon import Horizon, prepare_sky
 from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
 from soarguide.detector.tile_model import ModelError
 
@@ -148,16 +149,17 @@ class PretrainedDetector:
     def reset(self) -> None:
         """Nothing carries over between frames."""
 
-    def detect(self, image: np.ndarray, sky: np.ndarray | None = None) -> FrameResult:
+    def detect(self, image: np.ndarray, horizon: Horizon | None = None) -> FrameResult:
+        """P(cumuliform) per tile of ``image`` (BGR uint8, any size); with the camera's ``horizon`` at capture
+        time, only the sky is analysed (horizon.py)."""
         t0 = time.perf_counter()
         bgr, grid, analysed_h = prepare_frame(image, self.settings)
         rows = grid.analysed_rows
-        excluded = grid.excluded_mask()
+        _, sky, ground_tiles = prepare_sky(bgr, grid, analysed_h, horizon)
+        excluded = grid.excluded_mask() | ground_tiles
         score = np.zeros(excluded.shape)
-        analysed_sky = None if sky is None else sky[:analysed_h]
-        p, share = frame_probabilities(self.model, bgr[:analysed_h], rows, grid.cols, analysed_sky)
+        p, _ = frame_probabilities(self.model, bgr[:analysed_h], rows, grid.cols, sky)
         score[:rows] = p
-        excluded[:rows] |= share < 0.5
         score[excluded] = 0.0
         cumuliform = (score > self.threshold) & ~excluded
         zeros = np.zeros_like(score)

@@ -27,6 +27,7 @@ from soarguide.detector.canny_hough import FrameResult, Primitives, find_primiti
 from soarguide.detector.tile_features import tile_features
 from soarguide.detector.tile_model import ModelError, TileModel
 from soarguide.settings import ConfigError, DetectorSettings, build
+from soarguide.detector.horizon import Horizon, prepare_sky
 
 # Sky-map evidence of a tile exactly at the probability threshold, in
 # primitives: the paper's count threshold (Table 2-4 method, "> 7"), which is
@@ -78,22 +79,25 @@ class TileClassifierDetector:
     def reset(self) -> None:
         """Nothing carries over between frames."""
 
-    def detect(self, image: np.ndarray) -> FrameResult:
-        """Detect cumuliform quadrants in ``image`` (BGR uint8, any size; see frames.py)."""
+    def detect(self, image: np.ndarray, horizon: Horizon | None = None) -> FrameResult:
+        """Detect cumuliform quadrants in ``image`` (BGR uint8, any size; see frames.py); with the camera's
+        ``horizon`` at capture time, only the sky is analysed (horizon.py)."""
         t0 = time.perf_counter()
         s = self.counts_settings
         bgr, grid, analysed_h = prepare_frame(image, s)
+        painted, sky, ground_tiles = prepare_sky(bgr, grid, analysed_h, horizon)
         # A colour-only model needs no Canny + Hough: about five times faster.
-        prims = find_primitives(bgr, analysed_h, s) if self.model.uses_counts else NO_PRIMITIVES
-        excluded = grid.excluded_mask()
+        prims = find_primitives(painted, analysed_h, s, sky) if self.model.uses_counts else NO_PRIMITIVES
+        excluded = grid.excluded_mask() | ground_tiles
         lines = grid.attribute_lines(prims.lines[prims.lines_cloud])
         circles = grid.attribute_circles(prims.circles[prims.circles_cloud])
         lines[excluded] = 0.0
         circles[excluded] = 0.0
         rows = grid.analysed_rows
-        feats = tile_features(bgr[:analysed_h], grid, lines[:rows], circles[:rows], self.model.downsample)
+        feats = tile_features(painted[:analysed_h], grid, lines[:rows], circles[:rows], self.model.downsample)
         score = np.zeros_like(lines)
         score[:rows] = self.model.probability(feats)
+        score[excluded] = 0.0
         cumuliform = (score > self.threshold) & ~excluded
         evidence = score / self.threshold * EVIDENCE_AT_THRESHOLD
         return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=lines,

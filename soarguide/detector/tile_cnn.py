@@ -33,6 +33,7 @@ from soarguide.detector.grid import Grid
 from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
 from soarguide.detector.tile_features import FEATURE_NAMES, tile_features
 from soarguide.detector.tile_model import ModelError
+from soarguide.detector.horizon import Horizon, prepare_sky
 
 TILE_H, TILE_W = 24, 40          # network input per tile, pixels (the drone tiles' 16:9, reduced 6x)
 MIN_LOG_STD = 0.1                # floor of the per-frame log-domain spread (a uniform overcast frame)
@@ -189,18 +190,20 @@ class TileCnnDetector:
     def reset(self) -> None:
         """Nothing carries over between frames."""
 
-    def detect(self, image: np.ndarray) -> FrameResult:
+    def detect(self, image: np.ndarray, horizon: Horizon | None = None) -> FrameResult:
         t0 = time.perf_counter()
         bgr, grid, analysed_h = prepare_frame(image, self.settings)
+        painted, _, ground_tiles = prepare_sky(bgr, grid, analysed_h, horizon)
         rows = grid.analysed_rows
-        excluded = grid.excluded_mask()
+        excluded = grid.excluded_mask() | ground_tiles
         score = np.zeros(excluded.shape)
         features = None
         if self.model.features:
             zeros = np.zeros((rows, grid.cols))
-            raw = tile_features(bgr[:analysed_h], grid, zeros, zeros, 4).reshape(rows * grid.cols, -1)
+            raw = tile_features(painted[:analysed_h], grid, zeros, zeros, 4).reshape(rows * grid.cols, -1)
             features = self.model.standardise(raw)
-        score[:rows] = self.model.probability(frame_tiles(bgr[:analysed_h], grid), features).reshape(rows, grid.cols)
+        score[:rows] = self.model.probability(frame_tiles(painted[:analysed_h], grid), features).reshape(rows, grid.cols)
+        score[excluded] = 0.0
         cumuliform = (score > self.threshold) & ~excluded
         zeros = np.zeros_like(score)
         return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=zeros, raw_circles=zeros,

@@ -125,6 +125,8 @@ class App:
         self._t0 = time.monotonic()
         self._last_detection_wall = -math.inf
         self.frames_processed = 0
+        self.frames_with_horizon = 0     # frames analysed with the true horizon from their pose
+        self.ground_flags = 0            # cumuliform tiles more than half below the true horizon (should stay 0)
         self.detector_errors = 0
         self.latencies_ms: collections.deque = collections.deque(maxlen=500)
         self.detect_ms: collections.deque = collections.deque(maxlen=500)
@@ -304,6 +306,13 @@ class App:
             self.latencies_ms.append((done - frame.t) * 1000.0)
             self._fps_window.append(done)
             self.frames_processed += 1
+            if horizon is not None:
+                self.frames_with_horizon += 1
+                # Checked independently of the detector's own mask (no margin, the camera model's geometry):
+                # a tile flagged while more than half of it is ground is false evidence from below the horizon.
+                rows, cols = result.cumuliform.shape
+                ground = self.camera.below_horizon_share(rows, cols, horizon.pitch_deg, horizon.roll_deg) > 0.5
+                self.ground_flags += int((result.cumuliform & ground).sum())
             self._last_detection_wall = done
             analysed = ~result.excluded
             placed = self.sky.add(Observation(frame.t, result.evidence, analysed), self.vehicle.poses)
@@ -573,6 +582,7 @@ class App:
             "detector": {"method": self.detector.name,
                          "fallback_reason": getattr(self.detector, "fallback_reason", None),
                          "fps": round(self.fps(), 2), "frames": self.frames_processed,
+                         "frames_with_horizon": self.frames_with_horizon, "ground_flags": self.ground_flags,
                          "dropped_frames": self.slot.dropped, "errors": self.detector_errors,
                          "latency_ms_p50": round(lat[len(lat) // 2], 1) if lat else None,
                          "detect_ms_p50": round(sorted(self.detect_ms)[len(self.detect_ms) // 2], 2) if self.detect_ms else None,

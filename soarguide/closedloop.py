@@ -210,6 +210,9 @@ def fly_sim(settings: Settings, world: str | Path, duration_s: float, speedup: f
         "flight_over": summary.get("flight_over"),
         "mode_changes": summary.get("mode_changes", [])[-12:],
         "frames_processed": snap["detector"]["frames"],
+        # Frames analysed with their pose's horizon, and tiles flagged though mostly below it (issue #25: 0).
+        "frames_with_horizon": snap["detector"].get("frames_with_horizon", 0),
+        "ground_flags": snap["detector"].get("ground_flags", 0),
         "dropped_frames": snap["detector"]["dropped_frames"],
         "sim_events": summary.get("events", [])[-12:],
         "stopped_by": snap.get("stopped_by"),

@@ -99,7 +99,7 @@ def test_the_horizon_mask_follows_the_camera_model():
     level = Horizon(model, 0.0, 0.0, 2.0).sky_mask(1024, 576)
     rows = np.flatnonzero(~level[:, 512])
     # Level flight with the mount's 12 deg up-tilt: the horizon lies below the image centre.
-    assert 288 < rows[0] < 576 and level[:rows[0]].all()
+    assert 288 < rows[0] < 576 and level[:rows[0], 512].all() and not level[rows[0]:, 512].any()
     banked = Horizon(model, 0.0, 30.0, 2.0).sky_mask(1024, 576)
-    first_ground = [int(np.flatnonzero(~banked[:, c])[0]) for c in (100, 900)]
-    assert first_ground[1] < first_ground[0]                       # right wing down: ground higher on the right
+    ground_rows = (~banked).sum(axis=0)
+    assert ground_rows[900] > ground_rows[512] > ground_rows[100]  # right wing down: ground higher on the right

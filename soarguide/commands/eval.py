@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from soarguide.detector import FrameError, TileClassifierDetector, TileCnnDetector, create_detector
+from soarguide.detector import FrameError, PretrainedDetector, TileClassifierDetector, TileCnnDetector, create_detector
 from soarguide.evaluation.datasets import (DatasetError, LabelGrid, is_tile_dataset, load_class_dataset,
                                            load_tile_dataset)
 from soarguide.evaluation.evaluate import build_table, condition_masks, confusion_at, subset_masks
@@ -99,8 +99,11 @@ def run_class_folders(args: argparse.Namespace, settings: Settings) -> int:
     fitted = bool(trained) and Path(trained).resolve() == Path(ds.root).resolve()
     doc["held_out"] = not fitted
     if fitted:
-        # Trained on this folder, except its frozen groups: those alone give a held-out figure.
+        # Trained on this folder, except its frozen groups: those alone give a held-out figure.  Each model
+        # names its split (the pretrained detector's is its own, declared for issue #25).
         from soarguide.evaluation.cnn_train import ccsn_groups, frozen_group
+        if det.name == "pretrained":
+            from soarguide.evaluation.backbone_split import frozen_ccsn_group as frozen_group
         groups = ccsn_groups(ds.root, [p.path for p in photos])
         frozen = report([p for p in photos if frozen_group(groups[p.path])], cum, not_cum, args.rule_share)
         doc["frozen"] = {k: frozen.to_dict()[k] for k in ("auc", "tpr", "tnr", "ba")}
@@ -232,8 +235,9 @@ def classifier_table(args: argparse.Namespace, det: TileClassifierDetector, ds):
     return table
 
 
-def cnn_table(args: argparse.Namespace, det: TileCnnDetector, ds):
-    """The labelled tiles (counts and conditions as for the classifier) scored by the tile CNN."""
+def cnn_table(args: argparse.Namespace, det, ds):
+    """The labelled tiles (counts and conditions as for the classifier) scored by a detector that is not the
+    tile classifier (the tile CNN, the pretrained-feature detector)."""
     from soarguide.evaluation.train import collect
     with _progress(len(ds.frames), "eval") as bar:
         table = collect(ds, det.settings, 4, args.workers or None, bar.update)
@@ -274,10 +278,11 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
             return run_class_folders(args, settings)
         g = settings.detector.grid
         ds = load_tile_dataset(args.dataset, LabelGrid(g.rows, g.cols, g.excluded_bottom_rows))
-        classifier = settings.detector.method in ("tile_classifier", "tile_cnn")
-        if args.cv and settings.detector.method == "tile_cnn":
-            raise DatasetError("--cv video retrains the logistic tile classifier; the tile CNN's held-out "
-                               "figures (grouped folds and a frozen set) come from `soarguide train --model cnn` "
+        classifier = settings.detector.method in ("tile_classifier", "tile_cnn", "pretrained")
+        if args.cv and settings.detector.method in ("tile_cnn", "pretrained"):
+            raise DatasetError(f"--cv video retrains the logistic tile classifier; the {settings.detector.method} "
+                               "detector's held-out figures (grouped folds and a frozen set) come from `soarguide "
+                               f"train --model {'cnn' if settings.detector.method == 'tile_cnn' else 'pretrained'}` "
                                "and are stored in its model file")
         if args.cv:
             if len(ds.videos) < 2:
@@ -287,7 +292,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         if isinstance(det, TileClassifierDetector):
             table = classifier_table(args, det, ds)
             threshold, line_weight, circle_weight = det.threshold, 1.0, 1.0
-        elif isinstance(det, TileCnnDetector):
+        elif isinstance(det, (TileCnnDetector, PretrainedDetector)):
             table = cnn_table(args, det, ds)
             threshold, line_weight, circle_weight = det.threshold, 1.0, 1.0
         else:
@@ -304,7 +309,7 @@ def run(args: argparse.Namespace, settings: Settings) -> int:
         masks = subset_masks(table, args.subsets)
     except (DatasetError, TrainingUnavailable) as exc:
         return bad_input(exc)
-    learned = isinstance(det, (TileClassifierDetector, TileCnnDetector))
+    learned = isinstance(det, (TileClassifierDetector, TileCnnDetector, PretrainedDetector))
     method = det.name if learned else "canny_hough"
     fitted = training_overlap(det, ds) if learned else []
     if fitted:

@@ -28,7 +28,7 @@ from soarguide.detector.tile_model import ModelError
 
 FORMAT = "soarguide-pretrained-head"
 VERSION = 1
-PARTS = ("tile", "context", "relative")     # what a head may see of a tile (see ``design``)
+PARTS = ("tile", "context", "relative", "zscore")     # what a head may see of a tile (see ``design``)
 
 
 def descriptors(backbone: Backbone, analysed_bgr: np.ndarray, rows: int, cols: int,
@@ -45,11 +45,14 @@ def descriptors(backbone: Backbone, analysed_bgr: np.ndarray, rows: int, cols: i
 
 def design(desc: np.ndarray, parts: tuple[str, ...], usable: np.ndarray | None = None) -> np.ndarray:
     """(T, C * len(parts)) head input from one frame's (T, C) descriptors: ``tile`` as is, ``context`` the mean
-    of the frame's usable tiles, ``relative`` the tile minus that mean."""
+    of the frame's usable tiles, ``relative`` the tile minus that mean, ``zscore`` that divided by the spread
+    over the frame's usable tiles (a frame-level normalisation, as a camera's exposure would need)."""
     usable = np.ones(len(desc), bool) if usable is None else usable
-    mean = desc[usable].mean(axis=0) if usable.any() else desc.mean(axis=0)
-    out = {"tile": desc, "context": np.broadcast_to(mean, desc.shape), "relative": desc - mean}
-    return np.concatenate([out[p] for p in parts], axis=1)
+    ref = desc[usable] if usable.any() else desc
+    mean = ref.mean(axis=0)
+    out = {"tile": lambda: desc, "context": lambda: np.broadcast_to(mean, desc.shape), "relative": lambda: desc - mean,
+           "zscore": lambda: (desc - mean) / (ref.std(axis=0) + 0.1)}
+    return np.concatenate([out[p]() for p in parts], axis=1)
 
 
 @dataclass
@@ -64,9 +67,14 @@ class PretrainedHead:
     backbone_sha256: str
     trained_on: dict[str, Any] = field(default_factory=dict)
     figures: dict[str, Any] = field(default_factory=dict)
+    hidden_w: np.ndarray | None = None     # (D, H) an optional ReLU hidden layer before the output
+    hidden_b: np.ndarray | None = None     # (H,)
 
     def logits(self, x: np.ndarray) -> np.ndarray:
-        return ((x - self.mean) / self.scale) @ self.w + self.b
+        h = (x - self.mean) / self.scale
+        if self.hidden_w is not None:
+            h = np.maximum(h @ self.hidden_w + self.hidden_b, 0.0)
+        return h @ self.w + self.b
 
     def probability(self, x: np.ndarray) -> np.ndarray:
         return 1.0 / (1.0 + np.exp(-np.clip(self.logits(x), -40, 40)))
@@ -75,6 +83,7 @@ class PretrainedHead:
         return {"format": FORMAT, "version": VERSION, "parts": list(self.parts), "mean": self.mean.tolist(),
                 "scale": self.scale.tolist(), "w": self.w.tolist(), "b": self.b, "threshold": self.threshold,
                 "backbone": self.backbone, "backbone_sha256": self.backbone_sha256,
+                "hidden": None if self.hidden_w is None else {"w": self.hidden_w.tolist(), "b": self.hidden_b.tolist()},
                 "self_check": {"frame": "self_check_frame()", "probabilities": self_check},
                 "trained_on": self.trained_on, "figures": self.figures}
 
@@ -87,9 +96,16 @@ class PretrainedHead:
                        np.asarray(doc["w"], np.float32), float(doc["b"]), float(doc["threshold"]),
                        str(doc["backbone"]), str(doc["backbone_sha256"]), dict(doc.get("trained_on", {})),
                        dict(doc.get("figures", {})))
+            hidden = doc.get("hidden")
+            if hidden is not None:
+                head.hidden_w = np.asarray(hidden["w"], np.float32)
+                head.hidden_b = np.asarray(hidden["b"], np.float32)
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"{source}: malformed head: {exc}") from None
-        if any(p not in PARTS for p in head.parts) or not (len(head.mean) == len(head.scale) == len(head.w)):
+        inputs = len(head.w) if head.hidden_w is None else head.hidden_w.shape[0]
+        outputs = len(head.w) if head.hidden_w is None else head.hidden_w.shape[1]
+        if any(p not in PARTS for p in head.parts) or not (len(head.mean) == len(head.scale) == inputs) \
+                or outputs != len(head.w):
             raise ModelError(f"{source}: head parts or sizes do not fit this code")
         return head
 
@@ -106,6 +122,11 @@ def self_check_frame() -> np.ndarray:
 class PretrainedModel:
     head: PretrainedHead
     backbone: Backbone
+
+    @property
+    def trained_on(self) -> dict[str, Any]:
+        """The head's provenance (what it was fitted on, its frozen videos), as the other models give it."""
+        return self.head.trained_on
 
 
 def load_pretrained(path: Path, read_doc) -> PretrainedModel:

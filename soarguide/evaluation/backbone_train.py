@@ -146,6 +146,7 @@ class Recipe:
     c: float = 0.05                 # inverse L2 strength of the logistic head (on standardised inputs)
     mil_top_k: int = MIL_TOP_K
     use_ccsn: bool = True
+    hidden: int = 0                 # units of one ReLU hidden layer (0: a logistic head); then ``c`` is 1 / alpha
 
 
 def _design_all(u: Units, parts: tuple[str, ...]) -> np.ndarray:
@@ -164,20 +165,44 @@ def _balanced_weights(label: np.ndarray, weight: np.ndarray, domain: np.ndarray)
     return out / max(len(np.unique(domain)), 1) * len(label)
 
 
-def _fit_logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray, c: float):
+@dataclass
+class HeadParams:
+    """A fitted head: standardisation, then an optional ReLU hidden layer, then one logistic output."""
+    mean: np.ndarray
+    scale: np.ndarray
+    w: np.ndarray                  # (D,) or (H,) output weights
+    b: float
+    hidden_w: np.ndarray | None = None     # (D, H)
+    hidden_b: np.ndarray | None = None     # (H,)
+
+    def logits(self, x: np.ndarray) -> np.ndarray:
+        h = (x - self.mean) / self.scale
+        if self.hidden_w is not None:
+            h = np.maximum(h @ self.hidden_w + self.hidden_b, 0.0)
+        return h @ self.w + self.b
+
+
+def _fit_logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray, c: float, hidden: int = 0, seed: int = 0) -> HeadParams:
     try:
         from sklearn.linear_model import LogisticRegression
+        from sklearn.neural_network import MLPClassifier
     except ImportError:
         raise TrainingUnavailable("training the pretrained head needs scikit-learn: pip install 'soarguide[train]'") \
             from None
-    mean, scale = x.mean(axis=0), x.std(axis=0) + 1e-6
+    mean, scale = x.mean(axis=0).astype(np.float32), (x.std(axis=0) + 1e-6).astype(np.float32)
+    z = (x - mean) / scale
+    if hidden:
+        mlp = MLPClassifier((hidden,), alpha=1.0 / c, max_iter=300, random_state=seed, batch_size=256)
+        mlp.fit(z, y, sample_weight=w)
+        return HeadParams(mean, scale, mlp.coefs_[1][:, 0].astype(np.float32), float(mlp.intercepts_[1][0]),
+                          mlp.coefs_[0].astype(np.float32), mlp.intercepts_[0].astype(np.float32))
     lr = LogisticRegression(C=c, max_iter=2000)
-    lr.fit((x - mean) / scale, y, sample_weight=w)
-    return mean.astype(np.float32), scale.astype(np.float32), lr.coef_[0].astype(np.float32), float(lr.intercept_[0])
+    lr.fit(z, y, sample_weight=w)
+    return HeadParams(mean, scale, lr.coef_[0].astype(np.float32), float(lr.intercept_[0]))
 
 
-def fit_head(u: Units, recipe: Recipe) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """(mean, scale, w, b) of the logistic head on the units ``u`` (all of them training data)."""
+def fit_head(u: Units, recipe: Recipe) -> HeadParams:
+    """The head fitted on the units ``u`` (all of them training data)."""
     if not recipe.use_ccsn:
         u = u.subset(u.domain == "drone")
     x = _design_all(u, recipe.parts)
@@ -186,11 +211,10 @@ def fit_head(u: Units, recipe: Recipe) -> tuple[np.ndarray, np.ndarray, np.ndarr
     usable = (u.sky > 0).reshape(-1)
     keep = (flat_y >= 0) & usable & (flat_w > 0)
     params = _fit_logistic(flat_x[keep], flat_y[keep], _balanced_weights(flat_y[keep], flat_w[keep], dom[keep]),
-                           recipe.c)
+                           recipe.c, recipe.hidden)
     bags = np.flatnonzero(u.positive_photo)
     if recipe.mil_top_k and len(bags):
-        mean, scale, w, b = params
-        logit = ((x[bags] - mean) / scale) @ w + b                          # (bags, T)
+        logit = params.logits(x[bags])                                       # (bags, T)
         logit = np.where(u.sky[bags] > 0, logit, -np.inf)
         top = np.argsort(-logit, axis=1)[:, :recipe.mil_top_k]
         y = u.label.copy()
@@ -199,15 +223,14 @@ def fit_head(u: Units, recipe: Recipe) -> tuple[np.ndarray, np.ndarray, np.ndarr
         flat_y = y.reshape(-1)
         keep = (flat_y >= 0) & usable & (flat_w > 0)
         params = _fit_logistic(flat_x[keep], flat_y[keep], _balanced_weights(flat_y[keep], flat_w[keep], dom[keep]),
-                               recipe.c)
+                               recipe.c, recipe.hidden)
     return params
 
 
 def score_units(u: Units, params, parts: tuple[str, ...]) -> np.ndarray:
     """(U, T) P(cumuliform), 0 for tiles with no sky."""
-    mean, scale, w, b = params
     x = _design_all(u, parts)
-    p = 1.0 / (1.0 + np.exp(-np.clip(((x - mean) / scale) @ w + b, -40, 40)))
+    p = 1.0 / (1.0 + np.exp(-np.clip(params.logits(x), -40, 40)))
     return np.where(u.sky > 0, p, 0.0)
 
 
@@ -279,9 +302,8 @@ def frozen_figures(u: Units, recipe: Recipe) -> tuple[Any, dict[str, Any]]:
 
 def make_head(params, recipe: Recipe, backbone_path: Path, backbone_sha256: str,
               trained_on: dict[str, Any], figures: dict[str, Any]) -> PretrainedHead:
-    mean, scale, w, b = params
-    return PretrainedHead(recipe.parts, mean, scale, w, b, 0.5, backbone_path.name, backbone_sha256, trained_on,
-                          figures)
+    return PretrainedHead(recipe.parts, params.mean, params.scale, params.w, params.b, 0.5, backbone_path.name,
+                          backbone_sha256, trained_on, figures, params.hidden_w, params.hidden_b)
 
 
 def self_check_scores(head: PretrainedHead, backbone: Backbone) -> list[float]:
@@ -296,8 +318,11 @@ SHIPPED_RECIPE = Recipe(c=0.003)
 
 
 def provenance(u: Units, drone_root: str, ccsn_root: str | None, copies: int, backbone: Path) -> dict[str, Any]:
-    return {"drone_sky": str(drone_root), "ccsn": ccsn_root, "augmented_copies": copies,
-            "frozen_videos": sorted(set(u.group[(u.domain == "drone") & u.frozen])),
+    train = ~u.frozen & (u.copy == 0)
+    return {"drone_dataset": str(drone_root), "ccsn_dataset": ccsn_root, "augmented_copies": copies,
+            "videos": sorted({str(g) for g in u.group[train & (u.domain == "drone")]}),
+            "ccsn_photos": int((train & (u.domain == "ccsn")).sum()),
+            "frozen_videos": sorted({str(g) for g in u.group[(u.domain == "drone") & u.frozen]}),
             "frozen_ccsn_groups": int(len(set(u.group[(u.domain == "ccsn") & u.frozen]))),
             "split": "soarguide/evaluation/backbone_split.py (declared before the first run)",
             "backbone": backbone.name,

@@ -149,10 +149,11 @@ def test_the_monte_carlo_flies_the_apps_own_guidance(monkeypatch):
     calls = []
     real = GuidanceMachine.tick
     monkeypatch.setattr(GuidanceMachine, "tick", lambda self, x: calls.append(x.t) or real(self, x))
-    on = fly_day(sc, load_settings(None, ["camera.mount_pitch_deg=30"]), day, "ranked", dist, 3)
+    # The scenario names the camera's mounting (its envelope), not the configured [camera].
+    sc30 = load_day("cumulus-day", [*SHORT, "envelope.camera_pitch_deg=30"])
+    on = fly_day(sc30, load_settings(None, []), day, "ranked", dist, 3)
     assert len(calls) > 10
-    off = fly_day(sc, load_settings(None, ["camera.mount_pitch_deg=30", "guidance.enabled=false"]), day, "ranked",
-                  dist, 3)
+    off = fly_day(sc30, load_settings(None, ["guidance.enabled=false"]), day, "ranked", dist, 3)
     direct = fly_day(sc, load_settings(None, []), day, "direct", dist, 3)
     assert off.flight_time_s == direct.flight_time_s and off.diversions == 0
     assert on.diversions >= 1
@@ -175,9 +176,10 @@ def test_monte_carlo_json_keeps_its_shape(capsys):
                  "--workers", "1", "--scenario-set", "max_flight_s=600"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["flights"] == 3 and out["seed"] == 2 and out["scenario"] == "sparse-cumulus"
-    assert set(out["strategies"]) == {"direct", "heading-only", "ranked", "scan-first", "oracle"}
+    assert set(out["strategies"]) == {"direct", "heading-only", "ranked", "scan-first", "cloud-oracle", "oracle"}
     keys = {"median_flight_time_s", "mean_flight_time_s", "p10_flight_time_s", "p90_flight_time_s",
-            "thermal_share", "reached_finish_share", "mean_gain_over_direct_s", "oracle_gain_captured"}
+            "thermal_share", "reached_finish_share", "mean_gain_over_direct_s", "oracle_gain_captured",
+            "cloud_oracle_gain_captured", "motor_s_per_hour", "thermals_per_hour", "thermal_climb_m_per_hour"}
     for row in out["strategies"].values():
         assert keys <= set(row)
 

@@ -23,7 +23,11 @@ from soarguide.sim.air import (Atmosphere, Columns, cloud_size_factor, environme
 from soarguide.sim.scenario import load_scenario_as, scenario_path
 
 DIAMETER_SIGMA = 0.4    # log-normal spread of cloud diameters (an assumption, stated)
-STRATEGIES = ("direct", "heading-only", "ranked", "scan-first", "oracle")
+# The height, as a share of the day's zi, at which Allen's Eq. 20 gives the sky's column density: the sky is the
+# day's alone, the same for every aircraft and envelope (a choice, stated: Allen's density falls with height as
+# thermals merge; 0.4 zi is where the reference sheet quotes it, between the low and the high envelopes).
+DENSITY_REFERENCE_ZI = 0.4
+STRATEGIES = ("direct", "heading-only", "ranked", "scan-first", "cloud-oracle", "oracle")
 # Release bands: (SOAR_ALT_CUTOFF = release, SOAR_ALT_MIN = floor, SOAR_ALT_MAX = thermalling ceiling), m.
 RELEASE_BANDS = {
     "ardusoar": (250.0, 50.0, 350.0),   # libraries/AP_Soaring/AP_Soaring.cpp defaults
@@ -42,6 +46,11 @@ class AirParams:
     wind_max_mps: float = param(5.0, "m/s", "... to here, uniformly, from a uniform direction", min=0.0, max=30.0)
     rise_mps: float = param(2.5, "m/s", "a column's rise speed, for its downwind lean (SITL uses the thermal "
                             "strength)", min=0.1, max=20.0)
+    lean: str = param("plume", "-", "where a column's lift is relative to its cloud in the wind: 'plume' (a fixed "
+                      "ground source, the column leaning downwind at wind / rise speed: ArduPilot SITL's "
+                      "get_local_updraft, V) or 'drift' (the thermal drifts with the wind as its cloud does, no "
+                      "offset in a uniform wind: the FAA Glider Flying Handbook's and pilots' account, S)",
+                      choices=("plume", "drift"))
     forecast_error_sd: float = param(0.1, "-", "relative error of the cloud base the operator configures "
                                      "(ranking.cloud_base_agl_m) against the truth", min=0.0, max=1.0)
 
@@ -76,6 +85,10 @@ class ColumnParams:
     rgain_max: float = param(1.2, "-", "... to here (NREL/SSRS's choice)", min=0.1, max=5.0)
     dead_cloud_density_per_km2: float = param(0.0, "1/km^2", "extra passive clouds with no lift (an "
                                               "overdeveloped sky's remnants)", min=0.0, max=20.0)
+    cloud_placement: str = param("random", "-", "which columns carry a cloud: 'random' (independent of strength) "
+                                 "or 'strength' (the strongest ones: forced and active cumulus form where thermals "
+                                 "reach the condensation level, Stull 1985, V qualitative; the extreme of that "
+                                 "tendency, an assumption)", choices=("random", "strength"))
 
     def check(self) -> None:
         if self.cloud_on_share >= self.lift_share and self.cumulus_cover > 0:
@@ -97,6 +110,24 @@ class AirframeParams:
 
     def polar_params(self) -> Polar:
         return POLARS[self.polar]
+
+
+@dataclass(frozen=True)
+class EnvelopeParams:
+    """The operator's envelope: ArduSoar's heights, the motor, and the camera's mounting.  A height of 0 takes
+    the ``release`` preset's."""
+    release_m: float = param(0.0, "m", "height at release, and SOAR_ALT_CUTOFF (where a motor stops); 0: the "
+                             "preset's", min=0.0, max=10000.0)
+    alt_min_m: float = param(0.0, "m", "SOAR_ALT_MIN: the floor (a motor starts below it); 0: the preset's",
+                             min=0.0, max=10000.0)
+    alt_max_m: float = param(0.0, "m", "SOAR_ALT_MAX: thermalling stops here; 0: the preset's", min=0.0, max=10000.0)
+    motor: bool = param(False, "-", "a motor glider: below SOAR_ALT_MIN the motor climbs back to SOAR_ALT_CUTOFF "
+                        "(ArduSoar's rule), so the flight lasts until max_flight_s and motor time is the figure")
+    motor_climb_mps: float = param(2.0, "m/s", "climb rate under motor", min=0.1, max=50.0)
+    camera_pitch_deg: float = param(12.0, "deg", "camera mount pitch above the body's axis (camera.mount_pitch_deg)",
+                                    min=-30.0, max=90.0)
+    camera_hfov_deg: float = param(60.0, "deg", "camera horizontal field of view (camera.hfov_deg)", min=10.0,
+                                   max=170.0)
 
 
 @dataclass(frozen=True)
@@ -124,10 +155,19 @@ class DayScenario:
     air: AirParams = field(default_factory=AirParams)
     columns: ColumnParams = field(default_factory=ColumnParams)
     airframe: AirframeParams = field(default_factory=AirframeParams)
+    envelope: EnvelopeParams = field(default_factory=EnvelopeParams)
 
     @property
     def band(self) -> tuple[float, float, float]:
-        return RELEASE_BANDS[self.release]
+        """(release = SOAR_ALT_CUTOFF, SOAR_ALT_MIN, SOAR_ALT_MAX) in m: the envelope's, or the preset's."""
+        preset, e = RELEASE_BANDS[self.release], self.envelope
+        return (e.release_m or preset[0], e.alt_min_m or preset[1], e.alt_max_m or preset[2])
+
+    def check(self) -> None:
+        release, floor, ceiling = self.band
+        if not floor < release <= ceiling:
+            raise ConfigError(f"envelope: needs SOAR_ALT_MIN < release <= SOAR_ALT_MAX, got {floor:g} < "
+                              f"{release:g} <= {ceiling:g}")
 
 
 def is_day_scenario(name_or_path: str) -> bool:
@@ -193,17 +233,23 @@ def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
     lift_life = mean_life * c.lift_share
     t0, t1 = -4.0 * mean_life, sc.max_flight_s
     release, floor, _ = sc.band
-    density = column_density_per_km2(c, zi, 0.5 * (release + floor))
+    density = column_density_per_km2(c, zi, DENSITY_REFERENCE_ZI * zi)
     rate = density * area_km2 / lift_life          # births per second
     n = rng.poisson(rate * (t1 - t0))
     life = c.lifetime_median_s * np.exp(c.lifetime_sigma * rng.standard_normal(n))
-    cloudy = rng.random(n) < cloud_share(c, density)
+    draw = rng.random(n)
     cols = dict(
         trigger_n=rng.uniform(n0, n1, n), trigger_e=rng.uniform(e0, e1, n), born_s=rng.uniform(t0, t1, n),
         life_s=life, lift_share=np.full(n, c.lift_share),
-        cloud_on_share=np.where(cloudy, c.cloud_on_share, np.inf),
         wgain=rng.uniform(c.wgain_min, c.wgain_max, n), rgain=rng.uniform(c.rgain_min, c.rgain_max, n),
         cloud_diameter_m=c.cloud_diameter_median_m * np.exp(DIAMETER_SIGMA * rng.standard_normal(n)))
+    share = cloud_share(c, density)
+    if c.cloud_placement == "strength":
+        # The same share of columns, the strongest ones (ties cannot happen: wgain is continuous).
+        cloudy = cols["wgain"] >= np.quantile(cols["wgain"], 1.0 - share) if n and share > 0 else np.zeros(n, bool)
+    else:
+        cloudy = draw < share
+    cols["cloud_on_share"] = np.where(cloudy, c.cloud_on_share, np.inf)
     # Dead clouds: remnants with no column under them, present from release and drifting with the wind.  They
     # are placed over the sky plus the stretch upwind that drifts over it during the flight, so their density
     # there stays the regime's; each trigger is set back by its lean, so the cloud itself starts at the point.
@@ -212,7 +258,7 @@ def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
         dn0, dn1 = n0 - max(0.0, span_n), n1 - min(0.0, span_n)
         de0, de1 = e0 - max(0.0, span_e), e1 - min(0.0, span_e)
         m = rng.poisson(c.dead_cloud_density_per_km2 * (dn1 - dn0) * (de1 - de0) / 1e6)
-        lean_s = zi / a.rise_mps
+        lean_s = zi / a.rise_mps if a.lean == "plume" else 0.0
         extra = dict(trigger_n=rng.uniform(dn0, dn1, m) - wind_n * lean_s,
                      trigger_e=rng.uniform(de0, de1, m) - wind_e * lean_s,
                      born_s=np.zeros(m), life_s=np.full(m, sc.max_flight_s + 1.0), lift_share=np.full(m, 1e-9),
@@ -222,7 +268,7 @@ def random_day(sc: DayScenario, rng: np.random.Generator) -> Day:
     columns = Columns(**cols)
     # Allen's environment sink at the glider's heights, for the day's column density.
     env = environment_sink_mps(0.5 * (release + floor), zi, wstar, density) if density > 0 else 0.0
-    atmosphere = Atmosphere(zi, wstar, wind_n, wind_e, columns, env_sink_mps=env, rise_mps=a.rise_mps)
+    atmosphere = Atmosphere(zi, wstar, wind_n, wind_e, columns, env_sink_mps=env, rise_mps=a.rise_mps, lean=a.lean)
     forecast = zi * max(0.3, 1.0 + a.forecast_error_sd * rng.standard_normal())
     sink_factor = max(0.5, 1.0 + sc.airframe.sink_spread * rng.standard_normal())
     return Day(atmosphere, forecast, sink_factor, wind_from, wind)

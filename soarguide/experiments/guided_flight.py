@@ -24,9 +24,14 @@ Strategies are settings of that one policy: ``direct`` runs no guidance
 (ArduSoar alone); ``heading-only`` ranks by evidence alone, reach
 ignored (the paper's idea, its situation (b)); ``ranked`` is the
 configured ranking; ``scan-first`` asks for a 360 deg overview at release,
-then ranks; ``oracle`` knows every lifting core and diverts to the best
-reachable one through the same command link: the upper bound no camera
-can beat.
+then ranks; ``cloud-oracle`` knows every cloud-topped column that still
+lifts and where its core is at the aircraft's height, and diverts to the
+best reachable one: the ceiling for a camera; ``oracle`` knows every lifting
+core, clouded or not: the physical upper bound no camera can reach.
+
+The scenario's envelope (``DayScenario.envelope``) sets ArduSoar's heights,
+the motor and the camera's mounting (pitch, field of view), which replace
+the configured ``[camera]`` for the flight.
 """
 
 from __future__ import annotations
@@ -74,6 +79,9 @@ class FlightOutcome:
     climb_s: float
     diversions: int
     max_alt_m: float
+    motor_s: float = 0.0              # seconds with the motor running
+    motor_runs: int = 0
+    thermal_climb_m: float = 0.0      # height gained in THERMAL mode (net of the circles that lost height)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -146,6 +154,7 @@ def ranking_for(strategy: str, settings: Settings, day: Day, floor_m: float, gli
 
 def build_core(sc: DayScenario, day: Day, polar: Polar) -> FlightCore:
     release, floor, ceiling = sc.band
+    motor = sc.envelope.motor
     pers = make_personality(sc.firmware, floor, ceiling, release)
     params = param_table(pers)
     for name, value in (("SOAR_POLAR_CD0", polar.cd0), ("SOAR_POLAR_B", polar.b), ("SOAR_POLAR_K", polar.k),
@@ -164,16 +173,26 @@ def build_core(sc: DayScenario, day: Day, polar: Polar) -> FlightCore:
     heading = math.degrees(math.atan2(sc.finish_east_m, sc.finish_north_m)) % 360.0
     state = GliderState(alt_m=release, speed_mps=sc.airframe.cruise_speed_mps, heading_deg=heading)
     wind = (day.atmosphere.wind_n_mps, day.atmosphere.wind_e_mps)
-    physics = GliderPhysics(World((sc.finish_east_m, sc.finish_north_m), day.atmosphere.zi_m), 0.0, 0.0, state,
+    physics = GliderPhysics(World((sc.finish_east_m, sc.finish_north_m), day.atmosphere.zi_m), 0.0,
+                            sc.envelope.motor_climb_mps if motor else 0.0, state,
                             air=day.atmosphere, polar=polar, wind_ne_mps=wind)
-    return FlightCore(pers, params, mission, HOME, state, physics, has_motor=False, floor_m=floor)
+    return FlightCore(pers, params, mission, HOME, state, physics, has_motor=motor, floor_m=floor)
+
+
+def camera_settings(sc: DayScenario, settings: Settings) -> Settings:
+    """The settings with the scenario's camera mounting (pitch, field of view) in place of ``[camera]``."""
+    e = sc.envelope
+    return replace(settings, camera=replace(settings.camera, mount_pitch_deg=e.camera_pitch_deg,
+                                            hfov_deg=e.camera_hfov_deg))
 
 
 class Oracle:
-    """Knows every lifting core: diverts to the reachable one with the best climb on arrival."""
+    """Knows every lifting core (``clouds_only``: every core under a cloud, the ceiling for a camera): diverts to
+    the reachable one with the best climb on arrival."""
 
-    def __init__(self, sc: DayScenario, day: Day, polar: Polar, vspeed_mps: float) -> None:
+    def __init__(self, sc: DayScenario, day: Day, polar: Polar, vspeed_mps: float, clouds_only: bool = False) -> None:
         self.sc, self.day, self.polar = sc, day, polar
+        self.clouds_only = clouds_only
         self.vspeed = vspeed_mps          # SOAR_VSPEED: what ArduSoar's entry needs above its thermalling sink
         self.target: int | None = None
         self.used: set[int] = set()
@@ -191,6 +210,9 @@ class Oracle:
         # Still-air reach plus a tail wind's worth, in 1 km steps (the nearby-column cache is kept per radius).
         reach_m = 1000.0 * math.ceil(((s.alt_m - floor) * v / max(sink, 1e-3) + 1000.0) / 1000.0)
         cn, ce, idx = atm.lifting_cores(core.t, s.alt_m, (s.north_m, s.east_m), reach_m)
+        if self.clouds_only:
+            clouded = atm.cloud_visible(idx, core.t)
+            cn, ce, idx = cn[clouded], ce[clouded], idx[clouded]
         if len(idx) == 0:
             return None
         dn, de = cn - s.north_m, ce - s.east_m
@@ -231,6 +253,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
             seed: int, flight: int = 0) -> FlightOutcome:
     """Fly one strategy through one day; deterministic for a seed."""
     rng = np.random.default_rng(seed)
+    settings = camera_settings(sc, settings)
     base = sc.airframe.polar_params()
     polar = Polar(base.cd0 * day.sink_factor, base.b * day.sink_factor, base.k)
     core = build_core(sc, day, polar)
@@ -242,7 +265,8 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
     link = SimCommandLink(core, authority)
     machine: GuidanceMachine | None = None
     detector: SimulatedDetector | None = None
-    oracle = Oracle(sc, day, polar, core.soar_param("SOAR_VSPEED", 0.7)) if strategy == "oracle" else None
+    oracle = (Oracle(sc, day, polar, core.soar_param("SOAR_VSPEED", 0.7), clouds_only=strategy == "cloud-oracle")
+              if strategy in ("oracle", "cloud-oracle") else None)
     if guided:
         sky = SkyMap(settings.skymap, CameraModel(settings.camera))
         ranking = ranking_for(strategy, settings, day, floor, base.glide_ratio(sc.airframe.cruise_speed_mps))
@@ -257,6 +281,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
     next_frame = next_tick = 0.0
     scan_pending = strategy == "scan-first"
     climb_s = 0.0
+    thermal_climb_m = 0.0
     reached = False
     dt = sc.step_s
     while core.t < sc.max_flight_s and not core.flight_over:
@@ -269,6 +294,8 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
         core.statustexts.clear()
         if s.climb_mps > 0:
             climb_s += dt
+        if core.mode == "THERMAL":
+            thermal_climb_m += s.climb_mps * dt
         if detector is not None and machine is not None and core.t >= next_frame:
             next_frame = core.t + sc.frame_interval_s
             detector.observe(machine.sky, day.atmosphere, core.t,
@@ -291,7 +318,8 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
             _oracle_tick(oracle, core, link, authority)
     return FlightOutcome(flight, strategy, round(min(core.t, sc.max_flight_s), 1), reached,
                          core.log.thermals_entered, round(climb_s, 1),
-                         machine.diversions if machine is not None else 0, round(core.log.max_alt_m, 1))
+                         machine.diversions if machine is not None else 0, round(core.log.max_alt_m, 1),
+                         round(core.log.motor_s, 1), core.log.motor_runs, round(thermal_climb_m, 1))
 
 
 def _oracle_tick(oracle: Oracle, core: FlightCore, link: SimCommandLink, authority: CommandAuthority) -> None:

@@ -80,9 +80,18 @@ def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATE
     for r in results:
         by.setdefault(r.strategy, {})[r.flight] = r
     direct = by.get("direct", {})
-    oracle = by.get("oracle", {})
-    common = sorted(set(direct) & set(oracle))
-    oracle_gain = float(np.mean([oracle[i].flight_time_s - direct[i].flight_time_s for i in common])) if common else None
+
+    def mean_gain(of: dict[int, FlightOutcome], value: Callable[[FlightOutcome], float]) -> float | None:
+        common = sorted(set(direct) & set(of))
+        return float(np.mean([value(of[i]) - value(direct[i]) for i in common])) if common else None
+
+    def per_hour(r: FlightOutcome, v: float) -> float:
+        return v / max(r.flight_time_s, 1.0) * 3600.0
+
+    flight_time = lambda r: r.flight_time_s  # noqa: E731
+    motor_saved = lambda r: -per_hour(r, r.motor_s)  # noqa: E731
+    ceilings = {name: (mean_gain(by.get(name, {}), flight_time), mean_gain(by.get(name, {}), motor_saved))
+                for name in ("oracle", "cloud-oracle")}
     out: dict[str, dict[str, Any]] = {}
     for s in strategies:
         rs = by.get(s)
@@ -99,6 +108,11 @@ def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATE
             "reached_finish_share": round(float(np.mean([rs[i].reached_finish for i in flights])), 3),
             "mean_thermals": round(float(np.mean([rs[i].thermals for i in flights])), 2),
             "mean_diversions": round(float(np.mean([rs[i].diversions for i in flights])), 2),
+            # For a motor glider (its flights last max_flight_s) these, not the flight time, are the result.
+            "motor_s_per_hour": round(float(np.mean([per_hour(rs[i], rs[i].motor_s) for i in flights])), 1),
+            "thermals_per_hour": round(float(np.mean([per_hour(rs[i], rs[i].thermals) for i in flights])), 2),
+            "thermal_climb_m_per_hour": round(float(np.mean([per_hour(rs[i], rs[i].thermal_climb_m)
+                                                             for i in flights])), 1),
             "flights": len(flights),
         }
         paired = [i for i in flights if i in direct]
@@ -107,8 +121,14 @@ def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATE
             row["mean_gain_over_direct_s"] = round(float(gain.mean()), 1)
             dmed = float(np.median([direct[i].flight_time_s for i in paired]))
             row["median_ratio_to_direct"] = round(float(np.median(t)) / dmed, 3) if dmed > 0 else None
-            row["oracle_gain_captured"] = (round(float(gain.mean()) / oracle_gain, 3)
-                                           if oracle_gain is not None and oracle_gain > 1e-9 else None)
+            saved = float(np.mean([motor_saved(rs[i]) - motor_saved(direct[i]) for i in paired]))
+            row["motor_s_per_hour_saved_over_direct"] = round(saved, 1)
+            for name, key in (("oracle", "oracle"), ("cloud-oracle", "cloud_oracle")):
+                t_gain, m_gain = ceilings[name]
+                row[f"{key}_gain_captured"] = (round(float(gain.mean()) / t_gain, 3)
+                                               if t_gain is not None and t_gain > 1e-9 else None)
+                row[f"{key}_motor_saving_captured"] = (round(saved / m_gain, 3)
+                                                       if m_gain is not None and m_gain > 1e-9 else None)
         out[s] = row
     return out
 
@@ -116,8 +136,9 @@ def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATE
 def markdown_table(summary: dict[str, dict[str, Any]], title: str) -> str:
     lines = [title, "",
              "| strategy | median s | mean s | p10 s | p90 s | >= 1 thermal | reached F | gain over direct s | "
-             "median / direct | oracle gain captured |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "median / direct | cloud-oracle gain captured | oracle gain captured | motor s/h | thermals/h | "
+             "thermal climb m/h |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
 
     def pct(v: Any) -> str:
         return "-" if v is None else f"{100 * v:.1f} %"
@@ -127,5 +148,7 @@ def markdown_table(summary: dict[str, dict[str, Any]], title: str) -> str:
         lines.append(f"| {name} | {s['median_flight_time_s']:.0f} | {s['mean_flight_time_s']:.0f} | "
                      f"{s['p10_flight_time_s']:.0f} | {s['p90_flight_time_s']:.0f} | {pct(s['thermal_share'])} | "
                      f"{pct(s['reached_finish_share'])} | {s.get('mean_gain_over_direct_s', 0):.0f} | "
-                     f"{'-' if ratio is None else f'{ratio:.2f}'} | {pct(s.get('oracle_gain_captured'))} |")
+                     f"{'-' if ratio is None else f'{ratio:.2f}'} | {pct(s.get('cloud_oracle_gain_captured'))} | "
+                     f"{pct(s.get('oracle_gain_captured'))} | {s['motor_s_per_hour']:.0f} | "
+                     f"{s['thermals_per_hour']:.2f} | {s['thermal_climb_m_per_hour']:.0f} |")
     return "\n".join(lines)

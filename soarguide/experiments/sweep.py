@@ -87,13 +87,12 @@ def run_sweep(spec: SweepSpec, settings: Settings, default_scenario: str, worker
             overrides.append(f"release={cell['release']}")
         if "detector" in cell:
             overrides.append(f"detector={cell['detector']}")
+        if "camera_pitch_deg" in cell:
+            overrides.append(f"envelope.camera_pitch_deg={float(cell['camera_pitch_deg'])}")
         sc = load_day(cell.get("scenario", default_scenario), overrides)
         st = settings
-        if "camera_pitch_deg" in cell:
-            st = dataclasses.replace(settings, camera=dataclasses.replace(
-                settings.camera, mount_pitch_deg=float(cell["camera_pitch_deg"])))
         results = run_monte_carlo(sc, st, spec.flights, spec.seed, spec.strategies, workers, progress, scheduler)
-        full = {"scenario": sc.name, "camera_pitch_deg": st.camera.mount_pitch_deg,
+        full = {"scenario": sc.name, "camera_pitch_deg": sc.envelope.camera_pitch_deg,
                 "detector": sc.detector or st.detector.method, "release": sc.release}
         for strategy, summary in summarise(results, spec.strategies).items():
             rows.append({**full, "strategy": strategy, **summary})

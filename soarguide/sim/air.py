@@ -178,6 +178,9 @@ class Atmosphere:
     columns: Columns
     env_sink_mps: float = 0.0
     rise_mps: float = 2.5      # a column's rise speed for its lean (SITL: the thermal strength W)
+    # 'plume': a fixed ground trigger, the column leaning downwind at wind / rise (ArduPilot SITL); 'drift': the
+    # column and its cloud drift with the wind together from the trigger at birth, no lean in a uniform wind.
+    lean: str = "plume"
 
     def __post_init__(self) -> None:
         c = self.columns
@@ -189,10 +192,17 @@ class Atmosphere:
         self._nearby_idx: dict[float, np.ndarray] = {}
 
     # ------------------------------------------------------------ geometry
-    def core_at(self, z_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """(north, east) of every column's core at height z: the trigger plus its downwind lean."""
-        lean = z_m / self._rise
-        return (self.columns.trigger_n + self.wind_n_mps * lean, self.columns.trigger_e + self.wind_e_mps * lean)
+    def _offset_s(self, idx: np.ndarray | slice, z_m: float, t_s: float) -> np.ndarray:
+        """Seconds of wind that carry columns ``idx`` from their trigger at height z and time t: the lean
+        z / rise of a fixed-source plume, or the time since birth of a drifting thermal."""
+        if self.lean == "drift":
+            return np.maximum(t_s - self.columns.born_s[idx], 0.0)
+        return z_m / self._rise[idx]
+
+    def core_at(self, z_m: float, t_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(north, east) of every column's core at height z and time t: the trigger plus its downwind offset."""
+        off = self._offset_s(slice(None), z_m, t_s)
+        return (self.columns.trigger_n + self.wind_n_mps * off, self.columns.trigger_e + self.wind_e_mps * off)
 
     def _nearby(self, north_m: float, east_m: float, t_s: float, radius_m: float = NEARBY_RADIUS_M) -> np.ndarray:
         """Columns that may lift within ``radius_m`` of the point in the next ``NEARBY_REFRESH_S`` (cached per
@@ -206,9 +216,15 @@ class Atmosphere:
             return self._nearby_idx[radius_m]
         c = self.columns
         live = (c.born_s <= t_s + NEARBY_REFRESH_S) & (self._lift_end >= t_s)
-        lean = self.zi_m / self._rise
-        reach = radius_m + NEARBY_MOVE_M + np.hypot(self.wind_n_mps, self.wind_e_mps) * lean
-        near = live & (np.hypot(c.trigger_n - north_m, c.trigger_e - east_m) < reach)
+        wind = math.hypot(self.wind_n_mps, self.wind_e_mps)
+        if self.lean == "drift":
+            # Where each column is now; it moves by the wind's run over the refresh period.
+            pn, pe = self.core_at(0.0, t_s)
+            reach = radius_m + NEARBY_MOVE_M + wind * NEARBY_REFRESH_S
+        else:
+            pn, pe = c.trigger_n, c.trigger_e
+            reach = radius_m + NEARBY_MOVE_M + wind * self.zi_m / self._rise
+        near = live & (np.hypot(pn - north_m, pe - east_m) < reach)
         self._nearby_idx[radius_m] = np.nonzero(near)[0]
         self._nearby_key[radius_m] = (t_s, north_m, east_m)
         return self._nearby_idx[radius_m]
@@ -247,10 +263,10 @@ class Atmosphere:
     def _cores(self, idx: np.ndarray, z_m: float, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(north, east, lift envelope) of columns ``idx`` at height z and time t."""
         c = self.columns
-        lean = z_m / self._rise[idx]
+        off = self._offset_s(idx, z_m, t_s)
         ramp = np.minimum(np.clip((t_s - c.born_s[idx]) / RAMP_S, 0.0, 1.0),
                           np.clip((self._lift_end[idx] - t_s) / RAMP_S, 0.0, 1.0))
-        return c.trigger_n[idx] + self.wind_n_mps * lean, c.trigger_e[idx] + self.wind_e_mps * lean, ramp
+        return c.trigger_n[idx] + self.wind_n_mps * off, c.trigger_e[idx] + self.wind_e_mps * off, ramp
 
     def clouds(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Clouds in the sky at time t: (north, east, diameter m, active?, column index).
@@ -262,13 +278,22 @@ class Atmosphere:
         c = self.columns
         vis = (t_s >= self._cloud_on) & (t_s < self._end)
         idx = np.nonzero(vis)[0]
-        tn, te = self.core_at(self.zi_m)
         active = t_s < self._lift_end[idx]
-        drift_s = np.maximum(t_s - self._lift_end[idx], 0.0)
-        n = tn[idx] + self.wind_n_mps * drift_s
-        e = te[idx] + self.wind_e_mps * drift_s
+        if self.lean == "drift":
+            # The cloud drifts with its column all its life, and on after the lift stops.
+            tn, te = self.core_at(self.zi_m, t_s)
+            n, e = tn[idx], te[idx]
+        else:
+            tn, te = self.core_at(self.zi_m)
+            drift_s = np.maximum(t_s - self._lift_end[idx], 0.0)
+            n = tn[idx] + self.wind_n_mps * drift_s
+            e = te[idx] + self.wind_e_mps * drift_s
         size = c.cloud_diameter_m[idx] * cloud_size_factor(t_s, self._cloud_on[idx], self._lift_end[idx], self._end[idx])
         return n, e, size, active, idx
+
+    def cloud_visible(self, idx: np.ndarray, t_s: float) -> np.ndarray:
+        """(len(idx),) bool: the column carries a visible cloud at time t."""
+        return (t_s >= self._cloud_on[idx]) & (t_s < self._end[idx])
 
     def lifting_cores(self, t_s: float, z_m: float, near: tuple[float, float],
                       radius_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

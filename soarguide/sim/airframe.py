@@ -44,6 +44,19 @@ class Polar:
     def glide_ratio(self, speed_mps: float) -> float:
         return max(speed_mps, self.min_speed_mps) / self.sink_mps(speed_mps)
 
+    def angle_of_attack_deg(self, speed_mps: float, bank_deg: float = 0.0) -> float:
+        """The wing's angle of attack from its zero-lift line, for the lift this speed and bank need.
+
+        CL = K / (V^2 cos bank) (the firmware's CL0, per unit load factor); the lift slope is the
+        lifting-line one, a = a0 / (1 + a0 / (pi e AR)) with a0 = 2 pi per radian (thin aerofoil), and
+        1 / (pi e AR) is the polar's induced-drag factor B itself, so a = 2 pi / (1 + 2 pi B): about
+        5.2 per radian for the Radian Pro.  The fuselage datum (and the camera mount's zero) is taken to lie
+        along the zero-lift line: an assumption, stated (a real airframe's incidence adds a degree or two).
+        """
+        v = max(speed_mps, self.min_speed_mps)
+        cl = self.k / (v * v) / max(math.cos(math.radians(bank_deg)), 0.2)
+        return math.degrees(cl / (2.0 * math.pi / (1.0 + 2.0 * math.pi * self.b)))
+
     def turn_radius_m(self, speed_mps: float, bank_deg: float) -> float:
         return speed_mps ** 2 / (G * math.tan(math.radians(bank_deg)))
 

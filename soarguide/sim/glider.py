@@ -152,4 +152,7 @@ class GliderPhysics:
         sink = self.sink_at_bank(s.roll_deg)
         s.climb_mps = s.air_mps - sink + (self.motor_climb_mps + sink if d.motor else 0.0)
         s.alt_m += s.climb_mps * dt
-        s.pitch_deg = math.degrees(math.atan2(s.climb_mps - s.air_mps, v)) if not d.motor else 6.0
+        # The body's pitch, which the camera shares: the flight path through the air plus the wing's angle of
+        # attack (from the polar when there is one; without one, the flight path alone).
+        path = math.degrees(math.atan2(s.climb_mps - s.air_mps, v)) if not d.motor else 6.0
+        s.pitch_deg = path + (self.polar.angle_of_attack_deg(v, s.roll_deg) if self.polar is not None else 0.0)

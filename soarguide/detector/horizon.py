@@ -59,9 +59,11 @@ def paint_ground(bgr: np.ndarray, sky: np.ndarray | None) -> np.ndarray:
     when all is sky or no mask is given): no ground texture and no horizon edge is left to analyse."""
     if sky is None or sky.all():
         return bgr
+    sky_u8 = sky.astype(np.uint8)
+    # OpenCV's masked mean and copy: about ten times faster than numpy's boolean indexing on a full frame.
+    fill = cv2.mean(bgr, mask=sky_u8)[:3] if sky.any() else (127.0, 127.0, 127.0)
     out = bgr.copy()
-    fill = bgr[sky].mean(axis=0) if sky.any() else np.full(3, 127.0)
-    out[~sky] = np.round(fill).astype(np.uint8)
+    cv2.copyTo(np.full_like(bgr, np.round(fill).astype(np.uint8)), 1 - sky_u8, out)
     return out
 
 
@@ -88,16 +90,19 @@ def tile_sky_share(sky: np.ndarray | None, rows: int, cols: int, padded_rows: in
     return share
 
 
-def prepare_sky(bgr: np.ndarray, grid, analysed_height: int,
-                horizon: Horizon | None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """For a detector: (the frame with its ground painted out, the analysed rows' sky mask or None, (rows,
-    cols) bool tiles to exclude as mostly ground, besides the grid's own excluded rows)."""
+def prepare_sky(bgr: np.ndarray, grid, analysed_height: int, horizon: Horizon | None,
+                paint: bool = True) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """For a detector: (the frame with its ground painted out (``paint``; else the frame as it is), the
+    analysed rows' sky mask or None, (rows, cols) bool tiles to exclude as mostly ground, besides the grid's
+    own excluded rows)."""
     sky = frame_sky(horizon, grid.width, grid.height, analysed_height)
     ground_tiles = np.zeros((grid.rows, grid.cols), bool)
     if sky is None:
         return bgr, None, ground_tiles
-    painted = bgr.copy()
-    painted[:analysed_height] = paint_ground(bgr[:analysed_height], sky)
+    painted = bgr
+    if paint:
+        painted = bgr.copy()
+        painted[:analysed_height] = paint_ground(bgr[:analysed_height], sky)
     share = tile_sky_share(sky, grid.analysed_rows, grid.cols, grid.rows)
     ground_tiles[:grid.analysed_rows] = share[:grid.analysed_rows] < MIN_SKY_SHARE
     return painted, sky, ground_tiles

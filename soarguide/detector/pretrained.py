@@ -176,7 +176,7 @@ class PretrainedDetector:
         t0 = time.perf_counter()
         bgr, grid, analysed_h = prepare_frame(image, self.settings)
         rows = grid.analysed_rows
-        _, sky, ground_tiles = prepare_sky(bgr, grid, analysed_h, horizon)
+        _, sky, ground_tiles = prepare_sky(bgr, grid, analysed_h, horizon, paint=False)   # input_tensor paints
         excluded = grid.excluded_mask() | ground_tiles
         score = np.zeros(excluded.shape)
         p, _ = frame_probabilities(self.model, bgr[:analysed_h], rows, grid.cols, sky)

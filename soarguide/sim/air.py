@@ -52,6 +52,7 @@ MIN_RADIUS_M = 10.0    # Allen: "limit small updrafts to 20 m diameter"
 NEARBY_REFRESH_S = 10.0   # the flight model's cache of nearby columns (a speed-up, no effect on the air)
 NEARBY_MOVE_M = 300.0
 NEARBY_RADIUS_M = 1500.0  # far beyond any updraft's reach (r2 < 250 m below 3 km)
+INDEX_CELL_M = 1000.0     # the spatial index's cell (a speed-up: the exact test runs on the cells' columns only)
 
 
 def mean_radius_m(z_m: np.ndarray | float, zi_m: float) -> np.ndarray:
@@ -190,6 +191,41 @@ class Atmosphere:
         self._rise = self.rise_mps * np.maximum(c.wgain, 0.3)
         self._nearby_key: dict[float, tuple[float, float, float]] = {}
         self._nearby_idx: dict[float, np.ndarray] = {}
+        self._build_index()
+
+    def _build_index(self) -> None:
+        """Columns bucketed on a grid by an *anchor*: a plume's ground trigger (what ``_nearby``'s test measures
+        from), a drifting thermal's position extrapolated to t = 0 (all drift at the wind's speed, so the
+        query point moves back instead)."""
+        c = self.columns
+        if self.lean == "drift":
+            an, ae = c.trigger_n - self.wind_n_mps * c.born_s, c.trigger_e - self.wind_e_mps * c.born_s
+        else:
+            an, ae = c.trigger_n, c.trigger_e
+        kn, ke = np.floor(an / INDEX_CELL_M).astype(np.int64), np.floor(ae / INDEX_CELL_M).astype(np.int64)
+        order = np.lexsort((ke, kn))
+        keys = np.stack([kn[order], ke[order]], axis=1)
+        self._cells: dict[tuple[int, int], np.ndarray] = {}
+        if len(order):
+            starts = np.flatnonzero(np.r_[True, np.any(keys[1:] != keys[:-1], axis=1)])
+            for a, b in zip(starts, np.r_[starts[1:], len(order)]):
+                self._cells[(int(keys[a, 0]), int(keys[a, 1]))] = np.sort(order[a:b])
+
+    def _candidates(self, north_m: float, east_m: float, t_s: float, reach_m: float) -> np.ndarray:
+        """Indices of every column whose anchor lies in a grid cell within ``reach_m`` of the point: a superset
+        of those within ``reach_m``, in increasing order.  A drifting column born after t = 0 is anchored where
+        it would have been at t = 0, and reached by its trigger only after its birth, where the exact test
+        measures it: the anchor distance equals the test's for a column already born, and differs by at most the
+        wind's run over the refresh period for one about to be (``_nearby`` looks that far ahead)."""
+        r = reach_m
+        if self.lean == "drift":
+            north_m, east_m = north_m - self.wind_n_mps * t_s, east_m - self.wind_e_mps * t_s
+            r += math.hypot(self.wind_n_mps, self.wind_e_mps) * NEARBY_REFRESH_S
+        n0, n1 = int(math.floor((north_m - r) / INDEX_CELL_M)), int(math.floor((north_m + r) / INDEX_CELL_M))
+        e0, e1 = int(math.floor((east_m - r) / INDEX_CELL_M)), int(math.floor((east_m + r) / INDEX_CELL_M))
+        parts = [self._cells[k] for i in range(n0, n1 + 1) for j in range(e0, e1 + 1)
+                 if (k := (i, j)) in self._cells]
+        return np.sort(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
 
     # ------------------------------------------------------------ geometry
     def _offset_s(self, idx: np.ndarray | slice, z_m: float, t_s: float) -> np.ndarray:
@@ -215,17 +251,24 @@ class Atmosphere:
         if key is not None and t_s < key[0] + NEARBY_REFRESH_S and math.hypot(north_m - key[1], east_m - key[2]) < NEARBY_MOVE_M:
             return self._nearby_idx[radius_m]
         c = self.columns
-        live = (c.born_s <= t_s + NEARBY_REFRESH_S) & (self._lift_end >= t_s)
         wind = math.hypot(self.wind_n_mps, self.wind_e_mps)
         if self.lean == "drift":
+            bound = radius_m + NEARBY_MOVE_M + wind * NEARBY_REFRESH_S
+        else:
+            bound = radius_m + NEARBY_MOVE_M + wind * float(self.zi_m / self._rise.min() if len(c) else 0.0)
+        # The exact test below on the spatial index's candidates only: the same set as over every column.
+        idx = self._candidates(north_m, east_m, t_s, bound)
+        live = (c.born_s[idx] <= t_s + NEARBY_REFRESH_S) & (self._lift_end[idx] >= t_s)
+        if self.lean == "drift":
             # Where each column is now; it moves by the wind's run over the refresh period.
-            pn, pe = self.core_at(0.0, t_s)
+            off = np.maximum(t_s - c.born_s[idx], 0.0)
+            pn, pe = c.trigger_n[idx] + self.wind_n_mps * off, c.trigger_e[idx] + self.wind_e_mps * off
             reach = radius_m + NEARBY_MOVE_M + wind * NEARBY_REFRESH_S
         else:
-            pn, pe = c.trigger_n, c.trigger_e
-            reach = radius_m + NEARBY_MOVE_M + wind * self.zi_m / self._rise
+            pn, pe = c.trigger_n[idx], c.trigger_e[idx]
+            reach = radius_m + NEARBY_MOVE_M + wind * self.zi_m / self._rise[idx]
         near = live & (np.hypot(pn - north_m, pe - east_m) < reach)
-        self._nearby_idx[radius_m] = np.nonzero(near)[0]
+        self._nearby_idx[radius_m] = idx[near]
         self._nearby_key[radius_m] = (t_s, north_m, east_m)
         return self._nearby_idx[radius_m]
 

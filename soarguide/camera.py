@@ -15,9 +15,10 @@ How far the correction goes: rays are rotated exactly (full rigid-body
 rotation, any bank and pitch), but each quadrant is represented by three
 rays only (its centre and the midpoints of its left and right edges), so a
 quadrant that a steep bank turns into a slanted patch of sky is mapped to
-the azimuth span between those points.  The horizon exclusion stays in
-image space (the bottom rows), so in banks beyond roughly the vertical
-half-FOV the excluded row no longer matches the true horizon.
+the azimuth span between those points.  The true horizon of a pose
+(``below_horizon_share`` here, the per-pixel mask in
+``detector/horizon.py``) keeps ground out of the detectors and the sky map in
+a bank, where the grid's fixed bottom row alone would not.
 
 Frames: body x forward, y right, z down; rotations are the aerospace
 Z-Y-X (yaw, pitch, roll) convention.

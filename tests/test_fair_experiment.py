@@ -118,3 +118,29 @@ def test_a_motor_glider_reports_its_motor_time():
     assert summary["direct"]["motor_s_per_hour"] > 0
     assert {"thermals_per_hour", "thermal_climb_m_per_hour", "cloud_oracle_motor_saving_captured"} \
         <= set(summary["cloud-oracle"])
+
+
+@pytest.mark.parametrize("lean", ["plume", "drift"])
+def test_the_spatial_index_finds_exactly_the_columns_a_full_scan_finds(lean):
+    """The flight model's nearby-column set comes from a spatial index (a speed-up): it must be the set the
+    test over every column gives, or flight times would change."""
+    from soarguide.sim import air
+    sc = load_day("cumulus-day", [f"air.lean={lean}", "air.wind_min_mps=4"])
+    atm = random_day(sc, np.random.default_rng(11)).atmosphere
+    c = atm.columns
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        n, e, t = rng.uniform(-3000, 13000), rng.uniform(-6000, 6000), rng.uniform(0, 3600)
+        r = float(rng.choice([air.NEARBY_RADIUS_M, 3000.0]))
+        atm._nearby_key.clear()
+        got = atm._nearby(n, e, t, r)
+        live = (c.born_s <= t + air.NEARBY_REFRESH_S) & (c.lift_end_s >= t)
+        wind = math.hypot(atm.wind_n_mps, atm.wind_e_mps)
+        if lean == "drift":
+            pn, pe = atm.core_at(0.0, t)
+            reach = r + air.NEARBY_MOVE_M + wind * air.NEARBY_REFRESH_S
+        else:
+            pn, pe = c.trigger_n, c.trigger_e
+            reach = r + air.NEARBY_MOVE_M + wind * atm.zi_m / atm._rise
+        want = np.nonzero(live & (np.hypot(pn - n, pe - e) < reach))[0]
+        assert np.array_equal(got, want)

@@ -31,6 +31,7 @@ seconds.  Sources (see ``../shared/notes/soaring-reference.md``):
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -47,6 +48,7 @@ K_SHAPE = np.array([[1.5352, 2.5826, -0.0113, -0.1950],
                     [0.6189, 42.7965, 0.7157, -0.0033]])
 _SHAPE_MIDS = 0.5 * (R1R2_SHAPE[1:] + R1R2_SHAPE[:-1])
 _SHAPE_ROWS = [tuple(float(v) for v in row) for row in K_SHAPE]
+_SHAPE_MID_LIST = [float(v) for v in _SHAPE_MIDS]
 RAMP_S = 60.0          # lift fades in and out over a minute (a modelling choice, stated)
 MIN_RADIUS_M = 10.0    # Allen: "limit small updrafts to 20 m diameter"
 NEARBY_REFRESH_S = 10.0   # the flight model's cache of nearby columns (a speed-up, no effect on the air)
@@ -109,7 +111,7 @@ def _updraft_point(r: float, z: float, zi: float, wstar: float, wgain: float, rg
     r1 = r1r2 * r2
     wt = max(cz * (1.0 - 1.1 * zzi) * wstar, 0.0) * wgain
     wc = 3.0 * wt * (r2 ** 3 - r2 ** 2 * r1) / (r2 ** 3 - r1 ** 3)
-    ka, kb, kc, kd = _SHAPE_ROWS[int(np.searchsorted(_SHAPE_MIDS, r1r2))]
+    ka, kb, kc, kd = _SHAPE_ROWS[bisect.bisect_left(_SHAPE_MID_LIST, r1r2)]   # np.searchsorted's 'left' rule
     rr2 = r / r2
     ws = max(1.0 / (1.0 + (ka * abs(rr2 + kc)) ** kb) + kd * rr2, 0.0) if zzi < 1.0 else 0.0
     ring = (math.pi / 6.0) * math.sin(math.pi * rr2) if (r > r1 and rr2 < 2.0) else 0.0

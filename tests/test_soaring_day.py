@@ -198,6 +198,8 @@ def test_monte_carlo_writes_its_plots(tmp_path, capsys):
     ("[grid]\nrelease = ['high']\n", "'high' is not one of"),
     ("[grid]\ncolour = [1]\n", "grid.colour: unknown"),
     ("strategies = ['fly']\n", "strategies must be a list"),
+    ("[grid]\nlean = ['tilted']\n", "'tilted' is not one of"),
+    ("[grid]\ncamera_hfov_deg = [200]\n", "not a field of view"),
 ])
 def test_bad_sweep_files_are_one_line_and_exit_2(tmp_path, capsys, text, message):
     p = tmp_path / "sweep.toml"
@@ -210,13 +212,14 @@ def test_bad_sweep_files_are_one_line_and_exit_2(tmp_path, capsys, text, message
 def test_a_sweep_runs_every_cell(tmp_path, capsys):
     p = tmp_path / "sweep.toml"
     p.write_text("flights = 2\nseed = 4\nstrategies = ['ranked']\n[grid]\ncamera_pitch_deg = [12.0, 30.0]\n"
-                 "release = ['ardusoar', 'paper']\n")
+                 "release = ['ardusoar', 'paper']\nlean = ['drift']\n")
     assert main(["simulate", "--sweep", str(p), "--workers", "1", "--json", "--out", str(tmp_path),
                  "--scenario-set", "max_flight_s=400"]) == 0
     rows = json.loads(capsys.readouterr().out)["rows"]
     cells = {(r["camera_pitch_deg"], r["release"]) for r in rows}
     assert cells == {(12.0, "ardusoar"), (12.0, "paper"), (30.0, "ardusoar"), (30.0, "paper")}
     assert {r["strategy"] for r in rows} == {"direct", "ranked"}
+    assert {r["lean"] for r in rows} == {"drift"} and {r["camera_hfov_deg"] for r in rows} == {60.0}
     assert (tmp_path / "sweep.csv").read_text().count("\n") == len(rows) + 1
 
 

@@ -101,14 +101,21 @@ def run_days(args: argparse.Namespace, settings: Settings, name: str, out: Path 
                                   args.scheduler)
     summary = summarise(results, strategies)
     release, floor, ceiling = sc.band
+    e = sc.envelope
     title = (f"Monte Carlo: {flights} random days of {sc.name}, seed {args.seed}; detector "
-             f"{sc.detector or settings.detector.method}, camera pitch {settings.camera.mount_pitch_deg:.0f} deg, "
-             f"release {sc.release} ({release:.0f} m, floor {floor:.0f} m, max {ceiling:.0f} m), {sc.firmware}")
+             f"{sc.detector or settings.detector.method}, camera pitch {e.camera_pitch_deg:.0f} deg, FOV "
+             f"{e.camera_hfov_deg:.0f} deg, release {release:.0f} m, floor {floor:.0f} m, max {ceiling:.0f} m"
+             f"{', motor' if e.motor else ''}, {sc.firmware}; lean {sc.air.lean}, clouds "
+             f"{sc.columns.cloud_placement}")
     table = markdown_table(summary, title)
     if args.json:
         print(json.dumps({"strategies": summary, "flights": flights, "seed": args.seed, "scenario": sc.name,
                           "detector": sc.detector or settings.detector.method, "release": sc.release,
-                          "camera_pitch_deg": settings.camera.mount_pitch_deg, "firmware": sc.firmware}))
+                          "envelope": {"release_m": release, "alt_min_m": floor, "alt_max_m": ceiling,
+                                       "motor": e.motor, "motor_climb_mps": e.motor_climb_mps},
+                          "camera_pitch_deg": e.camera_pitch_deg, "camera_hfov_deg": e.camera_hfov_deg,
+                          "physics": {"lean": sc.air.lean, "cloud_placement": sc.columns.cloud_placement},
+                          "firmware": sc.firmware}))
     else:
         print(table)
     if out:

@@ -27,7 +27,7 @@ from soarguide.settings import ConfigError, Settings, read_toml
 from soarguide.experiments.day import RELEASE_BANDS, STRATEGIES, load_day
 from soarguide.experiments.montecarlo import run_monte_carlo, summarise
 
-GRID_KEYS = ("scenario", "camera_pitch_deg", "detector", "release")
+GRID_KEYS = ("scenario", "camera_pitch_deg", "camera_hfov_deg", "detector", "release", "lean", "cloud_placement")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,8 +69,15 @@ def load_sweep(path: str | Path) -> SweepSpec:
         if r not in RELEASE_BANDS:
             raise ConfigError(f"{name}: grid.release: {r!r} is not one of {', '.join(RELEASE_BANDS)}")
     for p in grid.get("camera_pitch_deg", []):
-        if isinstance(p, bool) or not isinstance(p, (int, float)) or not -90 <= p <= 90:
-            raise ConfigError(f"{name}: grid.camera_pitch_deg: {p!r} is not an angle in [-90, 90]")
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not -30 <= p <= 90:
+            raise ConfigError(f"{name}: grid.camera_pitch_deg: {p!r} is not an angle in [-30, 90]")
+    for p in grid.get("camera_hfov_deg", []):
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 10 <= p <= 170:
+            raise ConfigError(f"{name}: grid.camera_hfov_deg: {p!r} is not a field of view in [10, 170]")
+    for key, allowed in (("lean", ("plume", "drift")), ("cloud_placement", ("random", "strength"))):
+        for v in grid.get(key, []):
+            if v not in allowed:
+                raise ConfigError(f"{name}: grid.{key}: {v!r} is not one of {', '.join(allowed)}")
     if "direct" not in strategies:
         strategies = ["direct", *strategies]   # gains are over direct
     return SweepSpec(flights, seed, tuple(strategies), {k: list(v) for k, v in grid.items()})
@@ -89,24 +96,33 @@ def run_sweep(spec: SweepSpec, settings: Settings, default_scenario: str, worker
             overrides.append(f"detector={cell['detector']}")
         if "camera_pitch_deg" in cell:
             overrides.append(f"envelope.camera_pitch_deg={float(cell['camera_pitch_deg'])}")
+        if "camera_hfov_deg" in cell:
+            overrides.append(f"envelope.camera_hfov_deg={float(cell['camera_hfov_deg'])}")
+        if "lean" in cell:
+            overrides.append(f"air.lean={cell['lean']}")
+        if "cloud_placement" in cell:
+            overrides.append(f"columns.cloud_placement={cell['cloud_placement']}")
         sc = load_day(cell.get("scenario", default_scenario), overrides)
         st = settings
         results = run_monte_carlo(sc, st, spec.flights, spec.seed, spec.strategies, workers, progress, scheduler)
         full = {"scenario": sc.name, "camera_pitch_deg": sc.envelope.camera_pitch_deg,
-                "detector": sc.detector or st.detector.method, "release": sc.release}
+                "camera_hfov_deg": sc.envelope.camera_hfov_deg, "detector": sc.detector or st.detector.method,
+                "release": sc.release, "lean": sc.air.lean, "cloud_placement": sc.columns.cloud_placement}
         for strategy, summary in summarise(results, spec.strategies).items():
             rows.append({**full, "strategy": strategy, **summary})
     return rows
 
 
 def sweep_table(rows: list[dict[str, Any]]) -> str:
-    head = ("| scenario | pitch deg | detector | release | strategy | median s | mean s | >= 1 thermal | "
-            "median / direct | oracle gain captured |")
-    lines = [head, "|---|---:|---|---|---|---:|---:|---:|---:|---:|"]
+    head = ("| scenario | pitch deg | FOV deg | detector | release | lean | clouds | strategy | median s | mean s | "
+            ">= 1 thermal | median / direct | cloud-oracle gain captured | oracle gain captured |")
+    lines = [head, "|---|---:|---:|---|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
+    pct = lambda v: "-" if v is None else f"{100 * v:.0f} %"  # noqa: E731
     for r in rows:
-        ratio, cap = r.get("median_ratio_to_direct"), r.get("oracle_gain_captured")
-        lines.append(f"| {r['scenario']} | {r['camera_pitch_deg']:.0f} | {r['detector']} | {r['release']} | "
+        ratio = r.get("median_ratio_to_direct")
+        lines.append(f"| {r['scenario']} | {r['camera_pitch_deg']:.0f} | {r['camera_hfov_deg']:.0f} | {r['detector']} | "
+                     f"{r['release']} | {r['lean']} | {r['cloud_placement']} | "
                      f"{r['strategy']} | {r['median_flight_time_s']:.0f} | {r['mean_flight_time_s']:.0f} | "
                      f"{100 * r['thermal_share']:.1f} % | {'-' if ratio is None else f'{ratio:.2f}'} | "
-                     f"{'-' if cap is None else f'{100 * cap:.0f} %'} |")
+                     f"{pct(r.get('cloud_oracle_gain_captured'))} | {pct(r.get('oracle_gain_captured'))} |")
     return "\n".join(lines)

@@ -53,6 +53,9 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
         gcs.close()
 
     assert snap["detector"]["frames"] > 10
+    # Every frame analysed with its pose's horizon, and no tile flagged while mostly below it (the demo's
+    # 900 s flight flagged 97 such tiles in banks before the detectors took the horizon; issue #25).
+    assert snap["detector"]["frames_with_horizon"] > 10 and snap["detector"]["ground_flags"] == 0
     assert snap["guidance"]["diversions"] >= 1
     v = snap["vehicle"]
     assert v["autopilot"] == ("PX4" if autopilot == "px4" else "ARDUPILOT")

@@ -60,6 +60,7 @@ class SimulatedDetector:
         self._angles: dict[tuple[float, float], Any] = {}
         self.half_view_deg = settings.camera.hfov_deg / 2.0 + abs(settings.camera.mount_yaw_deg) + 30.0
         self.frames = 0
+        self.frames_with_lifting_cloud = 0   # frames whose analysed tiles held a cloud that still lifts
 
     def _grid(self, pitch: float, roll: float):
         key = (round(pitch * 2) / 2, round(roll * 2) / 2)
@@ -80,7 +81,7 @@ class SimulatedDetector:
               heading_deg: float, pitch_deg: float, roll_deg: float) -> tuple[np.ndarray, np.ndarray]:
         """(evidence, cumuliform truth), each (rows, cols): one frame from this pose."""
         a = self._grid(pitch_deg, roll_deg)
-        cn, ce, size, _active, col = atmosphere.clouds(t)
+        cn, ce, size, active, col = atmosphere.clouds(t)
         truth = np.zeros((self.rows, self.cols), bool)
         best_look = np.full((self.rows, self.cols), -np.inf)
         if len(cn):
@@ -91,6 +92,7 @@ class SimulatedDetector:
             # Only clouds that can reach into the frame (a margin for roll).
             in_view = (d < VISIBILITY_M) & (size > 0) & (np.abs(rel) - half < self.half_view_deg)
             rel, half, d, size, col = rel[in_view], half[in_view], d[in_view], size[in_view], col[in_view]
+            active = active[in_view]
             up = atmosphere.zi_m - alt_m
             el_lo = np.degrees(np.arctan2(up, d + size / 2.0))
             el_hi = np.degrees(np.arctan2(up + DEPTH_PER_DIAMETER * size, np.maximum(d - size / 2.0, 1.0)))
@@ -102,6 +104,8 @@ class SimulatedDetector:
             share = az * el / np.maximum((t_hi - t_lo) * (e_hi - e_lo), 1e-9)       # (rows, cols, clouds)
             covers = share >= COVER_FOR_CUMULIFORM
             truth = covers.any(axis=2)
+            if (covers[self.analysed][:, active]).any():
+                self.frames_with_lifting_cloud += 1
             if truth.any():
                 looks = np.where(covers, self.cloud_look[col][None, None, :], -np.inf)
                 best_look = looks.max(axis=2)

@@ -82,6 +82,7 @@ class FlightOutcome:
     motor_s: float = 0.0              # seconds with the motor running
     motor_runs: int = 0
     thermal_climb_m: float = 0.0      # height gained in THERMAL mode (net of the circles that lost height)
+    lifting_cloud_frames: int = 0     # guided strategies: frames whose analysed tiles held a cloud that still lifts
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -319,7 +320,8 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
     return FlightOutcome(flight, strategy, round(min(core.t, sc.max_flight_s), 1), reached,
                          core.log.thermals_entered, round(climb_s, 1),
                          machine.diversions if machine is not None else 0, round(core.log.max_alt_m, 1),
-                         round(core.log.motor_s, 1), core.log.motor_runs, round(thermal_climb_m, 1))
+                         round(core.log.motor_s, 1), core.log.motor_runs, round(thermal_climb_m, 1),
+                         detector.frames_with_lifting_cloud if detector is not None else 0)
 
 
 def _oracle_tick(oracle: Oracle, core: FlightCore, link: SimCommandLink, authority: CommandAuthority) -> None:

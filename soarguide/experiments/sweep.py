@@ -115,14 +115,15 @@ def run_sweep(spec: SweepSpec, settings: Settings, default_scenario: str, worker
 
 def sweep_table(rows: list[dict[str, Any]]) -> str:
     head = ("| scenario | pitch deg | FOV deg | detector | release | lean | clouds | strategy | median s | mean s | "
-            ">= 1 thermal | median / direct | cloud-oracle gain captured | oracle gain captured |")
-    lines = [head, "|---|---:|---:|---|---|---|---|---|---:|---:|---:|---:|---:|---:|"]
+            ">= 1 thermal | saw a lifting cloud | median / direct | cloud-oracle gain captured | oracle gain captured |")
+    lines = [head, "|---|---:|---:|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     pct = lambda v: "-" if v is None else f"{100 * v:.0f} %"  # noqa: E731
     for r in rows:
         ratio = r.get("median_ratio_to_direct")
         lines.append(f"| {r['scenario']} | {r['camera_pitch_deg']:.0f} | {r['camera_hfov_deg']:.0f} | {r['detector']} | "
                      f"{r['release']} | {r['lean']} | {r['cloud_placement']} | "
                      f"{r['strategy']} | {r['median_flight_time_s']:.0f} | {r['mean_flight_time_s']:.0f} | "
-                     f"{100 * r['thermal_share']:.1f} % | {'-' if ratio is None else f'{ratio:.2f}'} | "
+                     f"{100 * r['thermal_share']:.1f} % | {100 * r.get('saw_lifting_cloud_share', 0.0):.0f} % | "
+                     f"{'-' if ratio is None else f'{ratio:.2f}'} | "
                      f"{pct(r.get('cloud_oracle_gain_captured'))} | {pct(r.get('oracle_gain_captured'))} |")
     return "\n".join(lines)

@@ -179,7 +179,8 @@ def test_monte_carlo_json_keeps_its_shape(capsys):
     assert set(out["strategies"]) == {"direct", "heading-only", "ranked", "scan-first", "cloud-oracle", "oracle"}
     keys = {"median_flight_time_s", "mean_flight_time_s", "p10_flight_time_s", "p90_flight_time_s",
             "thermal_share", "reached_finish_share", "mean_gain_over_direct_s", "oracle_gain_captured",
-            "cloud_oracle_gain_captured", "motor_s_per_hour", "thermals_per_hour", "thermal_climb_m_per_hour"}
+            "cloud_oracle_gain_captured", "motor_s_per_hour", "thermals_per_hour", "thermal_climb_m_per_hour",
+            "saw_lifting_cloud_share"}
     for row in out["strategies"].values():
         assert keys <= set(row)
 

@@ -35,6 +35,7 @@ import numpy as np
 from soarguide.camera import CameraModel
 from soarguide.detector import FrameError, create_detector
 from soarguide.detector.horizon import Horizon
+from soarguide.vehicle.wind import wind_from_deg
 from soarguide.detector.overlay import draw_overlay
 from soarguide.framelink import FrameLinkError, LinkFrame, read_frame
 from soarguide.lift import LiftEstimate
@@ -79,6 +80,7 @@ GUIDANCE_PERIOD_S = 0.5      # flight seconds between guidance ticks
 GUIDANCE_MIN_WALL_S = 0.02   # wall seconds: the fastest the guidance loop runs in an accelerated simulation
 TARGET_SETTLE_S = 3.0        # wall seconds after soarguide's reposition before the reported target must be its own
 TARGET_TOLERANCE_M = 60.0    # a reported target farther than this from soarguide's own is someone else's
+WIND_MAX_AGE_S = 10.0        # wall seconds: an older wind estimate is none (ArduPlane sends WIND at 1 Hz)
 
 
 def _overlay_jpeg(result) -> bytes | None:
@@ -125,6 +127,7 @@ class App:
         self._t0 = time.monotonic()
         self._last_detection_wall = -math.inf
         self.frames_processed = 0
+        self._wind_said: bool | None = None   # whether the last word on the wind estimate was "available"
         self.frames_with_horizon = 0     # frames analysed with the true horizon from their pose
         self.ground_flags = 0            # cumuliform tiles more than half below the true horizon (should stay 0)
         self.detector_errors = 0
@@ -326,6 +329,22 @@ class App:
                 "t": round(self.flight_time(), 2), "seq": frame.seq, "placed": placed,
                 "cumuliform": [[q["row"], q["col"]] for q in self.last_quadrants if q["cumuliform"]],
                 "score": np.round(result.score, 2).tolist()})
+
+    def wind_estimate(self) -> tuple[float, float] | None:
+        """The autopilot's wind estimate (north, east, m/s toward), None when none came in WIND_MAX_AGE_S.
+        Says so once on every change: without it guidance aims at clouds, not upwind of them."""
+        s = self.vehicle.state
+        fresh = s.wind_t > 0 and time.monotonic() - s.wind_t <= WIND_MAX_AGE_S and math.isfinite(s.wind_n_mps)
+        if fresh != self._wind_said:
+            self._wind_said = fresh
+            if fresh:
+                self.event("wind_estimate", f"{s.wind_source} from the autopilot: from "
+                           f"{wind_from_deg(s.wind_n_mps, s.wind_e_mps):.0f} deg at "
+                           f"{math.hypot(s.wind_n_mps, s.wind_e_mps):.1f} m/s; guidance aims upwind of clouds")
+            else:
+                self.event("wind_estimate", f"no WIND or WIND_COV from the autopilot in {WIND_MAX_AGE_S:.0f} s: "
+                           "guidance aims at the clouds themselves (no upwind correction)")
+        return (s.wind_n_mps, s.wind_e_mps) if fresh else None
 
     def horizon_at(self, t: float) -> Horizon | None:
         """The true horizon at a frame's capture time (its pose's pitch and roll), None without a pose: the
@@ -567,6 +586,10 @@ class App:
         # Every time in the snapshot is flight seconds (time.flight_s) or an age in wall seconds: the
         # monotonic stamps the app works with internally mean nothing to a reader.
         vehicle = self.vehicle.state.to_dict()
+        wind = self.wind_estimate()
+        vehicle["wind"] = (None if wind is None else
+                           {"from_deg": round(wind_from_deg(*wind), 0), "speed_mps": round(math.hypot(*wind), 1),
+                            "source": self.vehicle.state.wind_source})
         last_update = vehicle.pop("last_update", None)
         skymap = self.sky.snapshot(now)
         sky_t = skymap.pop("t", None)

@@ -113,6 +113,10 @@ class PluginContext:
         """The aircraft's climb that is lift, m/s: 0 while the motor runs and just after (soarguide.lift)."""
         return self._app.lift.lift_mps
 
+    def wind_estimate(self) -> tuple[float, float] | None:
+        """The autopilot's wind estimate (north, east, m/s the air moves toward), None when it sends none."""
+        return self._app.wind_estimate()
+
     def latest_pose(self) -> Any:
         return self._app.latest_pose()
 

@@ -58,6 +58,8 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
     assert snap["detector"]["frames_with_horizon"] > 10 and snap["detector"]["ground_flags"] == 0
     assert snap["guidance"]["diversions"] >= 1
     v = snap["vehicle"]
+    # The autopilot's wind estimate arrives in its own message, through MAVSDK's raw MAVLink access.
+    assert v["wind"] is not None and v["wind"]["source"] == ("WIND_COV" if autopilot == "px4" else "WIND"), v["wind"]
     assert v["autopilot"] == ("PX4" if autopilot == "px4" else "ARDUPILOT")
     assert v["commands_sent"] >= 1 and v["commands_acked"] == v["commands_sent"]
     # How soarguide diverted, as the autopilot received it: PX4 by DO_REPOSITION (192), ArduPilot by a

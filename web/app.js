@@ -70,8 +70,9 @@ function render(s) {
     "vehicle: " + (v.link_ok ? (au.firmware_mode || v.flight_mode) : "link down") +
     (au.override ? " — operator override: hands off (Re-enable diverting to take it back)" : ""));
   badge($("cam"), d.camera_ok, "camera: " + (d.camera_ok ? "ok" : "down"));
-  const method = d.method === "tile_classifier" ? "tile classifier" : "paper's Canny + Hough";
-  $("fps").textContent = `${method}${d.fallback_reason ? " (classifier model unusable: fallback)" : ""}, ` +
+  const method = {tile_classifier: "tile classifier", tile_cnn: "tile CNN", pretrained: "pretrained features",
+    canny_hough: "paper's Canny + Hough"}[d.method] || d.method;
+  $("fps").textContent = `${method}${d.fallback_reason ? " (learned model unusable: fallback)" : ""}, ` +
     `${fmt(d.fps, 1)} fps, latency ${fmt(d.latency_ms_p50, 0)} ms, dropped ${d.dropped_frames}`;
   $("fps").title = d.fallback_reason || "";
   drawTiles(d.last_quadrants || []);
@@ -80,6 +81,8 @@ function render(s) {
     ["altitude above home", fmt(v.alt_rel_m, 0, " m")], ["climb", fmt(v.climb_mps, 2, " m/s")],
     ["airspeed", fmt(v.airspeed_mps, 1, " m/s")], ["in the air", v.in_air ? "yes" : "no"],
     ["heading", fmt(v.heading_deg, 0, "\u00b0")],
+    ["wind", v.wind ? `from ${fmt(v.wind.from_deg, 0, "\u00b0")} at ${fmt(v.wind.speed_mps, 1, " m/s")} (${v.wind.source})`
+      : "none from the autopilot: aiming at clouds"],
     ["position", v.lat_deg === null ? "-" : `${fmt(v.lat_deg, 5)}, ${fmt(v.lon_deg, 5)}`],
     ["flight time", fmt(s.time.flight_s, 0, " s")], ["commands", `${v.commands_acked}/${v.commands_sent} acked`]];
   $("vehicle").innerHTML = rows.map(([k, x]) => `<dt>${k}</dt><dd>${x}</dd>`).join("");

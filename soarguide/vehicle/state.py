@@ -45,6 +45,10 @@ class VehicleState:
     home_source: str = ""
     firmware: str = "generic"        # from the heartbeat: px4, ardupilot, generic
     firmware_mode: str = "UNKNOWN"   # the firmware's own mode name (soarguide.vehicle.modes)
+    wind_n_mps: float = math.nan     # the autopilot's wind estimate, m/s the air moves toward (soarguide.vehicle.wind)
+    wind_e_mps: float = math.nan
+    wind_t: float = 0.0              # CLOCK_MONOTONIC of the last estimate
+    wind_source: str = ""            # the message it came in: WIND (ArduPilot) or WIND_COV (PX4)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -17,6 +17,7 @@ import time
 from soarguide.geo import GeoOrigin
 from soarguide.pose import Pose
 from soarguide.vehicle.modes import MAV_MODE_FLAG_SAFETY_ARMED, firmware_mode, firmware_name
+from soarguide.vehicle.wind import WIND_MESSAGES, wind_ne_from
 
 log = logging.getLogger("soarguide.vehicle")
 
@@ -147,6 +148,19 @@ class TelemetryMixin:
                 except (ValueError, KeyError, TypeError):
                     s.samples_rejected += 1
 
+        async def wind() -> None:
+            # The autopilot's wind estimate, in its own message (soarguide.vehicle.wind): ArduPlane's WIND in
+            # its EXTRA3 group, PX4's WIND_COV; whichever arrives.
+            async def one(name: str) -> None:
+                async for m in MavlinkDirectAsync(self._system).subscribe_message(name):
+                    try:
+                        n, e = wind_ne_from(name, json.loads(m.fields_json))
+                    except (ValueError, KeyError, TypeError):
+                        s.samples_rejected += 1
+                        continue
+                    s.wind_n_mps, s.wind_e_mps, s.wind_t, s.wind_source = n, e, time.monotonic(), name
+            await asyncio.gather(*(one(name) for name in WIND_MESSAGES))
+
         async def heartbeat() -> None:
             # The autopilot's own heartbeat: firmware, mode in its own words, armed (soarguide.vehicle.modes).
             async for m in MavlinkDirectAsync(self._system).subscribe_message("HEARTBEAT"):
@@ -186,5 +200,5 @@ class TelemetryMixin:
                                         "divert (set SRn_ / MAV_x_RATE so it is sent)")
 
         for coro in (position, heading, attitude, velocity, hud, home, mode, in_air, battery, mission_progress,
-                     position_target, heartbeat, status_text, rates, soaring_params):
+                     position_target, wind, heartbeat, status_text, rates, soaring_params):
             self._tasks.append(asyncio.create_task(coro(), name=f"telemetry-{coro.__name__}"))

@@ -146,6 +146,16 @@ class AutopilotEmulator:
         elif name == "BATTERY_STATUS":
             mv.battery_status_send(0, A.MAV_BATTERY_FUNCTION_ALL, A.MAV_BATTERY_TYPE_LIPO, 32767,
                                    [12600] + [65535] * 9, -1, -1, -1, 80)
+        elif name == "WIND":
+            # ArduPlane GCS_MAVLINK_Plane::send_wind: direction the wind comes FROM, degrees(atan2f(-wind.y,
+            # -wind.x)), not wrapped; speed = |wind|; speed_z = wind.z (0: EKF2/3 estimate no vertical wind).
+            wn, we = c.physics.wind_ne_mps
+            mv.wind_send(math.degrees(math.atan2(-we, -wn)), math.hypot(wn, we), 0.0)
+        elif name == "WIND_COV":
+            # PX4 WIND_COV.hpp: wind_x/y = the wind topic's windspeed_north/east (the air's velocity), wind_z 0,
+            # var_horiz = variance_north + variance_east, var_vert 0, wind_alt AMSL, accuracies 0.
+            wn, we = c.physics.wind_ne_mps
+            mv.wind_cov_send(int(self.clock() * 1e6), wn, we, 0.0, 0.05, 0.0, amsl, 0.0, 0.0)
         elif name == "AUTOPILOT_VERSION":
             mv.autopilot_version_send(self.pers.capabilities, self.pers.flight_sw_version, 0, 0, 0,
                                       [0] * 8, [0] * 8, [0] * 8, 0x1209 if self.pers.name == "ardupilot" else 0x26AC,

@@ -155,7 +155,9 @@ def px4_params() -> list[Param]:
 # MISSION_CURRENT is sent by the mission manager (mavlink_mission.cpp) at 1 Hz and on change.
 PX4_STREAMS = {"SYS_STATUS": 1.0, "GPS_RAW_INT": 1.0, "GLOBAL_POSITION_INT": 5.0, "ATTITUDE": 15.0,
                "VFR_HUD": 4.0, "HOME_POSITION": 0.5, "EXTENDED_SYS_STATE": 1.0, "MISSION_CURRENT": 1.0,
-               "BATTERY_STATUS": 0.5, "POSITION_TARGET_GLOBAL_INT": 1.5}
+               "BATTERY_STATUS": 0.5, "POSITION_TARGET_GLOBAL_INT": 1.5,
+               # WIND_COV.hpp, 0.5 Hz in the normal mode (the onboard mode streams it at 10 Hz)
+               "WIND_COV": 0.5}
 # ArduPilot stream groups (GCS_MAVLink/GCS_MAVLink_Parameters.cpp STREAM_*_msgs, formerly
 # ArduPlane/GCS_Mavlink.cpp) at the SRn_* defaults (1 Hz).  HOME_POSITION is sent on request and when home
 # changes, not streamed.  EXTENDED_SYS_STATE is in no group: only SET_MESSAGE_INTERVAL / REQUEST_MESSAGE
@@ -165,7 +167,8 @@ AP_GROUPS = {
     mav.MAV_DATA_STREAM_POSITION: ["GLOBAL_POSITION_INT"],
     mav.MAV_DATA_STREAM_EXTRA1: ["ATTITUDE"],
     mav.MAV_DATA_STREAM_EXTRA2: ["VFR_HUD"],
-    mav.MAV_DATA_STREAM_EXTRA3: ["BATTERY_STATUS"],
+    # EXTRA3 carries WIND (MSG_WIND, AP_MAVLINK_MSG_WIND_ENABLED), SRn_EXTRA3 1 Hz on Plane
+    mav.MAV_DATA_STREAM_EXTRA3: ["BATTERY_STATUS", "WIND"],
 }
 AP_STREAMS = {name: 1.0 for names in AP_GROUPS.values() for name in names}
 

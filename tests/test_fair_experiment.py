@@ -144,3 +144,20 @@ def test_the_spatial_index_finds_exactly_the_columns_a_full_scan_finds(lean):
             reach = r + air.NEARBY_MOVE_M + wind * atm.zi_m / atm._rise
         want = np.nonzero(live & (np.hypot(pn - n, pe - e) < reach))[0]
         assert np.array_equal(got, want)
+
+
+def test_each_divert_is_measured_against_where_the_lift_was():
+    """The Monte Carlo records, per divert, the aim point's distance to its target's core at the aircraft's
+    height and the closest pass (issue #27's measure); an aim on the core itself measures 0."""
+    from soarguide.experiments.guided_flight import DivertTrace
+    atm = _day([_column(2000.0, 0.0, cloudy=True)], wind=(0.0, 3.0)).atmosphere
+    trace = DivertTrace(atm)
+    cn, ce, _ = atm.lifting_cores(100.0, 600.0, (2000.0, 0.0), 5000.0)
+    trace.divert(100.0, 600.0, float(cn[0]), float(ce[0]) + 250.0)      # 250 m off the core
+    assert trace.aim_errors == [250.0]
+    trace.step(110.0, float(cn[0]) + 30.0, float(ce[0]), 600.0)           # flew by 30 m from it
+    trace.close()
+    assert trace.passes == [30.0]
+    blue = DivertTrace(_day([_column(2000.0, 0.0, cloudy=False)]).atmosphere)
+    blue.divert(100.0, 600.0, 2000.0, 0.0)
+    assert blue.no_lift == 1 and blue.aim_errors == []

@@ -67,6 +67,42 @@ from soarguide.vehicle.missions import DIVERT_ACCEPTANCE_M, divert_item_fields
 HOME = GeoOrigin(47.3977, 8.5456, 488.0)
 ORACLE_MIN_CLIMB_MPS = 0.2
 WIND_ERROR_MPS = 0.5
+TARGET_SEARCH_M = 3000.0   # a divert's target: the lifting clouded column nearest its aim point within this
+
+
+class DivertTrace:
+    """Where each divert aimed against where the lift was: the measurement issue #27's bar is set in."""
+
+    def __init__(self, atmosphere) -> None:
+        self.atm = atmosphere
+        self.aim_errors: list[float] = []
+        self.passes: list[float] = []
+        self.no_lift = 0
+        self.target: int | None = None
+
+    def divert(self, t: float, alt_m: float, aim_n: float, aim_e: float) -> None:
+        self.close()
+        cn, ce, idx = self.atm.lifting_cores(t, alt_m, (aim_n, aim_e), TARGET_SEARCH_M)
+        clouded = self.atm.cloud_visible(idx, t)
+        cn, ce, idx = cn[clouded], ce[clouded], idx[clouded]
+        if len(idx) == 0:
+            self.no_lift += 1
+            return
+        d = np.hypot(cn - aim_n, ce - aim_e)
+        k = int(np.argmin(d))
+        self.aim_errors.append(round(float(d[k]), 1))
+        self.target, self.closest = int(idx[k]), math.inf
+
+    def step(self, t: float, north_m: float, east_m: float, alt_m: float) -> None:
+        if self.target is None:
+            return
+        cn, ce = self.atm.core_of(self.target, alt_m, t)
+        self.closest = min(self.closest, math.hypot(cn - north_m, ce - east_m))
+
+    def close(self) -> None:
+        if self.target is not None:
+            self.passes.append(round(self.closest, 1))
+        self.target = None
 
 
 @dataclass
@@ -83,6 +119,13 @@ class FlightOutcome:
     motor_runs: int = 0
     thermal_climb_m: float = 0.0      # height gained in THERMAL mode (net of the circles that lost height)
     lifting_cloud_frames: int = 0     # guided strategies: frames whose analysed tiles held a cloud that still lifts
+    # Per divert (guided strategies): the aim point's distance to the core, at the aircraft's height, of the
+    # lifting cloud-topped column nearest to it (its target, as well as one can tell), and the closest the
+    # aircraft then came to that core before the next divert or hand-back; no target within
+    # TARGET_SEARCH_M of the aim: a divert toward no lifting cloud.
+    aim_errors_m: list = dataclasses.field(default_factory=list)
+    closest_passes_m: list = dataclasses.field(default_factory=list)
+    diverts_to_no_lift: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -281,6 +324,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
                      atm.wind_e_mps + WIND_ERROR_MPS * rng.standard_normal()) if sc.wind_estimate else None
     next_frame = next_tick = 0.0
     scan_pending = strategy == "scan-first"
+    trace = DivertTrace(atm)
     climb_s = 0.0
     thermal_climb_m = 0.0
     reached = False
@@ -297,6 +341,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
             climb_s += dt
         if core.mode == "THERMAL":
             thermal_climb_m += s.climb_mps * dt
+        trace.step(core.t, s.north_m, s.east_m, s.alt_m)
         if detector is not None and machine is not None and core.t >= next_frame:
             next_frame = core.t + sc.frame_interval_s
             detector.observe(machine.sky, day.atmosphere, core.t,
@@ -315,13 +360,19 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
             for intent in machine.tick(inputs):
                 ok = link.execute(intent)
                 machine.command_result(core.t, intent, ok)
+                if ok and intent.kind == "divert":
+                    trace.divert(core.t, s.alt_m, intent.north_m, intent.east_m)
+                elif ok and intent.kind == "resume":
+                    trace.close()
         elif oracle is not None:
             _oracle_tick(oracle, core, link, authority)
+    trace.close()
     return FlightOutcome(flight, strategy, round(min(core.t, sc.max_flight_s), 1), reached,
                          core.log.thermals_entered, round(climb_s, 1),
                          machine.diversions if machine is not None else 0, round(core.log.max_alt_m, 1),
                          round(core.log.motor_s, 1), core.log.motor_runs, round(thermal_climb_m, 1),
-                         detector.frames_with_lifting_cloud if detector is not None else 0)
+                         detector.frames_with_lifting_cloud if detector is not None else 0,
+                         trace.aim_errors, trace.passes, trace.no_lift)
 
 
 def _oracle_tick(oracle: Oracle, core: FlightCore, link: SimCommandLink, authority: CommandAuthority) -> None:

@@ -116,6 +116,7 @@ def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATE
             # Guided strategies: the share of flights whose camera had a lifting cloud in its analysed tiles at
             # least once (what a mounting can change; 0 for strategies that fly no camera).
             "saw_lifting_cloud_share": round(float(np.mean([rs[i].lifting_cloud_frames > 0 for i in flights])), 3),
+            **divert_figures([rs[i] for i in flights]),
             "flights": len(flights),
         }
         paired = [i for i in flights if i in direct]
@@ -133,6 +134,24 @@ def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATE
                 row[f"{key}_motor_saving_captured"] = (round(saved / m_gain, 3)
                                                        if m_gain is not None and m_gain > 1e-9 else None)
         out[s] = row
+    return out
+
+
+def divert_figures(rs: list[FlightOutcome]) -> dict[str, Any]:
+    """Where the diverts aimed against where the lift was (guidance.py's aim point against the core, at the
+    aircraft's height, of the lifting cloud-topped column nearest it): issue #27's measure."""
+    aims = np.array([a for r in rs for a in r.aim_errors_m], dtype=np.float64)
+    passes = np.array([p for r in rs for p in r.closest_passes_m], dtype=np.float64)
+    diverts = len(aims) + sum(r.diverts_to_no_lift for r in rs)
+    out: dict[str, Any] = {"diverts": diverts}
+    if len(aims):
+        out.update(aim_to_core_median_m=round(float(np.median(aims)), 0),
+                   aim_to_core_p90_m=round(float(np.percentile(aims, 90)), 0))
+    if diverts:
+        out["diverts_toward_no_lift_share"] = round(sum(r.diverts_to_no_lift for r in rs) / diverts, 3)
+    if len(passes):
+        out.update(passed_within_40m_share=round(float((passes <= 40.0).mean()), 3),
+                   passed_within_100m_share=round(float((passes <= 100.0).mean()), 3))
     return out
 
 

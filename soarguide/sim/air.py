@@ -336,6 +336,11 @@ class Atmosphere:
         size = c.cloud_diameter_m[idx] * cloud_size_factor(t_s, self._cloud_on[idx], self._lift_end[idx], self._end[idx])
         return n, e, size, active, idx
 
+    def core_of(self, column: int, z_m: float, t_s: float) -> tuple[float, float]:
+        """(north, east) of one column's core at height z and time t."""
+        cn, ce, _ = self._cores(np.array([column]), z_m, t_s)
+        return float(cn[0]), float(ce[0])
+
     def cloud_visible(self, idx: np.ndarray, t_s: float) -> np.ndarray:
         """(len(idx),) bool: the column carries a visible cloud at time t."""
         return (t_s >= self._cloud_on[idx]) & (t_s < self._end[idx])

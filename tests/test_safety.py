@@ -96,11 +96,28 @@ async def until(cond, timeout: float) -> bool:
     return False
 
 
-def run_with(flight: Flight, script) -> dict:
-    """Run the app in this process with ``script(app)`` alongside; the script stops the app."""
+def run_scripted(settings, script) -> dict:
+    """Run the app in this process with ``script(app)`` alongside; the script stops the app.  A script that
+    fails (an assertion, a timeout) stops the app too and its error is raised here: without that the app
+    ran on with nobody to stop it and the test hung instead of failing (seen under load)."""
+    failure: list[BaseException] = []
+
     def ready(app):
-        asyncio.get_running_loop().create_task(script(app))
-    return asyncio.run(run_app(flight.settings, None, web=False, on_ready=ready))
+        async def guarded():
+            try:
+                await script(app)
+            except BaseException as exc:
+                failure.append(exc)
+                app.stop()
+        asyncio.get_running_loop().create_task(guarded())
+    snap = asyncio.run(run_app(settings, None, web=False, on_ready=ready))
+    if failure:
+        raise failure[0]
+    return snap
+
+
+def run_with(flight: Flight, script) -> dict:
+    return run_scripted(flight.settings, script)
 
 
 def diverted(app) -> bool:
@@ -332,8 +349,7 @@ def test_soar_enable_is_read_and_followed(tmp_path):
             seen["soar"] = dict(app.vehicle.state.soar_params)
             seen["why"] = app.authority.may_divert().reason
             app.stop()
-        snap = asyncio.run(run_app(settings, None, web=False,
-                                   on_ready=lambda app: asyncio.get_running_loop().create_task(script(app))))
+        snap = run_scripted(settings, script)
     finally:
         summary = sim.stop()
         gcs.close()
@@ -366,8 +382,7 @@ def test_the_autopilots_own_fence_bounds_the_diverts(tmp_path, autopilot, params
             seen["events"] = [(e["kind"], e["message"]) for e in app.events]
             seen["fence"] = app.vehicle.state.fence_radius_m
             app.stop()
-        snap = asyncio.run(run_app(settings, None, web=False,
-                                   on_ready=lambda app: asyncio.get_running_loop().create_task(script(app))))
+        snap = run_scripted(settings, script)
     finally:
         sim.stop()
         gcs.close()
@@ -400,8 +415,7 @@ def test_a_polygon_fence_from_the_ground_station_bounds_every_divert(tmp_path):
             seen["events"] = [(e["kind"], e["message"]) for e in app.events]
             seen["fence"] = app.vehicle.state.fence
             app.stop()
-        asyncio.run(run_app(settings, None, web=False,
-                            on_ready=lambda app: asyncio.get_running_loop().create_task(script(app))))
+        run_scripted(settings, script)
     finally:
         summary = sim.stop()
         gcs.close()

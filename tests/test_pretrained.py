@@ -17,7 +17,7 @@ import pytest
 from soarguide.detector import ModelError, create_detector, load_pretrained_model, resolve_model_path
 from soarguide.detector.backbone import input_size, sky_share_of_cells, tile_pool_weights
 from soarguide.detector.pretrained import PretrainedDetector, frame_probabilities, self_check_frame
-from soarguide.settings import DetectorSettings, Settings
+from soarguide.settings import DetectorSettings
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "datasets"

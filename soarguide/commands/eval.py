@@ -101,10 +101,9 @@ def run_class_folders(args: argparse.Namespace, settings: Settings) -> int:
     if fitted:
         # Trained on this folder, except its frozen groups: those alone give a held-out figure.  Each model
         # names its split (the pretrained detector's is its own, declared for issue #25).
-        from soarguide.evaluation.cnn_train import ccsn_groups, frozen_group
-        if det.name == "pretrained":
-            from soarguide.evaluation.backbone_split import frozen_ccsn_group as frozen_group
-        groups = ccsn_groups(ds.root, [p.path for p in photos])
+        from soarguide.evaluation import backbone_split, cnn_train
+        frozen_group = backbone_split.frozen_ccsn_group if det.name == "pretrained" else cnn_train.frozen_group
+        groups = cnn_train.ccsn_groups(ds.root, [p.path for p in photos])
         frozen = report([p for p in photos if frozen_group(groups[p.path])], cum, not_cum, args.rule_share)
         doc["frozen"] = {k: frozen.to_dict()[k] for k in ("auc", "tpr", "tnr", "ba")}
         print(f"soarguide: note: the model ({det.source}) was trained on this folder's photos except a frozen "

@@ -22,6 +22,7 @@ domains); ``frozen_figures`` scores the head fitted on all non-frozen data, once
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,9 +36,9 @@ from soarguide.detector.canny_hough import prepare_frame
 from soarguide.detector.pretrained import PretrainedHead, design, descriptors, frame_probabilities, \
     self_check_frame, PretrainedModel
 from soarguide.evaluation.backbone_split import frozen_ccsn_group, frozen_video
-from soarguide.evaluation.cnn_train import augment, ccsn_groups, random_crop
-from soarguide.evaluation.datasets import TileDataset, load_class_dataset
-from soarguide.evaluation.photos import CCSN_CLASSES, DEFAULT_RULE_SHARE, auc
+from soarguide.evaluation.cnn_train import augment, random_crop, training_photos
+from soarguide.evaluation.datasets import TileDataset
+from soarguide.evaluation.photos import DEFAULT_RULE_SHARE, auc
 from soarguide.evaluation.rethreshold import balanced_accuracy
 from soarguide.evaluation.train import TrainingUnavailable, agreement_weights
 from soarguide.settings import DetectorSettings
@@ -112,29 +113,14 @@ def build_units(backbone: Backbone, drone: TileDataset | None, ccsn_root: Path |
             if progress:
                 progress(1)
     if ccsn_root is not None:
-        ds = load_class_dataset(ccsn_root)
-        paths = [p for c in ds.classes.values() for p in c]
-        groups = ccsn_groups(ccsn_root, paths)
-        for cls, photos in ds.classes.items():
-            positive = cls in CCSN_CLASSES["cumuliform"]
-            if not positive and cls not in CCSN_CLASSES["not_cumuliform"]:
-                if progress:
-                    progress(len(photos))
-                continue
-            for p in photos:
-                image = read_image(p)
-                if image is None:
-                    continue
-                g = groups[p]
-                for copy in range(copies + 1):
-                    img = image if copy == 0 else augment(random_crop(image, rng, PHOTO_CROP), rng)
-                    if copy and rng.random() < 0.5:
-                        img = cv2.flip(img, 1)
-                    d, s = unit_desc(img)
-                    add(d, s, np.full(len(d), -1 if positive else 0, np.int8), np.ones(len(d), np.float32),
-                        "ccsn", g, cls, positive, frozen_ccsn_group(g), copy)
-                if progress:
-                    progress(1)
+        for _p, cls, positive, g, image in training_photos(ccsn_root, progress):
+            for copy in range(copies + 1):
+                img = image if copy == 0 else augment(random_crop(image, rng, PHOTO_CROP), rng)
+                if copy and rng.random() < 0.5:
+                    img = cv2.flip(img, 1)
+                d, s = unit_desc(img)
+                add(d, s, np.full(len(d), -1 if positive else 0, np.int8), np.ones(len(d), np.float32),
+                    "ccsn", g, cls, positive, frozen_ccsn_group(g), copy)
     return Units(**{k: np.stack(v) if k in ("desc", "sky", "label", "weight") else np.asarray(v)
                     for k, v in rows_out.items()})
 
@@ -165,21 +151,9 @@ def _balanced_weights(label: np.ndarray, weight: np.ndarray, domain: np.ndarray)
     return out / max(len(np.unique(domain)), 1) * len(label)
 
 
-@dataclass
-class HeadParams:
-    """A fitted head: standardisation, then an optional ReLU hidden layer, then one logistic output."""
-    mean: np.ndarray
-    scale: np.ndarray
-    w: np.ndarray                  # (D,) or (H,) output weights
-    b: float
-    hidden_w: np.ndarray | None = None     # (D, H)
-    hidden_b: np.ndarray | None = None     # (H,)
-
-    def logits(self, x: np.ndarray) -> np.ndarray:
-        h = (x - self.mean) / self.scale
-        if self.hidden_w is not None:
-            h = np.maximum(h @ self.hidden_w + self.hidden_b, 0.0)
-        return h @ self.w + self.b
+# A fitted head is a ``PretrainedHead`` (its logits are the detector's own code), parts and backbone filled
+# in by ``make_head`` once the head ships.
+HeadParams = PretrainedHead
 
 
 def _fit_logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray, c: float, hidden: int = 0, seed: int = 0) -> HeadParams:
@@ -194,11 +168,12 @@ def _fit_logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray, c: float, hidden:
     if hidden:
         mlp = MLPClassifier((hidden,), alpha=1.0 / c, max_iter=300, random_state=seed, batch_size=256)
         mlp.fit(z, y, sample_weight=w)
-        return HeadParams(mean, scale, mlp.coefs_[1][:, 0].astype(np.float32), float(mlp.intercepts_[1][0]),
-                          mlp.coefs_[0].astype(np.float32), mlp.intercepts_[0].astype(np.float32))
+        return HeadParams((), mean, scale, mlp.coefs_[1][:, 0].astype(np.float32), float(mlp.intercepts_[1][0]),
+                          0.5, "", "", hidden_w=mlp.coefs_[0].astype(np.float32),
+                          hidden_b=mlp.intercepts_[0].astype(np.float32))
     lr = LogisticRegression(C=c, max_iter=2000)
     lr.fit(z, y, sample_weight=w)
-    return HeadParams(mean, scale, lr.coef_[0].astype(np.float32), float(lr.intercept_[0]))
+    return HeadParams((), mean, scale, lr.coef_[0].astype(np.float32), float(lr.intercept_[0]), 0.5, "", "")
 
 
 def fit_head(u: Units, recipe: Recipe) -> HeadParams:
@@ -302,8 +277,8 @@ def frozen_figures(u: Units, recipe: Recipe) -> tuple[Any, dict[str, Any]]:
 
 def make_head(params, recipe: Recipe, backbone_path: Path, backbone_sha256: str,
               trained_on: dict[str, Any], figures: dict[str, Any]) -> PretrainedHead:
-    return PretrainedHead(recipe.parts, params.mean, params.scale, params.w, params.b, 0.5, backbone_path.name,
-                          backbone_sha256, trained_on, figures, params.hidden_w, params.hidden_b)
+    return dataclasses.replace(params, parts=recipe.parts, backbone=backbone_path.name,
+                               backbone_sha256=backbone_sha256, trained_on=trained_on, figures=figures)
 
 
 def self_check_scores(head: PretrainedHead, backbone: Backbone) -> list[float]:

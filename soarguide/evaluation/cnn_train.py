@@ -201,34 +201,39 @@ def build_samples(drone: TileDataset | None, ccsn_root: Path | None, settings: D
             if progress:
                 progress(1)
     if ccsn_root is not None:
-        ds = load_class_dataset(ccsn_root)
-        paths = [p for c in ds.classes.values() for p in c]
-        groups = ccsn_groups(ccsn_root, paths)
-        for cls, photos in ds.classes.items():
-            positive = cls in CCSN_CLASSES["cumuliform"]
-            if not positive and cls not in CCSN_CLASSES["not_cumuliform"]:
-                if progress:
-                    progress(len(photos))
-                continue            # ambiguous genera: not trained on
-            for p in photos:
-                image = read_image(p)
-                if image is None:
-                    continue
-                g = groups[p]
-                for copy in range(copies + 1):
-                    img = image if copy == 0 or not PHOTO_CROP else random_crop(image, rng, PHOTO_CROP)
-                    img = img if copy == 0 else augment(img, rng)
-                    if copy and rng.random() < 0.5:
-                        img = cv2.flip(img, 1)
-                    tiles = _tiles_of(img, settings)
-                    if positive:
-                        add(tiles, -1, CCSN_BAG_WEIGHT / len(tiles[0]), bags, "ccsn", g, copy, frozen_group(g), str(p))
-                        bags += 1
-                    else:
-                        add(tiles, 0, CCSN_NEGATIVE_WEIGHT, -1, "ccsn", g, copy, frozen_group(g), str(p))
-                if progress:
-                    progress(1)
+        for p, _cls, positive, g, image in training_photos(ccsn_root, progress):
+            for copy in range(copies + 1):
+                img = image if copy == 0 or not PHOTO_CROP else random_crop(image, rng, PHOTO_CROP)
+                img = img if copy == 0 else augment(img, rng)
+                if copy and rng.random() < 0.5:
+                    img = cv2.flip(img, 1)
+                tiles = _tiles_of(img, settings)
+                if positive:
+                    add(tiles, -1, CCSN_BAG_WEIGHT / len(tiles[0]), bags, "ccsn", g, copy, frozen_group(g), str(p))
+                    bags += 1
+                else:
+                    add(tiles, 0, CCSN_NEGATIVE_WEIGHT, -1, "ccsn", g, copy, frozen_group(g), str(p))
     return Samples(**{k: np.concatenate(v) for k, v in parts.items()})
+
+
+def training_photos(root: Path, progress: Callable[[int], None] | None = None):
+    """(path, genus, cumuliform?, near-duplicate group, image) of every CCSN photo a head trains on: Cu/Cb
+    positive bags, Ci/Cs/As/Ns/St/Ct negatives; the ambiguous genera (Sc, Ac, Cc) and unreadable files are
+    skipped.  ``progress(n)`` counts every photo, skipped or not."""
+    ds = load_class_dataset(root)
+    groups = ccsn_groups(root, [p for c in ds.classes.values() for p in c])
+    for cls, photos in ds.classes.items():
+        positive = cls in CCSN_CLASSES["cumuliform"]
+        if not positive and cls not in CCSN_CLASSES["not_cumuliform"]:
+            if progress:
+                progress(len(photos))
+            continue            # ambiguous genera: not trained on
+        for p in photos:
+            image = read_image(p)
+            if image is not None:
+                yield p, cls, positive, groups[p], image
+            if progress:
+                progress(1)
 
 
 # ---------------------------------------------------------------- network

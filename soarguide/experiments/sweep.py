@@ -28,6 +28,10 @@ from soarguide.experiments.day import RELEASE_BANDS, STRATEGIES, load_day
 from soarguide.experiments.montecarlo import run_monte_carlo, summarise
 
 GRID_KEYS = ("scenario", "camera_pitch_deg", "camera_hfov_deg", "detector", "release", "lean", "cloud_placement")
+# The scenario field each grid key sets (the scenario itself is chosen by name).
+CELL_FIELDS = {"release": "release", "detector": "detector", "camera_pitch_deg": "envelope.camera_pitch_deg",
+               "camera_hfov_deg": "envelope.camera_hfov_deg", "lean": "air.lean",
+               "cloud_placement": "columns.cloud_placement"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,19 +93,7 @@ def run_sweep(spec: SweepSpec, settings: Settings, default_scenario: str, worker
     """One row per cell and strategy, with the cell's parameters and the strategy's summary."""
     rows: list[dict[str, Any]] = []
     for cell in spec.cells():
-        overrides = list(scenario_overrides)
-        if "release" in cell:
-            overrides.append(f"release={cell['release']}")
-        if "detector" in cell:
-            overrides.append(f"detector={cell['detector']}")
-        if "camera_pitch_deg" in cell:
-            overrides.append(f"envelope.camera_pitch_deg={float(cell['camera_pitch_deg'])}")
-        if "camera_hfov_deg" in cell:
-            overrides.append(f"envelope.camera_hfov_deg={float(cell['camera_hfov_deg'])}")
-        if "lean" in cell:
-            overrides.append(f"air.lean={cell['lean']}")
-        if "cloud_placement" in cell:
-            overrides.append(f"columns.cloud_placement={cell['cloud_placement']}")
+        overrides = list(scenario_overrides) + [f"{CELL_FIELDS[k]}={v}" for k, v in cell.items() if k in CELL_FIELDS]
         sc = load_day(cell.get("scenario", default_scenario), overrides)
         st = settings
         results = run_monte_carlo(sc, st, spec.flights, spec.seed, spec.strategies, workers, progress, scheduler)

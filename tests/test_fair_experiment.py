@@ -161,3 +161,17 @@ def test_each_divert_is_measured_against_where_the_lift_was():
     blue = DivertTrace(_day([_column(2000.0, 0.0, cloudy=False)]).atmosphere)
     blue.divert(100.0, 600.0, 2000.0, 0.0)
     assert blue.no_lift == 1 and blue.aim_errors == []
+
+
+def test_an_oracle_aims_where_a_drifting_core_will_be_on_arrival():
+    """Under the drift lean a core moves with the wind while the aircraft flies to a ground-fixed point: the
+    oracles lead it (aiming at its current place, a 1.2x ceiling instead of 1.45x on 30 cumulus days)."""
+    from soarguide.experiments.guided_flight import Oracle, build_core
+    sc = load_day("cumulus-day")
+    day = _day([_column(1500.0, 500.0 - 4.0 * 600.0, cloudy=True)], wind=(0.0, 4.0), lean="drift")   # at 500 m east now
+    polar = sc.airframe.polar_params()
+    core = build_core(sc, day, polar)
+    pick = Oracle(sc, day, polar, 0.7).choose(core)
+    assert pick is not None
+    now_n, now_e = day.atmosphere.core_of(0, core.s.alt_m, core.t)
+    assert pick[1] == pytest.approx(now_n, abs=1.0) and pick[2] > now_e + 200.0    # downwind of where it is now

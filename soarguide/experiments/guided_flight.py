@@ -290,6 +290,11 @@ class Oracle:
         k = int(np.argmax(gain))
         if not np.isfinite(gain[k]):
             return None
+        if atm.lean == "drift":
+            # A drifting thermal moves with the wind while the aircraft flies to a ground-fixed point: aim where
+            # the core will be on arrival (a plume's core does not move, so this is for the drift model only).
+            n_arr, e_arr = atm.core_of(int(idx[k]), float(z_arr[k]), core.t + float(t_arr[k]))
+            return int(idx[k]), n_arr, e_arr
         return int(idx[k]), float(cn[k]), float(ce[k])
 
 

@@ -34,6 +34,7 @@ def input_size(height: int, width: int) -> tuple[int, int]:
 
 
 def input_tensor(bgr: np.ndarray, sky: np.ndarray | None = None) -> np.ndarray:
+    # (the detector paints the ground itself, once, for the hand features too, and passes no sky here)
     """(1, 3, rows, 512) float32 (``input_size``) scaled as TF-Lite's EfficientNet-Lite expects ((x - 127) / 128, RGB)
     from the analysed part of a frame, (H, W, 3) uint8 BGR.  Pixels outside ``sky`` ((H, W) bool), when given,
     are painted with the mean colour of the sky pixels first, so the network's receptive fields see no ground

@@ -22,25 +22,46 @@ import numpy as np
 
 from soarguide.detector.backbone import Backbone, input_tensor, sky_share_of_cells, tile_pool_weights
 from soarguide.detector.canny_hough import FrameResult, prepare_frame
-from soarguide.detector.horizon import Horizon, prepare_sky
+from soarguide.detector.grid import Grid
+from soarguide.detector.horizon import Horizon, paint_ground, prepare_sky
+from soarguide.detector.tile_features import FEATURE_NAMES, tile_features
 from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
 from soarguide.detector.tile_model import ModelError
 
 FORMAT = "soarguide-pretrained-head"
 VERSION = 1
 PARTS = ("tile", "context", "relative", "zscore")     # what a head may see of a tile (see ``design``)
+# The tile classifier's colour and boundary features (no Canny + Hough counts), which a head may take beside
+# the backbone's descriptor (``hand_descriptors``).
+HAND_FEATURES = tuple(n for n in FEATURE_NAMES if n not in ("lines", "circles"))
+_HAND_INDEX = [FEATURE_NAMES.index(n) for n in HAND_FEATURES]
+
+
+def hand_descriptors(analysed_bgr: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(rows * cols, len(HAND_FEATURES)) float32: the tile classifier's features of each tile of the analysed
+    part, signed log1p (their scales span decades)."""
+    h, w = analysed_bgr.shape[:2]
+    grid = Grid(w, int(round(h * (rows + 1) / rows)), rows + 1, cols, 1)     # the analysed rows of a 1-row-more grid
+    zeros = np.zeros((rows, cols))
+    f = tile_features(analysed_bgr, grid, zeros, zeros, 4).reshape(rows * cols, -1)[:, _HAND_INDEX]
+    return (np.sign(f) * np.log1p(np.abs(f))).astype(np.float32)
 
 
 def descriptors(backbone: Backbone, analysed_bgr: np.ndarray, rows: int, cols: int,
-                sky: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                sky: np.ndarray | None = None, hand: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """((rows * cols, C) float32 tile descriptors, (rows * cols,) share of sky per tile) of the analysed part
-    of a frame ((H, W, 3) uint8 BGR) and its sky mask ((H, W) bool, None: all sky)."""
-    tensor = input_tensor(analysed_bgr, sky)
+    of a frame ((H, W, 3) uint8 BGR) and its sky mask ((H, W) bool, None: all sky); with ``hand`` the
+    hand features of the frame with its ground painted out follow the backbone's channels."""
+    painted = paint_ground(analysed_bgr, sky)
+    tensor = input_tensor(painted)
     fmap = backbone.features(tensor)                                     # (C, Hf, Wf)
     cells = sky_share_of_cells(tensor.shape[2:], sky)
     weights = tile_pool_weights(rows, cols, cells)
     sky_share = tile_pool_weights(rows, cols, np.ones_like(cells)) @ cells.ravel()
-    return (weights @ fmap.reshape(fmap.shape[0], -1).T).astype(np.float32), sky_share
+    desc = (weights @ fmap.reshape(fmap.shape[0], -1).T).astype(np.float32)
+    if hand:
+        desc = np.concatenate([desc, hand_descriptors(painted, rows, cols)], axis=1)
+    return desc, sky_share
 
 
 def design(desc: np.ndarray, parts: tuple[str, ...], usable: np.ndarray | None = None) -> np.ndarray:
@@ -69,6 +90,7 @@ class PretrainedHead:
     figures: dict[str, Any] = field(default_factory=dict)
     hidden_w: np.ndarray | None = None     # (D, H) an optional ReLU hidden layer before the output
     hidden_b: np.ndarray | None = None     # (H,)
+    hand: bool = False                     # the hand features follow the backbone's channels (HAND_FEATURES)
 
     def logits(self, x: np.ndarray) -> np.ndarray:
         h = (x - self.mean) / self.scale
@@ -84,6 +106,7 @@ class PretrainedHead:
                 "scale": self.scale.tolist(), "w": self.w.tolist(), "b": self.b, "threshold": self.threshold,
                 "backbone": self.backbone, "backbone_sha256": self.backbone_sha256,
                 "hidden": None if self.hidden_w is None else {"w": self.hidden_w.tolist(), "b": self.hidden_b.tolist()},
+                "hand_features": list(HAND_FEATURES) if self.hand else [],
                 "self_check": {"frame": "self_check_frame()", "probabilities": self_check},
                 "trained_on": self.trained_on, "figures": self.figures}
 
@@ -96,6 +119,10 @@ class PretrainedHead:
                        np.asarray(doc["w"], np.float32), float(doc["b"]), float(doc["threshold"]),
                        str(doc["backbone"]), str(doc["backbone_sha256"]), dict(doc.get("trained_on", {})),
                        dict(doc.get("figures", {})))
+            hand = list(doc.get("hand_features", []))
+            if hand and hand != list(HAND_FEATURES):
+                raise ValueError(f"hand features {hand} are not this code's {list(HAND_FEATURES)}")
+            head.hand = bool(hand)
             hidden = doc.get("hidden")
             if hidden is not None:
                 head.hidden_w = np.asarray(hidden["w"], np.float32)
@@ -148,7 +175,7 @@ def frame_probabilities(model: PretrainedModel, frame: np.ndarray, rows: int, co
                         sky: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """((rows, cols) P(cumuliform), (rows, cols) sky share) of the analysed part of a frame (the top ``rows``
     grid rows are taken to be the whole of ``frame`` here)."""
-    desc, share = descriptors(model.backbone, frame[: frame.shape[0]], rows, cols, sky)
+    desc, share = descriptors(model.backbone, frame, rows, cols, sky, hand=model.head.hand)
     usable = share > 0
     p = model.head.probability(design(desc, model.head.parts, usable))
     return np.where(usable, p, 0.0).reshape(rows, cols), share.reshape(rows, cols)

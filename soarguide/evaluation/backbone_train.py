@@ -45,6 +45,7 @@ from soarguide.settings import DetectorSettings
 from soarguide.sources import read_image
 
 MIL_TOP_K = 3
+BACKBONE_CHANNELS = 112
 CCSN_FOLDS = 5
 PHOTO_CROP = (0.7, 1.0)
 
@@ -80,13 +81,15 @@ class Units:
 
 def build_units(backbone: Backbone, drone: TileDataset | None, ccsn_root: Path | None,
                 settings: DetectorSettings, copies: int = 2, seed: int = 0,
-                progress: Callable[[int], None] | None = None) -> Units:
+                progress: Callable[[int], None] | None = None, hand: bool = True) -> Units:
+    """Every unit's descriptors as the detector computes them (``descriptors``; with ``hand`` the hand
+    features follow the backbone's channels, so a recipe without them drops the last channels)."""
     rng = np.random.default_rng(seed)
     rows_out: dict[str, list] = {k: [] for k in Units.__dataclass_fields__}
 
     def unit_desc(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         bgr, grid, analysed_h = prepare_frame(img, settings)
-        return descriptors(backbone, bgr[:analysed_h], grid.analysed_rows, grid.cols)
+        return descriptors(backbone, bgr[:analysed_h], grid.analysed_rows, grid.cols, hand=hand)
 
     def add(desc, sky, label, weight, domain, group, cls, positive, frozen, copy) -> None:
         for k, v in (("desc", desc), ("sky", sky), ("label", label), ("weight", weight), ("domain", domain),
@@ -133,11 +136,13 @@ class Recipe:
     mil_top_k: int = MIL_TOP_K
     use_ccsn: bool = True
     hidden: int = 0                 # units of one ReLU hidden layer (0: a logistic head); then ``c`` is 1 / alpha
+    hand: bool = True               # the tile classifier's hand features beside the backbone's descriptor
 
 
-def _design_all(u: Units, parts: tuple[str, ...]) -> np.ndarray:
-    """(U, T, D) head inputs of every unit."""
-    return np.stack([design(d, parts, s > 0) for d, s in zip(u.desc, u.sky)])
+def _design_all(u: Units, parts: tuple[str, ...], hand: bool = True) -> np.ndarray:
+    """(U, T, D) head inputs of every unit (``hand`` False: the backbone's channels only)."""
+    keep = u.desc.shape[2] if hand else BACKBONE_CHANNELS
+    return np.stack([design(d[:, :keep], parts, s > 0) for d, s in zip(u.desc, u.sky)])
 
 
 def _balanced_weights(label: np.ndarray, weight: np.ndarray, domain: np.ndarray) -> np.ndarray:
@@ -180,7 +185,7 @@ def fit_head(u: Units, recipe: Recipe) -> HeadParams:
     """The head fitted on the units ``u`` (all of them training data)."""
     if not recipe.use_ccsn:
         u = u.subset(u.domain == "drone")
-    x = _design_all(u, recipe.parts)
+    x = _design_all(u, recipe.parts, recipe.hand)
     dom = np.repeat(u.domain, x.shape[1])
     flat_x, flat_y, flat_w = x.reshape(-1, x.shape[2]), u.label.reshape(-1), u.weight.reshape(-1)
     usable = (u.sky > 0).reshape(-1)
@@ -202,9 +207,9 @@ def fit_head(u: Units, recipe: Recipe) -> HeadParams:
     return params
 
 
-def score_units(u: Units, params, parts: tuple[str, ...]) -> np.ndarray:
+def score_units(u: Units, params, parts: tuple[str, ...], hand: bool = True) -> np.ndarray:
     """(U, T) P(cumuliform), 0 for tiles with no sky."""
-    x = _design_all(u, parts)
+    x = _design_all(u, parts, hand)
     p = 1.0 / (1.0 + np.exp(-np.clip(params.logits(x), -40, 40)))
     return np.where(u.sky > 0, p, 0.0)
 
@@ -255,13 +260,13 @@ def selection_figures(u: Units, recipe: Recipe, progress: Callable[[str], None] 
     prob = np.zeros(sel.label.shape)
     for v in sorted(set(sel.group[sel.domain == "drone"])):
         test = (sel.domain == "drone") & (sel.group == v)
-        prob[test] = score_units(sel.subset(test), fit_head(sel.subset(~test), recipe), recipe.parts)
+        prob[test] = score_units(sel.subset(test), fit_head(sel.subset(~test), recipe), recipe.parts, recipe.hand)
         if progress:
             progress(v)
     fold = np.array([_fold_of_group(g, CCSN_FOLDS) if d == "ccsn" else -1 for g, d in zip(sel.group, sel.domain)])
     for k in range(CCSN_FOLDS):
         test = fold == k
-        prob[test] = score_units(sel.subset(test), fit_head(sel.subset(~test), recipe), recipe.parts)
+        prob[test] = score_units(sel.subset(test), fit_head(sel.subset(~test), recipe), recipe.parts, recipe.hand)
         if progress:
             progress(f"ccsn fold {k}")
     return {"kind": "selection", "drone": drone_figures(sel, prob), "ccsn": photo_figures(sel, prob)}
@@ -271,14 +276,15 @@ def frozen_figures(u: Units, recipe: Recipe) -> tuple[Any, dict[str, Any]]:
     """The shipped head (fitted on all non-frozen units) and its one score on the frozen set."""
     params = fit_head(u.subset(~u.frozen), recipe)
     fz = u.subset(u.frozen)
-    prob = score_units(fz, params, recipe.parts)
+    prob = score_units(fz, params, recipe.parts, recipe.hand)
     return params, {"kind": "frozen", "drone": drone_figures(fz, prob), "ccsn": photo_figures(fz, prob)}
 
 
 def make_head(params, recipe: Recipe, backbone_path: Path, backbone_sha256: str,
               trained_on: dict[str, Any], figures: dict[str, Any]) -> PretrainedHead:
     return dataclasses.replace(params, parts=recipe.parts, backbone=backbone_path.name,
-                               backbone_sha256=backbone_sha256, trained_on=trained_on, figures=figures)
+                               backbone_sha256=backbone_sha256, trained_on=trained_on, figures=figures,
+                               hand=recipe.hand)
 
 
 def self_check_scores(head: PretrainedHead, backbone: Backbone) -> list[float]:
@@ -288,8 +294,9 @@ def self_check_scores(head: PretrainedHead, backbone: Backbone) -> list[float]:
 
 
 # Chosen on the selection figures only (docs/evaluation.md, "Pretrained features"): the highest mean of the
-# drone BA and the CCSN photo AUC among the recipes tried.
-SHIPPED_RECIPE = Recipe(c=0.003)
+# drone BA and the CCSN photo AUC among the recipes tried (v2: the hand features beside the descriptor, 0.919
+# against v1's 0.9085 without them).
+SHIPPED_RECIPE = Recipe(c=0.003, hand=True)
 
 
 def provenance(u: Units, drone_root: str, ccsn_root: str | None, copies: int, backbone: Path) -> dict[str, Any]:

@@ -60,7 +60,8 @@ class SimulatedDetector:
         self._angles: dict[tuple[float, float], Any] = {}
         self.half_view_deg = settings.camera.hfov_deg / 2.0 + abs(settings.camera.mount_yaw_deg) + 30.0
         self.frames = 0
-        self.frames_with_lifting_cloud = 0   # frames whose analysed tiles held a cloud that still lifts
+        self.frames_with_lifting_cloud = 0   # frames whose analysed tiles held a reachable cloud that still lifts
+        self.reach_m = math.inf                # set by the flight each frame: the glide's still-air reach
 
     def _grid(self, pitch: float, roll: float):
         key = (round(pitch * 2) / 2, round(roll * 2) / 2)
@@ -104,7 +105,7 @@ class SimulatedDetector:
             share = az * el / np.maximum((t_hi - t_lo) * (e_hi - e_lo), 1e-9)       # (rows, cols, clouds)
             covers = share >= COVER_FOR_CUMULIFORM
             truth = covers.any(axis=2)
-            if (covers[self.analysed][:, active]).any():
+            if (covers[self.analysed][:, active & (d <= self.reach_m)]).any():
                 self.frames_with_lifting_cloud += 1
             if truth.any():
                 looks = np.where(covers, self.cloud_look[col][None, None, :], -np.inf)

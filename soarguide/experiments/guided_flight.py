@@ -308,6 +308,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
     core = build_core(sc, day, polar)
     _, floor, _ = sc.band
     guided = strategy in ("heading-only", "ranked", "scan-first")
+    glide_ratio = base.glide_ratio(sc.airframe.cruise_speed_mps)
     authority = CommandAuthority({"px4": settings.vehicle.takeover_modes_px4,
                                   "ardupilot": settings.vehicle.takeover_modes_ardupilot},
                                  settings.vehicle.override_clear_s)
@@ -349,6 +350,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
         trace.step(core.t, s.north_m, s.east_m, s.alt_m)
         if detector is not None and machine is not None and core.t >= next_frame:
             next_frame = core.t + sc.frame_interval_s
+            detector.reach_m = max(0.0, s.alt_m - floor) * glide_ratio
             detector.observe(machine.sky, day.atmosphere, core.t,
                              Pose(core.t, s.heading_deg, s.pitch_deg, s.roll_deg, s.alt_m, s.north_m, s.east_m))
         if core.t < next_tick:

@@ -113,8 +113,9 @@ def summarise(results: list[FlightOutcome], strategies: tuple[str, ...] = STRATE
             "thermals_per_hour": round(float(np.mean([per_hour(rs[i], rs[i].thermals) for i in flights])), 2),
             "thermal_climb_m_per_hour": round(float(np.mean([per_hour(rs[i], rs[i].thermal_climb_m)
                                                              for i in flights])), 1),
-            # Guided strategies: the share of flights whose camera had a lifting cloud in its analysed tiles at
-            # least once (what a mounting can change; 0 for strategies that fly no camera).
+            # Guided strategies: the share of flights whose camera had a lifting cloud within the glide's
+            # still-air reach in its analysed tiles at least once (what a mounting can change; 0 for strategies
+            # that fly no camera).
             "saw_lifting_cloud_share": round(float(np.mean([rs[i].lifting_cloud_frames > 0 for i in flights])), 3),
             **divert_figures([rs[i] for i in flights]),
             "flights": len(flights),

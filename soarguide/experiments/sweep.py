@@ -107,7 +107,7 @@ def run_sweep(spec: SweepSpec, settings: Settings, default_scenario: str, worker
 
 def sweep_table(rows: list[dict[str, Any]]) -> str:
     head = ("| scenario | pitch deg | FOV deg | detector | release | lean | clouds | strategy | median s | mean s | "
-            ">= 1 thermal | saw a lifting cloud | median / direct | cloud-oracle gain captured | oracle gain captured |")
+            ">= 1 thermal | saw a reachable lifting cloud | median / direct | cloud-oracle gain captured | oracle gain captured |")
     lines = [head, "|---|---:|---:|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     pct = lambda v: "-" if v is None else f"{100 * v:.0f} %"  # noqa: E731
     for r in rows:

@@ -23,6 +23,7 @@ import itertools
 from pathlib import Path
 from typing import Any, Callable
 
+from soarguide.resources import resolve_user_path
 from soarguide.settings import ConfigError, Settings, read_toml
 from soarguide.experiments.day import RELEASE_BANDS, STRATEGIES, load_day
 from soarguide.experiments.montecarlo import run_monte_carlo, summarise
@@ -47,7 +48,10 @@ class SweepSpec:
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
-    raw = read_toml(Path(path))
+    """A sweep file by path (as typed, else the shipped file of that name: ``config/sweeps/mounting.toml``
+    works from any folder and from a wheel)."""
+    path = resolve_user_path(path)
+    raw = read_toml(path)
     name = Path(path).name
     unknown = set(raw) - {"flights", "seed", "strategies", "grid"}
     if unknown:

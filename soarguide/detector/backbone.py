@@ -19,7 +19,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from soarguide.detector.horizon import paint_ground
 from soarguide.detector.tile_model import ModelError
 
 INPUT_W = 512
@@ -33,15 +32,13 @@ def input_size(height: int, width: int) -> tuple[int, int]:
     return rows, INPUT_W
 
 
-def input_tensor(bgr: np.ndarray, sky: np.ndarray | None = None) -> np.ndarray:
-    # (the detector paints the ground itself, once, for the hand features too, and passes no sky here)
+def input_tensor(bgr: np.ndarray) -> np.ndarray:
     """(1, 3, rows, 512) float32 (``input_size``) scaled as TF-Lite's EfficientNet-Lite expects ((x - 127) / 128, RGB)
-    from the analysed part of a frame, (H, W, 3) uint8 BGR.  Pixels outside ``sky`` ((H, W) bool), when given,
-    are painted with the mean colour of the sky pixels first, so the network's receptive fields see no ground
-    texture and no horizon edge."""
-    img = paint_ground(bgr, sky)
+    from the analysed part of a frame, (H, W, 3) uint8 BGR, its ground already painted out
+    (``horizon.paint_ground``: the network's receptive fields then see no ground texture and no horizon
+    edge)."""
     rows, cols = input_size(*bgr.shape[:2])
-    small = cv2.resize(img, (cols, rows), interpolation=cv2.INTER_AREA)
+    small = cv2.resize(bgr, (cols, rows), interpolation=cv2.INTER_AREA)
     rgb = small[:, :, ::-1].astype(np.float32)
     return np.ascontiguousarray(((rgb - 127.0) / 128.0).transpose(2, 0, 1)[None])
 

@@ -182,7 +182,7 @@ def frame_probabilities(model: PretrainedModel, frame: np.ndarray, rows: int, co
 
 
 class PretrainedDetector:
-    """``detect(image, sky=None) -> FrameResult`` with the head's P(cumuliform) per tile as ``score``."""
+    """``detect(image, horizon=None) -> FrameResult`` with the head's P(cumuliform) per tile as ``score``."""
 
     name = "pretrained"
 
@@ -203,7 +203,7 @@ class PretrainedDetector:
         t0 = time.perf_counter()
         bgr, grid, analysed_h = prepare_frame(image, self.settings)
         rows = grid.analysed_rows
-        _, sky, ground_tiles = prepare_sky(bgr, grid, analysed_h, horizon, paint=False)   # input_tensor paints
+        _, sky, ground_tiles = prepare_sky(bgr, grid, analysed_h, horizon, paint=False)   # descriptors paints
         excluded = grid.excluded_mask() | ground_tiles
         score = np.zeros(excluded.shape)
         p, _ = frame_probabilities(self.model, bgr[:analysed_h], rows, grid.cols, sky)

@@ -35,7 +35,6 @@ import numpy as np
 from soarguide.camera import CameraModel
 from soarguide.detector import FrameError, create_detector
 from soarguide.detector.horizon import Horizon
-from soarguide.vehicle.wind import wind_from_deg
 from soarguide.detector.overlay import draw_overlay
 from soarguide.framelink import FrameLinkError, LinkFrame, read_frame
 from soarguide.lift import LiftEstimate
@@ -43,6 +42,7 @@ from soarguide.plugins import Intent, PluginContext, PluginHost, load_plugins
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
 from soarguide.skymap import Observation, SkyMap
+from soarguide.vehicle.wind import wind_from_deg
 from soarguide.vehicle.authority import CommandAuthority
 from soarguide.vehicle.command_rules import Call, command_calls, run_calls_async
 from soarguide.vehicle.control import APP_SOURCE, VehicleControl

@@ -25,7 +25,7 @@ from soarguide.detector.canny_hough import FrameResult, prepare_frame
 from soarguide.detector.grid import Grid
 from soarguide.detector.horizon import Horizon, paint_ground, prepare_sky
 from soarguide.detector.tile_features import FEATURE_NAMES, tile_features
-from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
+from soarguide.detector.tile_classifier import probability_result
 from soarguide.detector.tile_model import ModelError
 
 FORMAT = "soarguide-pretrained-head"
@@ -208,11 +208,4 @@ class PretrainedDetector:
         score = np.zeros(excluded.shape)
         p, _ = frame_probabilities(self.model, bgr[:analysed_h], rows, grid.cols, sky)
         score[:rows] = p
-        score[excluded] = 0.0
-        cumuliform = (score > self.threshold) & ~excluded
-        zeros = np.zeros_like(score)
-        return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=zeros, raw_circles=zeros,
-                           lines=zeros, circles=zeros, score=score, cumuliform=cumuliform, excluded=excluded,
-                           primitives=NO_PRIMITIVES, image=bgr, elapsed_ms=(time.perf_counter() - t0) * 1000.0,
-                           evidence=score / self.threshold * EVIDENCE_AT_THRESHOLD, score_kind="probability",
-                           counts_used=False)
+        return probability_result(bgr, grid, score, excluded, self.threshold, t0)

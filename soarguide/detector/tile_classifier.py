@@ -39,6 +39,23 @@ EVIDENCE_AT_THRESHOLD = 7.0
 NO_PRIMITIVES = Primitives(np.zeros((0, 4), np.float32), np.zeros((0, 3), np.float32),
                            np.zeros(0, bool), np.zeros(0, bool))
 
+
+
+def probability_result(bgr: np.ndarray, grid, score: np.ndarray, excluded: np.ndarray, threshold: float,
+                       t0: float) -> FrameResult:
+    """The FrameResult of a detector whose ``score`` is P(cumuliform) per tile ((rows, cols)) and that runs no
+    Canny + Hough (the tile CNN, the pretrained-feature detector): excluded tiles score 0, evidence scales so
+    the threshold means ``EVIDENCE_AT_THRESHOLD`` primitives."""
+    score = np.where(excluded, 0.0, score)
+    zeros = np.zeros_like(score)
+    return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=zeros, raw_circles=zeros,
+                       lines=zeros, circles=zeros, score=score, cumuliform=(score > threshold) & ~excluded,
+                       excluded=excluded, primitives=NO_PRIMITIVES, image=bgr,
+                       elapsed_ms=(time.perf_counter() - t0) * 1000.0,
+                       evidence=score / threshold * EVIDENCE_AT_THRESHOLD, score_kind="probability",
+                       counts_used=False)
+
+
 # Sections of DetectorSettings that shape the count features; the model
 # stores them so a config edit cannot silently change what it was trained on.
 COUNT_SECTIONS = ("preprocess", "canny", "circles", "lines", "colour")

@@ -30,7 +30,7 @@ import numpy as np
 
 from soarguide.detector.canny_hough import FrameResult, prepare_frame
 from soarguide.detector.grid import Grid
-from soarguide.detector.tile_classifier import EVIDENCE_AT_THRESHOLD, NO_PRIMITIVES
+from soarguide.detector.tile_classifier import probability_result
 from soarguide.detector.tile_features import FEATURE_NAMES, tile_features
 from soarguide.detector.tile_model import ModelError
 from soarguide.detector.horizon import Horizon, prepare_sky
@@ -203,11 +203,4 @@ class TileCnnDetector:
             raw = tile_features(painted[:analysed_h], grid, zeros, zeros, 4).reshape(rows * grid.cols, -1)
             features = self.model.standardise(raw)
         score[:rows] = self.model.probability(frame_tiles(painted[:analysed_h], grid), features).reshape(rows, grid.cols)
-        score[excluded] = 0.0
-        cumuliform = (score > self.threshold) & ~excluded
-        zeros = np.zeros_like(score)
-        return FrameResult(width=grid.width, height=grid.height, grid=grid, raw_lines=zeros, raw_circles=zeros,
-                           lines=zeros, circles=zeros, score=score, cumuliform=cumuliform, excluded=excluded,
-                           primitives=NO_PRIMITIVES, image=bgr, elapsed_ms=(time.perf_counter() - t0) * 1000.0,
-                           evidence=score / self.threshold * EVIDENCE_AT_THRESHOLD, score_kind="probability",
-                           counts_used=False)
+        return probability_result(bgr, grid, score, excluded, self.threshold, t0)

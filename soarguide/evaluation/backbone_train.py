@@ -156,12 +156,10 @@ def _balanced_weights(label: np.ndarray, weight: np.ndarray, domain: np.ndarray)
     return out / max(len(np.unique(domain)), 1) * len(label)
 
 
-# A fitted head is a ``PretrainedHead`` (its logits are the detector's own code), parts and backbone filled
-# in by ``make_head`` once the head ships.
-HeadParams = PretrainedHead
-
-
-def _fit_logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray, c: float, hidden: int = 0, seed: int = 0) -> HeadParams:
+def _fit_logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray, c: float, hidden: int = 0,
+                  seed: int = 0) -> PretrainedHead:
+    """A fitted head (the detector's own type, so its logits are the detector's code); its parts and backbone
+    are filled in by ``make_head`` once it ships."""
     try:
         from sklearn.linear_model import LogisticRegression
         from sklearn.neural_network import MLPClassifier
@@ -173,15 +171,15 @@ def _fit_logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray, c: float, hidden:
     if hidden:
         mlp = MLPClassifier((hidden,), alpha=1.0 / c, max_iter=300, random_state=seed, batch_size=256)
         mlp.fit(z, y, sample_weight=w)
-        return HeadParams((), mean, scale, mlp.coefs_[1][:, 0].astype(np.float32), float(mlp.intercepts_[1][0]),
+        return PretrainedHead((), mean, scale, mlp.coefs_[1][:, 0].astype(np.float32), float(mlp.intercepts_[1][0]),
                           0.5, "", "", hidden_w=mlp.coefs_[0].astype(np.float32),
                           hidden_b=mlp.intercepts_[0].astype(np.float32))
     lr = LogisticRegression(C=c, max_iter=2000)
     lr.fit(z, y, sample_weight=w)
-    return HeadParams((), mean, scale, lr.coef_[0].astype(np.float32), float(lr.intercept_[0]), 0.5, "", "")
+    return PretrainedHead((), mean, scale, lr.coef_[0].astype(np.float32), float(lr.intercept_[0]), 0.5, "", "")
 
 
-def fit_head(u: Units, recipe: Recipe) -> HeadParams:
+def fit_head(u: Units, recipe: Recipe) -> PretrainedHead:
     """The head fitted on the units ``u`` (all of them training data)."""
     if not recipe.use_ccsn:
         u = u.subset(u.domain == "drone")

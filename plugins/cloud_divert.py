@@ -42,7 +42,7 @@ class CloudDivert:
                         enabled=not hold, hold_reason=hold, paused=not ctx.guidance_enabled,
                         scan_requested=ctx.take_scan_request(),
                         link_ok=ctx.link_ok(), destination=(a.destination_north_m, a.destination_east_m),
-                        wind_ne_mps=ctx.wind_estimate())
+                        wind_ne_mps=ctx.wind_estimate(), ground_speed_mps=ctx.ground_speed_mps())
         intents = self.machine.tick(inputs)
         # Transitions go to the app's event log (dashboard, structured logs) too.
         new = self.machine.transition_count - self._reported

@@ -41,6 +41,8 @@ from soarguide.lift import LiftEstimate
 from soarguide.plugins import Intent, PluginContext, PluginHost, load_plugins
 from soarguide.pose import Pose
 from soarguide.settings import RankingSettings, Settings, to_dict
+from soarguide.cloud_tracks import CloudTracker
+from soarguide.detector.cloud_geometry import attach_clouds
 from soarguide.skymap import Observation, SkyMap
 from soarguide.vehicle.wind import wind_from_deg
 from soarguide.vehicle.authority import CommandAuthority
@@ -88,14 +90,24 @@ def _overlay_jpeg(result) -> bytes | None:
     return jpg.tobytes() if ok else None
 
 
-def _detect_in_process(settings_dict: dict, image: np.ndarray, horizon: Horizon | None = None):
+def _detect_in_process(settings_dict: dict, image: np.ndarray, horizon: Horizon | None = None,
+                       cloud_threshold: float = 7.0):
     """Process-pool entry: one detector per worker process (smoothing state lives there)."""
     global _process_detector
     if _process_detector is None:
         from soarguide.settings import DetectorSettings, build
         _process_detector = create_detector(build(DetectorSettings, settings_dict))
-    r = _process_detector.detect(image, horizon)
+    r = _detect_and_measure(_process_detector, image, horizon, cloud_threshold,
+                            float(settings_dict["colour"]["min_channel"]))
     r.image = np.zeros((0, 0, 3), np.uint8)  # do not ship the frame back
+    return r
+
+
+def _detect_and_measure(detector: Any, image: np.ndarray, horizon: Horizon | None, cloud_threshold: float,
+                        min_channel: float):
+    """The detector on one frame, then its clouds' pixel geometry on the same frame (cloud_geometry)."""
+    r = detector.detect(image, horizon)
+    attach_clouds(r, cloud_threshold, min_channel)
     return r
 
 
@@ -115,7 +127,8 @@ class App:
         self.vehicle = vehicle
         self.detector = create_detector(settings.detector)
         self.camera = CameraModel(settings.camera)
-        self.sky = SkyMap(settings.skymap, self.camera)
+        self.sky = SkyMap(settings.skymap, self.camera, CloudTracker(settings.tracks, settings.ranking.cloud_base_agl_m),
+                          time_scale=settings.app.time_scale)
         self.slot = FrameSlot()
         self.plugins = PluginHost(load_plugins(settings.app.plugins, settings.app.plugin_dirs), on_event=self.event)
         self.plugin_ctx = PluginContext(self)   # plugins see this, never the app or the vehicle
@@ -290,12 +303,15 @@ class App:
             frame = await self.slot.get()
             horizon = self.horizon_at(frame.t)
             try:
+                threshold = self.settings.tracks.tile_evidence
                 if process:
                     result = await loop.run_in_executor(self.executor, _detect_in_process, det_settings, frame.image,
-                                                        horizon)
+                                                        horizon, threshold)
                     result.image = frame.image
                 else:
-                    result = await loop.run_in_executor(self.executor, self.detector.detect, frame.image, horizon)
+                    result = await loop.run_in_executor(self.executor, _detect_and_measure, self.detector,
+                                                        frame.image, horizon, threshold,
+                                                        self.settings.detector.colour.min_channel)
             except FrameError as exc:
                 self.detector_errors += 1
                 self.event("frame_rejected", f"frame {frame.seq}: {exc}")
@@ -318,7 +334,10 @@ class App:
                 self.ground_flags += int((result.cumuliform & ground).sum())
             self._last_detection_wall = done
             analysed = ~result.excluded
-            placed = self.sky.add(Observation(frame.t, result.evidence, analysed), self.vehicle.poses)
+            if self.sky.tracks is not None:
+                self.sky.tracks.wind_ne_mps = self.wind_estimate()   # a drifting cloud's track moves with it
+            placed = self.sky.add(Observation(frame.t, result.evidence, analysed, result.clouds,
+                                              (result.grid.width, result.grid.height)), self.vehicle.poses)
             self.last_quadrants = result.quadrants()
             if done - self._last_overlay >= OVERLAY_PERIOD_S and self._overlay_task is None:
                 # The dashboard needs a few frames a second at most: draw and
@@ -340,10 +359,10 @@ class App:
             if fresh:
                 self.event("wind_estimate", f"{s.wind_source} from the autopilot: from "
                            f"{wind_from_deg(s.wind_n_mps, s.wind_e_mps):.0f} deg at "
-                           f"{math.hypot(s.wind_n_mps, s.wind_e_mps):.1f} m/s; guidance aims upwind of clouds")
+                           f"{math.hypot(s.wind_n_mps, s.wind_e_mps):.1f} m/s; guidance allows for it (tracks.lean)")
             else:
                 self.event("wind_estimate", f"no WIND or WIND_COV from the autopilot in {WIND_MAX_AGE_S:.0f} s: "
-                           "guidance aims at the clouds themselves (no upwind correction)")
+                           "guidance aims at the clouds themselves (no lean or drift allowed for)")
         return (s.wind_n_mps, s.wind_e_mps) if fresh else None
 
     def horizon_at(self, t: float) -> Horizon | None:

@@ -104,6 +104,22 @@ class CameraModel:
         elevation = np.degrees(np.arctan2(-level[..., 2], np.hypot(level[..., 0], level[..., 1])))
         return bearing, elevation
 
+    def project(self, bearing_deg: np.ndarray, elevation_deg: np.ndarray, pitch_deg: float = 0.0,
+                roll_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(u, v, in front) pixels of directions given as relative bearing and elevation (degrees) with the
+        aircraft's attitude: ``ray_angles`` inverted.  ``in front`` is False for directions behind the image
+        plane (u, v are then meaningless)."""
+        b = np.radians(np.asarray(bearing_deg, dtype=np.float64))
+        e = np.radians(np.asarray(elevation_deg, dtype=np.float64))
+        level = np.stack([np.cos(e) * np.cos(b), np.cos(e) * np.sin(b), -np.sin(e)], axis=-1)
+        body = level @ (_rot_y(pitch_deg) @ _rot_x(roll_deg))
+        cam = body @ self._mount
+        x = cam[..., 0]
+        front = x > 1e-6
+        safe = np.where(front, x, 1.0)
+        return (self.width / 2.0 + self.focal_px * cam[..., 1] / safe,
+                self.height / 2.0 + self.focal_y_px * cam[..., 2] / safe, front)
+
     def quadrant_angles(self, rows: int, cols: int, pitch_deg: float = 0.0,
                         roll_deg: float = 0.0) -> QuadrantAngles:
         """Relative bearings and elevations of a rows x cols grid over the image."""

@@ -87,6 +87,7 @@ class Inputs:
     link_ok: bool = True
     destination: tuple[float, float] | None = None   # (north, east)
     wind_ne_mps: tuple[float, float] | None = None     # the autopilot's wind estimate (blowing toward), if any
+    ground_speed_mps: float = 12.0   # for the time a divert takes (a drifting cloud's lead, a search circle's time)
 
 
 def hold_reason(guidance_enabled: bool, may_divert_ok: bool, may_divert_reason: str) -> str:
@@ -129,13 +130,16 @@ class GuidanceMachine:
     _sink_since: float | None = None
     _search_since: float | None = None    # when the search circle around the far estimate began
     _cloud_pos: tuple[float, float] | None = None   # the target cloud's own position (the aim may lie upwind)
+    _rings: list[float] = field(default_factory=list)   # a tracked target's search circles, m (empty: the grid's)
+    _ring: int = 0                # the circle flown now
+    visited_tracks: set[int] = field(default_factory=set)
     held_by: str | None = None    # another plugin whose orbit the vehicle flies: it hands back, not this machine
     _last: Inputs | None = None   # the latest tick's inputs (where the aircraft was when another plugin acted)
     scan: str = "none"            # the dashboard's overview: none, pending, running, done, failed
     scan_note: str = ""           # what it waits for, or how it ended
 
     def __post_init__(self) -> None:
-        self.ranker = Ranker(self.ranking)
+        self.ranker = Ranker(self.ranking, search_max_radius_m=self.settings.search_max_radius_m)
 
     # ----------------------------------------------------------- helpers
     def _go(self, to: State, t: float, reason: str) -> None:
@@ -151,13 +155,15 @@ class GuidanceMachine:
             del self.transitions[:100]
 
     def _position_of(self, c: Candidate, n: float, e: float) -> tuple[float, float]:
+        if c.north_m is not None and c.east_m is not None:
+            return c.north_m, c.east_m          # a track's estimate
         b = math.radians(c.bearing_deg)
         return n + c.distance_m * math.cos(b), e + c.distance_m * math.sin(b)
 
     def _exclude(self, n: float, e: float):
         def exclude(c: Candidate) -> bool:
             cn, ce = self._position_of(c, n, e)
-            return (c.distance_m > self.settings.max_diversion_m or
+            return (c.distance_m > self.settings.max_diversion_m or c.track_id in self.visited_tracks or
                     any(math.hypot(cn - vn, ce - ve) < VISITED_RADIUS_M for vn, ve in self.visited))
         return exclude
 
@@ -226,6 +232,10 @@ class GuidanceMachine:
                 reason = "at the altitude floor"
             elif self._timed_out(x.t):
                 reason = "diversion timed out"
+            elif self._rings:
+                reason = self._fly_rings(x, dist, out)
+                if reason is None and best is not None and self._ring == 0 and self._search_since is None:
+                    self._maybe_retarget(best, x, out)      # on the way: a better estimate, or a better cloud
             elif searching and self._search_over(x.t):
                 # Over by time wherever the aircraft is: ArduPlane flies on to the operator's next item when its
                 # NAV_LOITER_TURNS is done, so "near the circle" may never be seen again.
@@ -291,12 +301,13 @@ class GuidanceMachine:
         """No cloud is chased any more (the next diversion sets all of these afresh)."""
         self.target, self.target_pos, self._far_point, self._cloud_pos = None, None, None, None
         self._search_since = None
+        self._rings, self._ring = [], 0
         self.ranker.target = None
 
     def _thermal_used(self, north_m: float, east_m: float) -> None:
         """Lift that lifted us, or ended a diversion: its cloud and this place are not chased again."""
         if self.target_pos is not None:
-            self.visited.append(self._cloud_pos or self.target_pos)
+            self._visit()
         self.visited.append((north_m, east_m))
 
     def other_command(self, t: float, intent: Intent) -> None:
@@ -343,9 +354,14 @@ class GuidanceMachine:
         if s.search_radius_m > 0 and s.search_time_s > 0 and near_cloud and moves and not self._recentred:
             self._recentred = True
             self.target_pos, self._far_point, self._search_since = (bn, be), None, None
+            radius = s.search_radius_m
+            if self._rings:
+                # The best sign of the core there is: two circles round it, the first inside a trigger's reach.
+                self._rings, self._ring = [s.search_step_m / 2.0, 1.5 * s.search_step_m], 0
+                radius = self._rings[0]
             why = f"weak lift passed ({gained_m:+.0f} m) near the cloud: searching around where it was best"
             self._go(State.DIVERTING, x.t, why)
-            out.append(Intent("divert", why, bn, be, data={"search_radius_m": s.search_radius_m}))
+            out.append(Intent("divert", why, bn, be, data={"search_radius_m": radius}))
             return
         where = "searching on around the far estimate" if self._search_since is not None else "flying on to the target"
         self._go(State.DIVERTING, x.t, f"weak lift passed ({gained_m:+.0f} m): {where}")
@@ -358,8 +374,57 @@ class GuidanceMachine:
         return t - self._divert_since > self.settings.divert_timeout_s
 
     def _search_over(self, t: float) -> bool:
-        """The search circle has begun and its ``search_time_s`` has passed."""
+        """The search circle has begun and its ``search_time_s`` has passed (a tracked target: its last circle
+        has begun and been flown round)."""
+        if self._rings:
+            return (self._ring == len(self._rings) - 1 and self._search_since is not None and
+                    t - self._search_since >= self._ring_time(self._rings[self._ring]))
         return self._search_since is not None and t - self._search_since >= self.settings.search_time_s
+
+    def _ring_time(self, radius_m: float) -> float:
+        speed = self._last.ground_speed_mps if self._last is not None else 12.0
+        return 1.1 * 2.0 * math.pi * radius_m / max(speed, 3.0)
+
+    def search_rings(self, c: Candidate) -> list[float]:
+        """The search around a tracked cloud: circles ``search_step_m`` apart, the first at half a step, out to
+        ``search_sigmas`` of its error ellipse's major axis (at least one, at most ``search_max_radius_m``)."""
+        s = self.settings
+        reach = min(s.search_sigmas * c.sigma_major_m, s.search_max_radius_m)
+        rings = [s.search_step_m / 2.0]
+        while rings[-1] + s.search_step_m / 2.0 < reach and rings[-1] + s.search_step_m <= s.search_max_radius_m:
+            rings.append(rings[-1] + s.search_step_m)
+        return rings
+
+    def _fly_rings(self, x: Inputs, dist: float, out: list[Intent]) -> str | None:
+        """A tracked target's search: each circle timed from when the aircraft is on it, then the next; after
+        the last, the cloud is remembered as visited (the reason to hand back), else None."""
+        r = self._rings[self._ring]
+        if self._search_since is None:
+            if dist <= r + self.settings.search_step_m:
+                self._search_since = x.t
+                self._record(Transition(x.t, "DIVERTING", "DIVERTING",
+                                        f"searching: circle {self._ring + 1} of {len(self._rings)}, radius {r:.0f} m"))
+            return None
+        if x.t - self._search_since < self._ring_time(r):
+            return None
+        if self._ring + 1 < len(self._rings):
+            self._ring += 1
+            self._search_since = None
+            r = self._rings[self._ring]
+            assert self.target_pos is not None
+            out.append(Intent("divert", f"no lift yet: search circle {self._ring + 1} of {len(self._rings)}, "
+                              f"radius {r:.0f} m", *self.target_pos, data={"search_radius_m": r}))
+            return None
+        self._visit()
+        return (f"searched {len(self._rings)} circle(s) out to {self._rings[-1]:.0f} m around the estimate "
+                f"without lift (remembered as visited)")
+
+    def _visit(self) -> None:
+        """The target cloud was searched without lift: not chased again."""
+        assert self.target_pos is not None
+        self.visited.append(self._cloud_pos or self.target_pos)
+        if self.target is not None and self.target.track_id is not None:
+            self.visited_tracks.add(self.target.track_id)
 
     def _at_far_end(self, s: GuidanceSettings) -> bool:
         """The aim is the farthest the sighting allows (no far estimate left to search on to)."""
@@ -404,6 +469,9 @@ class GuidanceMachine:
         assert self.target_pos is not None
         here = (x.north_m, x.east_m)
         best_pos = self._position_of(best, *here)
+        if self.target is not None and best.track_id is not None and best.track_id == self.target.track_id:
+            self._refine_track_aim(best, best_pos, x, out)
+            return
         ref = self._cloud_pos or self.target_pos          # compare clouds with clouds, not with an upwind aim
         if math.dist(best_pos, ref) >= VISITED_RADIUS_M:
             committed = self.target.score if self.target is not None else 0.0
@@ -423,34 +491,66 @@ class GuidanceMachine:
             out.append(Intent("divert", f"refined aim: {best.reason}", *best_pos,
                               data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m)}))
 
-    def _upwind(self, pos: tuple[float, float], x: Inputs) -> tuple[float, float]:
-        """Where the lift is at the aircraft's height under a cloud at ``pos``: upwind of it, by the wind times
-        the rise time from here to cloud base (a thermal leans downwind with height; FAA Glider Flying
-        Handbook: the lower and the windier, the further upwind).  Unchanged without a wind estimate."""
-        if x.wind_ne_mps is None or self.settings.thermal_rise_mps <= 0:
+    def _refine_track_aim(self, best: Candidate, cloud_pos: tuple[float, float], x: Inputs, out: list[Intent]) -> None:
+        """The target's track moved (a new sighting, or its drift): re-aim once it is ``reaim_shift_m`` off,
+        before the search has begun (a search flies round the point it began at)."""
+        assert self.target_pos is not None
+        aim = self._upwind(cloud_pos, x, best)
+        if self._ring > 0 or self._search_since is not None or math.dist(aim, self.target_pos) < self.settings.reaim_shift_m:
+            return
+        score = max(best.score, self.target.score if self.target else 0.0)
+        self.target, self._cloud_pos, self.target_pos = best, cloud_pos, aim
+        self.target.score = score
+        self._rings = self.search_rings(best)
+        out.append(Intent("divert", f"refined aim: {best.reason}", *aim,
+                          data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m),
+                                "search_radius_m": self._rings[0]}))
+
+    def _lean(self) -> str:
+        return self.sky.tracks.settings.lean if self.sky.tracks is not None else "plume"
+
+    def _upwind(self, pos: tuple[float, float], x: Inputs, c: Candidate | None = None) -> tuple[float, float]:
+        """Where the lift is at the aircraft's height under a cloud at ``pos`` (``tracks.lean``).
+
+        'plume': upwind of it, by the wind times the rise time from here to cloud base (a thermal leans
+        downwind with height; FAA Glider Flying Handbook: the lower and the windier, the further upwind).
+        'drift': under the cloud, where the cloud will be when the aircraft gets there (the thermal drifts
+        with it).  Unchanged without a wind estimate."""
+        if x.wind_ne_mps is None:
             return pos
-        rise_s = max(0.0, self.ranking.cloud_base_agl_m - x.alt_m) / self.settings.thermal_rise_mps
+        if self._lean() == "drift":
+            t_arr = math.hypot(pos[0] - x.north_m, pos[1] - x.east_m) / max(x.ground_speed_mps, 3.0)
+            return pos[0] + x.wind_ne_mps[0] * t_arr, pos[1] + x.wind_ne_mps[1] * t_arr
+        if self.settings.thermal_rise_mps <= 0:
+            return pos
+        base = c.base_agl_m if c is not None and c.base_agl_m is not None else self.ranking.cloud_base_agl_m
+        rise_s = max(0.0, base - x.alt_m) / self.settings.thermal_rise_mps
         return pos[0] - x.wind_ne_mps[0] * rise_s, pos[1] - x.wind_ne_mps[1] * rise_s
 
     def _divert(self, best: Candidate, x: Inputs, out: list[Intent], why: str) -> None:
         self._search_since = None
         self.target = best
         self._cloud_pos = self._position_of(best, x.north_m, x.east_m)
-        self.target_pos = self._upwind(self._cloud_pos, x)
+        self.target_pos = self._upwind(self._cloud_pos, x, best)
         b = math.radians(best.bearing_deg)
         # The far point lies one arrival radius beyond the farthest the base can be, so that "arrived"
         # there means the whole span the sighting allows has been flown.
         far = min(best.distance_far_m + self.settings.arrival_radius_m, self.settings.max_diversion_m)
         self._far_point = self._upwind((x.north_m + far * math.cos(b), x.east_m + far * math.sin(b)), x)
         self._recentred = False
+        self._rings, self._ring = (self.search_rings(best), 0) if best.track_id is not None else ([], 0)
+        if self._rings:
+            self._far_point = None        # the ellipse's search covers the range error
         if self.state != State.DIVERTING:
             self._divert_since = x.t
             self._go(State.DIVERTING, x.t, f"{why}: {best.reason}")
         else:
             self._record(Transition(x.t, "DIVERTING", "DIVERTING", f"{why}: {best.reason}"))
-        out.append(Intent("divert", f"{why}: {best.reason}", *self.target_pos,
-                          data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m),
-                                "new_target": True}))
+        data: dict[str, Any] = {"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m),
+                                "new_target": True}
+        if self._rings:
+            data["search_radius_m"] = self._rings[0]
+        out.append(Intent("divert", f"{why}: {best.reason}", *self.target_pos, data=data))
 
     def wants_vehicle(self) -> bool:
         """Whether anything of this machine's should be flying (IDLE wants nothing; THERMALLING after a

@@ -34,6 +34,7 @@ from __future__ import annotations
 import copy
 import importlib.util
 import logging
+import math
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -119,6 +120,12 @@ class PluginContext:
 
     def latest_pose(self) -> Any:
         return self._app.latest_pose()
+
+    def ground_speed_mps(self) -> float:
+        """The aircraft's ground speed from its NED velocity (12 m/s, a typical cruise, until one is known)."""
+        vn, ve, _ = self._app.vehicle.state.velocity_ned
+        speed = math.hypot(vn, ve)
+        return speed if math.isfinite(speed) and speed > 1.0 else 12.0
 
     def flight_time(self) -> float:
         return self._app.flight_time()

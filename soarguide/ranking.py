@@ -26,6 +26,18 @@ primitive count), taken at local maxima in azimuth.  For each candidate:
   slightly stronger doubtful one).  Higher in
   the image means nearer and gets priority (paper section 6.1).
 
+With cloud tracks (``ranking.source = "tracks"``, the default when the sky
+map has a tracker) each confirmed track is a candidate at its estimated
+position (``rank_tracks``): distance and bearing from where the aircraft is
+now, elevation of its estimated base, and, instead of a band's span, the
+track's position covariance: the chance of reaching it is the normal CDF of
+(reach - distance) over the distance's sigma along the line of sight; the
+chance of finding its core is the share of its error ellipse the search
+covers (``search_max_radius_m``, a round Gaussian of the ellipse's
+geometric-mean sigma); the chance it still lifts comes from its growth (a
+logistic of its size trend, ``GROWTH_SCALE_PER_MIN``; 0.5 while unknown).  The
+score multiplies all three into the grid's score terms.
+
 ``Ranker`` adds hysteresis: the chosen target changes only when a new one
 beats it by ``hysteresis_margin`` or the old one fades or becomes unreachable.
 """
@@ -39,12 +51,14 @@ from typing import Any, Callable
 import numpy as np
 
 from soarguide.angles import angle_diff
+from soarguide.cloud_tracks import CloudTracker
 from soarguide.settings import RankingSettings
 from soarguide.skymap import SkyMap
 
 TARGET_MATCH_DEG = 12.0   # a candidate this close to the current target is the same cloud
 BLOB_SHARE = 0.3         # bins with this share of a peak's densest bin belong to its cloud (for its bearing)
 BASE_SHARE = 0.3          # a band with this share of a cloud's strongest band's evidence can hold its base
+GROWTH_SCALE_PER_MIN = 0.1   # a track growing 10 %/min in apparent size is about 73 % likely to be active
 
 
 @dataclass
@@ -60,11 +74,22 @@ class Candidate:
     chosen: bool = False
     distance_far_m: float = 0.0     # the farthest the seeing quadrant allows (its lowest elevation)
     reach_probability: float = 1.0  # chance the base lies within the glide range (its elevation span)
+    track_id: int | None = None     # the cloud track this candidate is (None: a sky-map peak)
+    north_m: float | None = None    # the track's estimated position now
+    east_m: float | None = None
+    sigma_major_m: float = 0.0      # its position's 1-sigma error ellipse
+    sigma_minor_m: float = 0.0
+    base_agl_m: float | None = None
+    find_probability: float = 1.0   # chance the search finds its core (the share of its ellipse searched)
+    lift_probability: float = 1.0   # chance it still lifts (from its growth)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
-        for k in ("bearing_deg", "elevation_deg", "distance_m", "evidence", "score", "distance_far_m"):
-            d[k] = round(d[k], 2)
+        for k in ("bearing_deg", "elevation_deg", "distance_m", "evidence", "score", "distance_far_m",
+                  "north_m", "east_m", "sigma_major_m", "sigma_minor_m", "base_agl_m", "find_probability",
+                  "lift_probability"):
+            if d[k] is not None:
+                d[k] = round(d[k], 2)
         return d
 
 
@@ -217,13 +242,89 @@ def reproject(bearing_deg: float, elevation_deg: float, viewpoint: tuple[float, 
     return math.degrees(math.atan2(de, dn)) % 360.0, math.hypot(dn, de), True
 
 
+def _score_terms(evidence: float, elev: float, dist: float, bearing: float, reach: float, aircraft: AircraftState,
+                 s: RankingSettings) -> float:
+    """The grid's and the tracks' shared terms: evidence x elevation x distance x destination."""
+    elev_term = 1.0 + s.elevation_weight * min(max(elev, 0.0) / 45.0, 1.0)
+    dist_term = max(0.0, 1.0 - s.distance_weight * min(dist / reach, 1.0)) if reach > 0 else 0.0
+    dest_term = 1.0
+    if aircraft.destination_bearing_deg is not None:
+        off = math.cos(math.radians(angle_diff(bearing, aircraft.destination_bearing_deg)))
+        dest_term += s.destination_weight * max(0.0, off)
+    return evidence * elev_term * dist_term * dest_term
+
+
+def _normal_cdf(x: float) -> float:
+    return 0.5 * (1.0 + math.erf(x / math.sqrt(2.0)))
+
+
+def rank_tracks(tracker: CloudTracker, aircraft: AircraftState, s: RankingSettings, t: float,
+                search_max_radius_m: float | None = None,
+                exclude: Callable[[Candidate], bool] | None = None) -> list[Candidate]:
+    """The confirmed cloud tracks as candidates at time t, best first (reachable before unreachable)."""
+    reach = glide_range_m(aircraft.alt_m, s)
+    out: list[Candidate] = []
+    tracks, xs, ps = tracker.confirmed_at(t)
+    if not tracks:
+        return out
+    dn, de = xs[:, 0] - aircraft.north_m, xs[:, 1] - aircraft.east_m
+    dists = np.hypot(dn, de)
+    un, ue = dn / np.maximum(dists, 1e-6), de / np.maximum(dists, 1e-6)
+    pnn, pne, pee = ps[:, 0, 0], ps[:, 0, 1], ps[:, 1, 1]
+    sigma_ds = np.sqrt(np.maximum(un * un * pnn + 2 * un * ue * pne + ue * ue * pee, 1.0))
+    # The 2x2 position covariance's eigenvalues in closed form.
+    mid, rad = 0.5 * (pnn + pee), np.sqrt(np.maximum(0.25 * (pnn - pee) ** 2 + pne ** 2, 0.0))
+    majors, minors = np.sqrt(np.maximum(mid + rad, 0.0)), np.sqrt(np.maximum(mid - rad, 0.0))
+    for k, tr in enumerate(tracks):
+        if tr.evidence < s.min_evidence:
+            continue
+        x = xs[k]
+        dist, sigma_d, major, minor = float(dists[k]), float(sigma_ds[k]), float(majors[k]), float(minors[k])
+        bearing = math.degrees(math.atan2(float(de[k]), float(dn[k]))) % 360.0
+        p_reach = _normal_cdf((reach - dist) / sigma_d)
+        p_find = 1.0
+        if search_max_radius_m is not None:
+            var = max(major * minor, 1.0)
+            p_find = 1.0 - math.exp(-search_max_radius_m ** 2 / (2.0 * var))
+        g = tr.growth_per_min()
+        p_lift = 0.5 if g is None else 1.0 / (1.0 + math.exp(-g / GROWTH_SCALE_PER_MIN))
+        base = float(x[2])
+        elev = math.degrees(math.atan2(base - aircraft.alt_m, max(dist, 1.0)))
+        known = major <= s.max_target_sigma_m
+        reachable = p_reach >= s.min_reach_probability and base > aircraft.alt_m and known
+        score = _score_terms(tr.evidence, elev, dist, bearing, reach, aircraft, s) * p_reach * p_find * p_lift
+        where = f"track {tr.id}: {dist:.0f} m away (+-{sigma_d:.0f} m), base {base:.0f} m"
+        if not known:
+            reason = f"not yet placed well enough: {where}, position +-{major:.0f} m (a target needs " \
+                     f"+-{s.max_target_sigma_m:.0f} m)"
+        elif not reachable:
+            reason = f"not reachable: {where}; {p_reach:.0%} chance within the {reach:.0f} m glide range " \
+                     f"(needs {s.min_reach_probability:.0%})"
+        else:
+            reason = (f"evidence {tr.evidence:.1f}, {where}, {p_reach:.0%} reach, {p_find:.0%} find, "
+                      f"{p_lift:.0%} still lifting")
+        cand = Candidate(bearing, elev, dist, True, reachable, tr.evidence, score, reason,
+                         distance_far_m=dist + 2.0 * sigma_d, reach_probability=round(p_reach, 3), track_id=tr.id,
+                         north_m=float(x[0]), east_m=float(x[1]), sigma_major_m=major, sigma_minor_m=minor,
+                         base_agl_m=base, find_probability=round(p_find, 3), lift_probability=round(p_lift, 3))
+        if exclude is not None and exclude(cand):
+            continue
+        out.append(cand)
+    out.sort(key=lambda c: (not c.reachable, -c.score))
+    return out[: s.max_candidates]
+
+
 def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_width_deg: float = 15.0,
-         exclude: Callable[[Candidate], bool] | None = None) -> list[Candidate]:
+         exclude: Callable[[Candidate], bool] | None = None, search_max_radius_m: float | None = None) -> list[Candidate]:
     """All candidates above the evidence floor, best first (reachable before unreachable).
 
     ``exclude`` drops candidates the caller knows are useless (a thermal just
-    used, a cloud already visited without lift, outside a geofence).
+    used, a cloud already visited without lift, outside a geofence).  From
+    the sky map's tracks when ``s.source`` is 'tracks' and the map has a
+    tracker; from its bins otherwise.
     """
+    if s.source == "tracks" and sky.tracks is not None:
+        return rank_tracks(sky.tracks, aircraft, s, sky.track_time(), search_max_radius_m, exclude)
     reach = glide_range_m(aircraft.alt_m, s)
     out: list[Candidate] = []
     for sight in find_candidates(sky, quadrant_width_deg, min_evidence=s.min_evidence):
@@ -235,13 +336,7 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
         # The risk of arriving too low: the chance the base lies within the (safety-margined) glide range.
         p_reach = reach_probability(sight, aircraft, s, reach) if known else 0.0
         reachable = known and p_reach >= s.min_reach_probability
-        elev_term = 1.0 + s.elevation_weight * min(max(elev, 0.0) / 45.0, 1.0)
-        dist_term = max(0.0, 1.0 - s.distance_weight * min(dist / reach, 1.0)) if reach > 0 else 0.0
-        dest_term = 1.0
-        if aircraft.destination_bearing_deg is not None:
-            off = math.cos(math.radians(angle_diff(bearing, aircraft.destination_bearing_deg)))
-            dest_term += s.destination_weight * max(0.0, off)
-        score = evidence * elev_term * dist_term * dest_term * p_reach
+        score = _score_terms(evidence, elev, dist, bearing, reach, aircraft, s) * p_reach
         far_m = max(dist, far) if far_known else dist
         # Words for what the numbers are, whichever detector runs: the sky map's evidence is in units of the
         # detection threshold (the paper's line + circle count, or a learned probability scaled so that its
@@ -270,29 +365,37 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
 class Ranker:
     """Ranking with hysteresis so the target heading does not flap frame to frame."""
 
-    def __init__(self, settings: RankingSettings, quadrant_width_deg: float = 15.0) -> None:
+    def __init__(self, settings: RankingSettings, quadrant_width_deg: float = 15.0,
+                 search_max_radius_m: float | None = None) -> None:
         self.settings = settings
         self.quadrant_width_deg = quadrant_width_deg
+        self.search_max_radius_m = search_max_radius_m
         self.target: Candidate | None = None
         self.switches = 0
 
     def update(self, sky: SkyMap, aircraft: AircraftState,
                exclude: Callable[[Candidate], bool] | None = None) -> tuple[Candidate | None, list[Candidate]]:
-        cands = rank(sky, aircraft, self.settings, self.quadrant_width_deg, exclude)
+        cands = rank(sky, aircraft, self.settings, self.quadrant_width_deg, exclude, self.search_max_radius_m)
         reachable = [c for c in cands if c.reachable]
         best = reachable[0] if reachable else None
         current = None
         if self.target is not None:
-            near = [c for c in reachable if abs(angle_diff(c.bearing_deg, self.target.bearing_deg)) <= TARGET_MATCH_DEG]
+            near = [c for c in reachable if self._same(c, self.target)]
             current = max(near, key=lambda c: c.score) if near else None
         if current is not None and best is not None and best is not current:
             if best.score <= current.score * (1.0 + self.settings.hysteresis_margin):
                 best = current
                 best.reason += "; kept (hysteresis)"
-        if best is not None and (self.target is None or
-                                 abs(angle_diff(best.bearing_deg, self.target.bearing_deg)) > TARGET_MATCH_DEG):
+        if best is not None and (self.target is None or not self._same(best, self.target)):
             self.switches += 1
         if best is not None:
             best.chosen = True
         self.target = best
         return best, cands
+
+    @staticmethod
+    def _same(a: Candidate, b: Candidate) -> bool:
+        """One cloud: the same track, or (sky-map peaks) within TARGET_MATCH_DEG of bearing."""
+        if a.track_id is not None or b.track_id is not None:
+            return a.track_id == b.track_id
+        return abs(angle_diff(a.bearing_deg, b.bearing_deg)) <= TARGET_MATCH_DEG

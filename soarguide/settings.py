@@ -214,6 +214,38 @@ class SkyMapSettings:
 
 
 @dataclass(frozen=True)
+class TrackSettings:
+    """Cloud tracks (``soarguide.cloud_tracks``): each cumulus as a ground position with its covariance."""
+
+    tile_evidence: float = param(7.0, "primitives", "a tile with at least this evidence belongs to a cloud sighting "
+                                 "(the detection threshold in the sky map's unit)", min=0.0, max=1e6)
+    base_sigma_share: float = param(0.1, "-", "prior error of the configured cloud base, as a share of its height "
+                                    "above the aircraft's start", min=0.0, max=1.0, min_exclusive=True)
+    position_walk_mps: float = param(1.5, "m/s", "random walk of a cloud's position beyond its modelled drift "
+                                     "(growth to one side, the wind estimate's error): sigma grows by this x sqrt(t s)",
+                                     min=0.0, max=50.0)
+    gate: float = param(9.21, "-", "a sighting joins a track when its squared Mahalanobis distance is below this "
+                        "(chi-square, 2 degrees of freedom, 99 %)", min=0.1, max=1000.0)
+    error_correlation_s: float = param(10.0, "s", "a sighting's error is taken as independent of the track's "
+                                       "previous one only after this long: one tile's quantisation repeats frame "
+                                       "after frame from nearly the same place, so sightings closer together than "
+                                       "this count as a share of one (their error variance scaled up)",
+                                       min=0.0, max=600.0)
+    min_hits: int = param(2, "-", "sightings before a track is a candidate", min=1, max=1000)
+    max_misses: int = param(8, "-", "frames in a row that had the track in view without seeing it before it dies",
+                            min=1, max=100000)
+    max_age_s: float = param(600.0, "s", "a track not seen for this long dies", min=1.0, max=1e6)
+    max_tracks: int = param(60, "-", "tracks kept (the weakest die first)", min=1, max=10000)
+    min_bearing_sigma_deg: float = param(0.5, "deg", "floor of a sighting's bearing error (the pose's heading "
+                                         "error)", min=0.01, max=45.0)
+    lean: str = param("plume", "-", "where a cloud's lift is at the aircraft's height: 'plume' (a fixed ground "
+                      "source, the column leaning downwind at wind / rise, the cloud still while it lives; ArduPilot "
+                      "SITL's thermal model) or 'drift' (the thermal and its cloud drift with the wind together, "
+                      "lift straight under the cloud); soaring-reference.md says which source backs each",
+                      choices=("plume", "drift"))
+
+
+@dataclass(frozen=True)
 class RankingSettings:
     cloud_base_agl_m: float = param(1200.0, "m", "cloud base height above the ground, for distance from elevation", min=10.0, max=10000.0)
     min_elevation_deg: float = param(2.0, "deg", "below this the distance cannot be told; the fallback distance is used", min=0.1, max=45.0)
@@ -232,6 +264,12 @@ class RankingSettings:
     destination_weight: float = param(0.3, "-", "score bonus for candidates toward the mission destination", min=0.0, max=100.0)
     hysteresis_margin: float = param(0.2, "-", "a new target must beat the current one by this share of its score", min=0.0, max=10.0)
     max_candidates: int = param(8, "-", "candidates returned", min=1, max=360)
+    max_target_sigma_m: float = param(250.0, "m", "a cloud track becomes a target only when its position is known "
+                                      "this well (1-sigma, the error ellipse's major axis): until then the aircraft "
+                                      "flies on and every frame sharpens it", min=1.0, max=1e5)
+    source: str = param("tracks", "-", "what candidates come from: 'tracks' (cloud tracks with positions and "
+                        "covariances) or 'grid' (the sky map's azimuth bins, ranged from their elevation band)",
+                        choices=("tracks", "grid"))
 
 
 # --------------------------------------------------------------------------
@@ -284,6 +322,15 @@ class GuidanceSettings:
                                    min=0.0, max=2000.0)
     search_time_s: float = param(120.0, "s", "flight time spent searching around the far estimate before the cloud "
                                  "is given up", min=0.0, max=3600.0)
+    search_sigmas: float = param(2.0, "-", "a tracked cloud's search covers its position's error ellipse out to "
+                                 "this many sigma (2: 86 % of a round Gaussian)", min=0.5, max=5.0)
+    search_step_m: float = param(80.0, "m", "radius step between the search's circles around a tracked cloud: twice "
+                                 "the distance at which ArduSoar's trigger feels a core (about 40 m)", min=10.0,
+                                 max=1000.0)
+    search_max_radius_m: float = param(450.0, "m", "the widest search circle around a tracked cloud; a cloud known "
+                                       "worse than this is searched only this far", min=10.0, max=5000.0)
+    reaim_shift_m: float = param(80.0, "m", "a tracked target whose estimate moves this far re-aims the divert "
+                                 "(before its search begins)", min=1.0, max=5000.0)
     thermal_rise_mps: float = param(2.5, "m/s", "rise speed of a thermal, for how far upwind of its cloud the lift "
                                     "is at the aircraft's height (used when a wind estimate is available; 0: aim "
                                     "at the cloud)", min=0.0, max=20.0)
@@ -328,6 +375,7 @@ class Settings:
     detector: DetectorSettings = field(default_factory=DetectorSettings)
     camera: CameraSettings = field(default_factory=CameraSettings)
     skymap: SkyMapSettings = field(default_factory=SkyMapSettings)
+    tracks: TrackSettings = field(default_factory=TrackSettings)
     ranking: RankingSettings = field(default_factory=RankingSettings)
     vehicle: VehicleSettings = field(default_factory=VehicleSettings)
     guidance: GuidanceSettings = field(default_factory=GuidanceSettings)

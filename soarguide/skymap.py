@@ -25,6 +25,11 @@ azimuth bins seen within the last ``coverage_window_s``.
 
 Frames are placed with the pose at their capture time (``PoseHistory``);
 frames without a trusted pose are dropped and counted.
+
+The same frames feed the map's cloud tracks (``soarguide.cloud_tracks``),
+when it has a tracker: the clouds the frame's tiles make, placed on the
+ground with their covariance.  The bins stay for coverage, the overview and
+the paper's metrics; ranking uses the tracks (``ranking.source``).
 """
 
 from __future__ import annotations
@@ -35,6 +40,8 @@ from typing import Any
 import numpy as np
 
 from soarguide.camera import CameraModel
+from soarguide.cloud_tracks import CloudTracker, sightings_from_clouds
+from soarguide.detector.cloud_geometry import PixelCloud, measure_tile_clouds
 from soarguide.pose import Pose, PoseHistory
 from soarguide.settings import SkyMapSettings
 
@@ -46,11 +53,19 @@ class Observation:
     t: float
     score: np.ndarray       # smoothed lines + circles per quadrant
     analysed: np.ndarray    # bool, False for excluded rows
+    # The detector's clouds with their pixel geometry (``cloud_geometry.measure_clouds``), in the grid's
+    # frame of grid_size px; None: taken from the tiles alone.
+    clouds: tuple[PixelCloud, ...] | None = None
+    grid_size: tuple[int, int] | None = None     # (width, height) px the clouds' pixels refer to
 
 
 class SkyMap:
-    def __init__(self, settings: SkyMapSettings, camera: CameraModel) -> None:
+    def __init__(self, settings: SkyMapSettings, camera: CameraModel, tracks: CloudTracker | None = None,
+                 time_scale: float = 1.0) -> None:
         self.settings = settings
+        self.tracks = tracks
+        # Frames come stamped in the app's clock (wall seconds); the tracks' motion and ages are flight seconds.
+        self.time_scale = time_scale
         self.camera = camera
         self.bin_deg = settings.azimuth_bin_deg
         self.n_az = int(round(360.0 / self.bin_deg))
@@ -203,6 +218,22 @@ class SkyMap:
         self.az_last_seen[seen.any(axis=0)] = obs.t
         self.origin[:, take] = np.array([pose.north_m, pose.east_m, pose.alt_m])[:, None]
         self.frames_used += 1
+        if self.tracks is not None:
+            usable = obs.analysed & ~ground
+            viewpoint = (pose.north_m, pose.east_m, pose.alt_m)
+            t_flight = self.track_time(obs.t)
+            if obs.clouds is not None and obs.grid_size is not None:
+                clouds, (gw, gh) = obs.clouds, obs.grid_size
+                # A cloud whose tiles the pose put below the horizon is ground, whatever its pixels say.
+                clouds = tuple(c for c in clouds if all(usable[r, k] for r, k in c.tiles))
+            else:
+                gw, gh = self.camera.width, self.camera.height
+                clouds = tuple(measure_tile_clouds(np.asarray(obs.score, dtype=np.float64), usable, gw, gh,
+                                                   self.tracks.settings.tile_evidence))
+            sightings, view = sightings_from_clouds(clouds, self.camera, gw, gh, usable, pose.heading_deg,
+                                                    pose.pitch_deg, pose.roll_deg, t_flight, viewpoint,
+                                                    self.tracks.settings.min_bearing_sigma_deg)
+            self.tracks.update(sightings, t_flight, view, viewpoint)
 
     def add_sightings(self, t: float, view_left_deg: float, view_right_deg: float, bearings: np.ndarray,
                       elevations: np.ndarray, scores: np.ndarray, viewpoint: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -238,6 +269,10 @@ class SkyMap:
             self.elevation_high[band] = np.where(w > 0, elev, self.elevation_high[band])
         self.frames_used += 1
 
+    def track_time(self, t: float | None = None) -> float:
+        """A time of the map's clock (default: its latest frame's) on the tracks' clock, flight seconds."""
+        return (self.time if t is None else t) * self.time_scale
+
     # -------------------------------------------------------------- snapshot
     def bin_centres(self) -> np.ndarray:
         return (np.arange(self.n_az) + 0.5) * self.bin_deg
@@ -260,4 +295,5 @@ class SkyMap:
             "coverage": round(self.coverage(now), 3),
             "frames_used": self.frames_used,
             "frames_dropped_no_pose": self.frames_dropped_no_pose,
+            "tracks": [] if self.tracks is None or not np.isfinite(now) else self.tracks.snapshot(self.track_time(now)),
         }

@@ -83,6 +83,17 @@ def test_dashboard_in_headless_chromium(demo):
             let n = 0; for (let i = 0; i < d.length; i += 4)
               if (d[i + 3] > 0 && Math.abs(d[i + 2] - 60) <= 3 && d[i] >= 80) n++; return n; }""")
         assert drawn > 200
+        # Cloud tracks in plan view: at least one confirmed, its error ellipse drawn (green #8fd694, or the
+        # target's amber #f0b429), beside the aircraft's marker.
+        page.wait_for_function("/[1-9]\\d* confirmed/.test(document.querySelector('#track-count').textContent)",
+                               timeout=30000)
+        ellipse = page.evaluate("""() => { const c = document.querySelector('#tracks');
+            const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+            let n = 0; for (let i = 0; i < d.length; i += 4) {
+              const g = Math.abs(d[i] - 143) <= 12 && Math.abs(d[i + 1] - 214) <= 12 && Math.abs(d[i + 2] - 148) <= 12;
+              const a = Math.abs(d[i] - 240) <= 12 && Math.abs(d[i + 1] - 180) <= 12 && Math.abs(d[i + 2] - 41) <= 12;
+              if (d[i + 3] > 0 && (g || a)) n++; } return n; }""")
+        assert ellipse > 20
         assert "altitude above home" in page.inner_text("#vehicle") and "airspeed" in page.inner_text("#vehicle")
         # Without a token the controls are shown disabled (read-only), not live-looking buttons that answer
         # 401 after a click; from the demo's own link they work, and say what they do now.

@@ -176,7 +176,7 @@ def test_monte_carlo_json_keeps_its_shape(capsys):
                  "--workers", "1", "--scenario-set", "max_flight_s=600"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["flights"] == 3 and out["seed"] == 2 and out["scenario"] == "sparse-cumulus"
-    assert set(out["strategies"]) == {"direct", "heading-only", "ranked", "scan-first", "cloud-oracle", "oracle"}
+    assert set(out["strategies"]) == {"direct", "heading-only", "ranked-grid", "ranked", "scan-first", "cloud-oracle", "oracle"}
     keys = {"median_flight_time_s", "mean_flight_time_s", "p10_flight_time_s", "p90_flight_time_s",
             "thermal_share", "reached_finish_share", "mean_gain_over_direct_s", "oracle_gain_captured",
             "cloud_oracle_gain_captured", "motor_s_per_hour", "thermals_per_hour", "thermal_climb_m_per_hour",

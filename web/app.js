@@ -42,6 +42,45 @@ function drawSky(s) {
   }
 }
 
+// Cloud tracks in plan view: each at its estimated ground position with its 2-sigma error ellipse, the aircraft
+// at the centre, the scale fitted to the farthest track (at least 2 km across).
+function drawTracks(s) {
+  const c = $("tracks"), g = c.getContext("2d"), W = c.width, cx = W / 2, cy = W / 2;
+  g.clearRect(0, 0, W, W);
+  const tracks = (s.skymap && s.skymap.tracks) || [], v = s.vehicle;
+  const n0 = v.north_m || 0, e0 = v.east_m || 0;
+  let span = 1000;
+  tracks.forEach((t) => { span = Math.max(span, Math.abs(t.north_m - n0) + 2 * t.sigma_major_m, Math.abs(t.east_m - e0) + 2 * t.sigma_major_m); });
+  span = Math.min(span * 1.1, 20000);
+  const k = (W / 2 - 12) / span, X = (east) => cx + (east - e0) * k, Y = (north) => cy - (north - n0) * k;
+  g.strokeStyle = "#33475b"; g.lineWidth = 1;
+  g.beginPath(); g.arc(cx, cy, 1000 * k, 0, 2 * Math.PI); g.stroke();
+  g.fillStyle = "#8aa0b4"; g.font = "11px sans-serif"; g.textAlign = "left";
+  g.fillText("1 km", cx + 1000 * k * 0.72, cy - 1000 * k * 0.72);
+  const tg = s.guidance && s.guidance.target;
+  tracks.forEach((t) => {
+    // The ellipse's major axis bearing is clockwise from north; the canvas turns clockwise from east (x).
+    const rot = (t.major_axis_deg - 90) * Math.PI / 180;
+    g.setLineDash(t.confirmed ? [] : [4, 3]);
+    g.strokeStyle = tg && tg.track_id === t.id ? "#f0b429" : "#8fd694"; g.lineWidth = 1.5;
+    g.beginPath();
+    g.ellipse(X(t.east_m), Y(t.north_m), Math.max(2, 2 * t.sigma_major_m * k), Math.max(2, 2 * t.sigma_minor_m * k), rot, 0, 2 * Math.PI);
+    g.stroke();
+    g.setLineDash([]);
+    g.fillStyle = "#e6edf3"; g.fillText(`${t.id}`, X(t.east_m) + 4, Y(t.north_m) - 4);
+  });
+  if (tg && tg.north_m !== null && tg.north_m !== undefined) {
+    g.fillStyle = "#f0b429"; g.beginPath(); g.arc(X(tg.east_m), Y(tg.north_m), 5, 0, 2 * Math.PI); g.fill();
+  }
+  const hd = v.heading_deg === null || v.heading_deg === undefined ? 0 : v.heading_deg, a = hd * Math.PI / 180;
+  const tip = (d, off) => [cx + d * Math.sin(a + off), cy - d * Math.cos(a + off)];
+  g.fillStyle = "#58a6ff"; g.beginPath();
+  [tip(9, 0), tip(7, 2.5), tip(7, -2.5)].forEach(([x, y], i) => (i ? g.lineTo(x, y) : g.moveTo(x, y)));
+  g.closePath(); g.fill();
+  const confirmed = tracks.filter((t) => t.confirmed).length;
+  $("track-count").textContent = `${confirmed} confirmed, ${tracks.length - confirmed} tentative`;
+}
+
 // The last frame's tiles as a grid of numbers (row 0 at the top): the detector's score per tile, marked when
 // cumuliform; the excluded (ground) row greyed.
 function drawTiles(quads) {
@@ -105,6 +144,7 @@ function render(s) {
     `<td>${c.reachable ? "yes" : "no"}</td><td>${fmt(c.score, 1)}</td><td>${c.reason}</td></tr>`).join("");
   $("events").innerHTML = s.events.slice().reverse().map((e) => `<li>t=${fmt(e.t, 0)} s ${e.kind}: ${e.message}</li>`).join("");
   drawSky(s);
+  drawTracks(s);
 }
 
 function connect() {

@@ -65,6 +65,7 @@ class FrameResult:
     evidence: np.ndarray | None = None
     score_kind: str = "primitives"   # what ``score`` counts: 'primitives' or 'probability'
     counts_used: bool = True         # False when no Canny + Hough ran (a colour-only classifier)
+    clouds: tuple | None = None      # the clouds with their pixel geometry (cloud_geometry.attach_clouds)
 
     def __post_init__(self) -> None:
         if self.evidence is None:

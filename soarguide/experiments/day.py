@@ -27,7 +27,7 @@ DIAMETER_SIGMA = 0.4    # log-normal spread of cloud diameters (an assumption, s
 # day's alone, the same for every aircraft and envelope (a choice, stated: Allen's density falls with height as
 # thermals merge; 0.4 zi is where the reference sheet quotes it, between the low and the high envelopes).
 DENSITY_REFERENCE_ZI = 0.4
-STRATEGIES = ("direct", "heading-only", "ranked", "scan-first", "cloud-oracle", "oracle")
+STRATEGIES = ("direct", "heading-only", "ranked-grid", "ranked", "scan-first", "cloud-oracle", "oracle")
 # Release bands: (SOAR_ALT_CUTOFF = release, SOAR_ALT_MIN = floor, SOAR_ALT_MAX = thermalling ceiling), m.
 RELEASE_BANDS = {
     "ardusoar": (250.0, 50.0, 350.0),   # libraries/AP_Soaring/AP_Soaring.cpp defaults
@@ -148,6 +148,9 @@ class DayScenario:
     step_s: float = param(1.0, "s", "physics and autopilot step", min=0.05, max=5.0)
     frame_interval_s: float = param(3.0, "s", "one camera frame into the sky map this often", min=0.1, max=60.0)
     guidance_interval_s: float = param(3.0, "s", "one guidance tick this often", min=0.1, max=60.0)
+    geometry: str = param("pixels", "-", "what the simulated detector says of a cloud's place: 'pixels' (its middle "
+                          "column and base row with the measured pixel errors, cloud_geometry) or 'tiles' (its "
+                          "tiles' geometry only)", choices=("pixels", "tiles"))
     wind_estimate: bool = param(True, "-", "guidance gets the autopilot's wind estimate (to aim upwind of a cloud); "
                                 "false: it aims at the cloud")
     detector: str = param("", "-", "score distribution of the simulated detector: a name in config/perception "

@@ -30,6 +30,8 @@ import numpy as np
 from scipy.special import ndtr as _phi   # the standard normal CDF (scipy comes with filterpy)
 
 from soarguide.camera import CameraModel
+from soarguide.detector.cloud_geometry import (PIXEL_SIGMA_BASE, PIXEL_SIGMA_U, PixelCloud, clouds_in_tiles,
+                                               tile_geometry)
 from soarguide.pose import Pose
 from soarguide.settings import Settings
 from soarguide.sim.air import Atmosphere
@@ -44,7 +46,7 @@ DEFAULT_CORRELATION = 0.8
 
 class SimulatedDetector:
     def __init__(self, settings: Settings, distribution: dict[str, Any], rng: np.random.Generator,
-                 n_columns: int) -> None:
+                 n_columns: int, geometry: str = "pixels") -> None:
         self.camera = CameraModel(settings.camera)
         g = settings.detector.grid
         self.rows, self.cols = g.rows, g.cols
@@ -62,6 +64,9 @@ class SimulatedDetector:
         self.frames = 0
         self.frames_with_lifting_cloud = 0   # frames whose analysed tiles held a reachable cloud that still lifts
         self.reach_m = math.inf                # set by the flight each frame: the glide's still-air reach
+        self.cloud_threshold = settings.tracks.tile_evidence
+        self.geometry = geometry               # 'pixels': clouds with their pixel geometry; 'tiles': tiles only
+        self.last_clouds: tuple[PixelCloud, ...] = ()
 
     def _grid(self, pitch: float, roll: float):
         key = (round(pitch * 2) / 2, round(roll * 2) / 2)
@@ -80,11 +85,13 @@ class SimulatedDetector:
 
     def frame(self, atmosphere: Atmosphere, t: float, north_m: float, east_m: float, alt_m: float,
               heading_deg: float, pitch_deg: float, roll_deg: float) -> tuple[np.ndarray, np.ndarray]:
-        """(evidence, cumuliform truth), each (rows, cols): one frame from this pose."""
+        """(evidence, cumuliform truth), each (rows, cols): one frame from this pose.  The frame's clouds with
+        their pixel geometry are left in ``last_clouds``."""
         a = self._grid(pitch_deg, roll_deg)
         cn, ce, size, active, col = atmosphere.clouds(t)
         truth = np.zeros((self.rows, self.cols), bool)
         best_look = np.full((self.rows, self.cols), -np.inf)
+        boxes = None
         if len(cn):
             dn, de = cn - north_m, ce - east_m
             d = np.hypot(dn, de)
@@ -105,6 +112,7 @@ class SimulatedDetector:
             share = az * el / np.maximum((t_hi - t_lo) * (e_hi - e_lo), 1e-9)       # (rows, cols, clouds)
             covers = share >= COVER_FOR_CUMULIFORM
             truth = covers.any(axis=2)
+            boxes = (share, rel, el_lo, el_hi, half)
             if (covers[self.analysed][:, active & (d <= self.reach_m)]).any():
                 self.frames_with_lifting_cloud += 1
             if truth.any():
@@ -121,9 +129,50 @@ class SimulatedDetector:
             rows = np.broadcast_to(np.arange(self.rows)[:, None], patch.shape)
             evidence[m] = self._draw(self.q_neg, self.background_look[patch[m], rows[m]])
         self.frames += 1
+        self.last_clouds = self._clouds(evidence, boxes, pitch_deg, roll_deg)
         return evidence, truth
+
+    def _clouds(self, evidence: np.ndarray, boxes, pitch_deg: float, roll_deg: float) -> tuple[PixelCloud, ...]:
+        """The clouds the real pipeline would report (``cloud_geometry``): the flagged tiles grouped as
+        ``clouds_in_tiles`` groups them; each group's geometry is that of the true cloud covering most of it,
+        projected through the camera model, with the pixel errors measured on rendered skies
+        (``PIXEL_SIGMA_U``, ``PIXEL_SIGMA_BASE``); a group no cloud covers (a false detection) gets its tiles'
+        geometry.  The base is seen as the real measurement sees it: within the group's tiles, or at their
+        lower edge when the tile below is sky the detector did not flag; not at all when it lies lower and
+        the tile below is not sky."""
+        w, h = self.camera.width, self.camera.height
+        flagged = self.analysed & (evidence >= self.cloud_threshold)
+        if not flagged.any():
+            return ()
+        ch = h / self.rows
+        out = []
+        for tiles in clouds_in_tiles(flagged, self.analysed):
+            rr = np.array([t[0] for t in tiles])
+            cc = np.array([t[1] for t in tiles])
+            if boxes is None or not (boxes[0][rr, cc] >= COVER_FOR_CUMULIFORM).any():
+                out.append(tile_geometry(tiles, self.analysed, evidence, w / self.cols, ch, self.rows))
+                continue
+            share, rel, el_lo, el_hi, half = boxes
+            k = int(np.argmax(share[rr, cc].sum(axis=0)))
+            u, v_mid, front = self.camera.project(rel[k], 0.5 * (el_lo[k] + el_hi[k]), pitch_deg, roll_deg)
+            _, v_base, _ = self.camera.project(rel[k], el_lo[k], pitch_deg, roll_deg)
+            if not front:
+                continue
+            u = float(u) + PIXEL_SIGMA_U * self.rng.standard_normal()
+            v_base = float(v_base) + PIXEL_SIGMA_BASE * self.rng.standard_normal()
+            bottom = (rr.max() + 1) * ch
+            below_sky = all(r + 1 < self.rows and self.analysed[r + 1, c] for r, c in tiles if r == rr.max())
+            base: float | None = v_base
+            if v_base > bottom:
+                base = bottom if below_sky else None
+            width = 2.0 * self.camera.focal_px * math.tan(math.radians(min(float(half[k]), 80.0)))
+            out.append(PixelCloud(u, math.hypot(0.5, PIXEL_SIGMA_U), base, math.hypot(0.5, PIXEL_SIGMA_BASE), width,
+                                  float(evidence[rr, cc].sum()), True, tuple(tiles)))
+        return tuple(out)
 
     def observe(self, sky: SkyMap, atmosphere: Atmosphere, t: float, pose: Pose) -> None:
         evidence, _ = self.frame(atmosphere, t, pose.north_m, pose.east_m, pose.alt_m, pose.heading_deg,
                                  pose.pitch_deg, pose.roll_deg)
-        sky.add_with_pose(Observation(t, evidence, self.analysed), pose)
+        clouds = self.last_clouds if self.geometry == "pixels" else None
+        sky.add_with_pose(Observation(t, evidence, self.analysed, clouds, (self.camera.width, self.camera.height)),
+                          pose)

@@ -22,8 +22,10 @@ Nothing here decides where to fly except the code the service runs:
 
 Strategies are settings of that one policy: ``direct`` runs no guidance
 (ArduSoar alone); ``heading-only`` ranks by evidence alone, reach
-ignored (the paper's idea, its situation (b)); ``ranked`` is the
-configured ranking; ``scan-first`` asks for a 360 deg overview at release,
+ignored (the paper's idea, its situation (b)), from the sky map's bins;
+``ranked`` is the configured ranking (cloud tracks by default);
+``ranked-grid`` is the same ranking from the sky map's bins (the policy
+before cloud tracks, kept to show what the tracks move); ``scan-first`` asks for a 360 deg overview at release,
 then ranks; ``cloud-oracle`` knows every cloud-topped column that still
 lifts and where its core is at the aircraft's height, and diverts to the
 best reachable one: the ceiling for a camera; ``oracle`` knows every lifting
@@ -59,6 +61,7 @@ from soarguide.experiments.day import Day, DayScenario
 from soarguide.experiments.detector_model import SimulatedDetector
 from soarguide.sim.world import World
 from soarguide.sim.glider import GliderPhysics, GliderState
+from soarguide.cloud_tracks import CloudTracker
 from soarguide.skymap import SkyMap
 from soarguide.vehicle.authority import CommandAuthority
 from soarguide.vehicle.command_rules import Call, command_calls, run_calls
@@ -76,21 +79,30 @@ class DivertTrace:
     def __init__(self, atmosphere) -> None:
         self.atm = atmosphere
         self.aim_errors: list[float] = []
+        self.final_aim_errors: list[float] = []   # per target: its last aim's error (a refined aim replaces)
         self.passes: list[float] = []
         self.no_lift = 0
         self.target: int | None = None
 
     def divert(self, t: float, alt_m: float, aim_n: float, aim_e: float) -> None:
-        self.close()
+        """A divert (or a re-aim) was sent: its target is the lifting clouded core nearest the aim.  A re-aim
+        at the same target goes on measuring its closest pass, and its error replaces the target's final one."""
         cn, ce, idx = self.atm.lifting_cores(t, alt_m, (aim_n, aim_e), TARGET_SEARCH_M)
         clouded = self.atm.cloud_visible(idx, t)
         cn, ce, idx = cn[clouded], ce[clouded], idx[clouded]
         if len(idx) == 0:
+            self.close()
             self.no_lift += 1
             return
         d = np.hypot(cn - aim_n, ce - aim_e)
         k = int(np.argmin(d))
-        self.aim_errors.append(round(float(d[k]), 1))
+        error = round(float(d[k]), 1)
+        self.aim_errors.append(error)
+        if self.target is not None and self.target == int(idx[k]):
+            self.final_aim_errors[-1] = error
+            return
+        self.close()
+        self.final_aim_errors.append(error)
         self.target, self.closest = int(idx[k]), math.inf
 
     def step(self, t: float, north_m: float, east_m: float, alt_m: float) -> None:
@@ -124,6 +136,7 @@ class FlightOutcome:
     # aircraft then came to that core before the next divert or hand-back; no target within
     # TARGET_SEARCH_M of the aim: a divert toward no lifting cloud.
     aim_errors_m: list = dataclasses.field(default_factory=list)
+    final_aim_errors_m: list = dataclasses.field(default_factory=list)   # per target, its last aim
     closest_passes_m: list = dataclasses.field(default_factory=list)
     diverts_to_no_lift: int = 0
 
@@ -189,6 +202,8 @@ def ranking_for(strategy: str, settings: Settings, day: Day, floor_m: float, gli
     aircraft and day (its glide ratio, the release band's floor, the forecast cloud base)."""
     r = replace(settings.ranking, cloud_base_agl_m=day.forecast_cloud_base_m, alt_min_m=floor_m,
                 glide_ratio=min(200.0, glide_ratio))
+    if strategy in ("heading-only", "ranked-grid"):
+        r = replace(r, source="grid")
     if strategy == "heading-only":
         # The paper's idea: toward the strongest cloud seen, its distance and the reach ignored.
         r = replace(r, glide_ratio=200.0, safety_margin=1.0, distance_weight=0.0, elevation_weight=0.0,
@@ -307,7 +322,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
     polar = Polar(base.cd0 * day.sink_factor, base.b * day.sink_factor, base.k)
     core = build_core(sc, day, polar)
     _, floor, _ = sc.band
-    guided = strategy in ("heading-only", "ranked", "scan-first")
+    guided = strategy in ("heading-only", "ranked-grid", "ranked", "scan-first")
     glide_ratio = base.glide_ratio(sc.airframe.cruise_speed_mps)
     authority = CommandAuthority({"px4": settings.vehicle.takeover_modes_px4,
                                   "ardupilot": settings.vehicle.takeover_modes_ardupilot},
@@ -317,17 +332,21 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
     detector: SimulatedDetector | None = None
     oracle = (Oracle(sc, day, polar, core.soar_param("SOAR_VSPEED", 0.7), clouds_only=strategy == "cloud-oracle")
               if strategy in ("oracle", "cloud-oracle") else None)
-    if guided:
-        sky = SkyMap(settings.skymap, CameraModel(settings.camera))
-        ranking = ranking_for(strategy, settings, day, floor, base.glide_ratio(sc.airframe.cruise_speed_mps))
-        machine = GuidanceMachine(settings.guidance, ranking, sky)
-        detector = SimulatedDetector(settings, distribution, rng, len(day.atmosphere.columns))
     dest = (sc.finish_north_m, sc.finish_east_m)
     # The autopilot's wind estimate (ArduPilot's EKF, sent as WIND): the true wind with an error of
     # WIND_ERROR_MPS per component (an assumption, stated).
     atm = day.atmosphere
     wind_estimate = (atm.wind_n_mps + WIND_ERROR_MPS * rng.standard_normal(),
                      atm.wind_e_mps + WIND_ERROR_MPS * rng.standard_normal()) if sc.wind_estimate else None
+    if guided:
+        ranking = ranking_for(strategy, settings, day, floor, base.glide_ratio(sc.airframe.cruise_speed_mps))
+        # The operator sets tracks.lean to the physics they believe; the experiment flies each world with the
+        # setting that names its own physics (both are run: docs/simulation.md, the physics choices).
+        tracker = CloudTracker(replace(settings.tracks, lean=atm.lean), ranking.cloud_base_agl_m)
+        tracker.wind_ne_mps = wind_estimate
+        sky = SkyMap(settings.skymap, CameraModel(settings.camera), tracker)
+        machine = GuidanceMachine(settings.guidance, ranking, sky)
+        detector = SimulatedDetector(settings, distribution, rng, len(day.atmosphere.columns), sc.geometry)
     next_frame = next_tick = 0.0
     scan_pending = strategy == "scan-first"
     trace = DivertTrace(atm)
@@ -362,7 +381,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
             inputs = Inputs(t=core.t, north_m=s.north_m, east_m=s.east_m, alt_m=s.alt_m, heading_deg=s.heading_deg,
                             climb_mps=s.climb_mps, detection_age_s=0.0, enabled=not hold, hold_reason=hold,
                             scan_requested=scan_pending, link_ok=True, destination=dest,
-                            wind_ne_mps=wind_estimate)
+                            wind_ne_mps=wind_estimate, ground_speed_mps=_ground_speed(s, atm))
             scan_pending = False
             for intent in machine.tick(inputs):
                 ok = link.execute(intent)
@@ -379,7 +398,12 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
                          machine.diversions if machine is not None else 0, round(core.log.max_alt_m, 1),
                          round(core.log.motor_s, 1), core.log.motor_runs, round(thermal_climb_m, 1),
                          detector.frames_with_lifting_cloud if detector is not None else 0,
-                         trace.aim_errors, trace.passes, trace.no_lift)
+                         trace.aim_errors, trace.final_aim_errors, trace.passes, trace.no_lift)
+
+
+def _ground_speed(s: GliderState, atm) -> float:
+    h = math.radians(s.heading_deg)
+    return math.hypot(s.speed_mps * math.cos(h) + atm.wind_n_mps, s.speed_mps * math.sin(h) + atm.wind_e_mps)
 
 
 def _oracle_tick(oracle: Oracle, core: FlightCore, link: SimCommandLink, authority: CommandAuthority) -> None:

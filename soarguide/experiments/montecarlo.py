@@ -148,6 +148,11 @@ def divert_figures(rs: list[FlightOutcome]) -> dict[str, Any]:
     if len(aims):
         out.update(aim_to_core_median_m=round(float(np.median(aims)), 0),
                    aim_to_core_p90_m=round(float(np.percentile(aims, 90)), 0))
+    finals = np.array([a for r in rs for a in r.final_aim_errors_m], dtype=np.float64)
+    if len(finals):
+        # Per target, its last aim (re-aims at the same cloud replace the first): what the aircraft flew to.
+        out.update(targets=len(finals), final_aim_to_core_median_m=round(float(np.median(finals)), 0),
+                   final_aim_to_core_p90_m=round(float(np.percentile(finals, 90)), 0))
     if diverts:
         out["diverts_toward_no_lift_share"] = round(sum(r.diverts_to_no_lift for r in rs) / diverts, 3)
     if len(passes):

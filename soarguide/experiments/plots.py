@@ -11,7 +11,7 @@ from soarguide.plotting import finish, pyplot
 from soarguide.experiments.flight import FlightResult
 from soarguide.sim.world import World
 
-COLOURS = {"direct": "tab:red", "heading-only": "tab:orange", "ranked": "tab:green", "scan-first": "tab:blue",
+COLOURS = {"direct": "tab:red", "heading-only": "tab:orange", "ranked": "tab:green", "ranked-grid": "tab:olive", "scan-first": "tab:blue",
            "oracle": "tab:purple"}
 
 

@@ -1,0 +1,197 @@
+"""Where each detected cloud is in the image, finer than its tiles: its middle column and its base's row.
+
+The detectors judge tiles (a 4 x 4 grid: 15 deg by 9 deg at the default
+camera); a tile says "a cloud in here", not where.  Ranging from a tile
+row's elevation is off by up to half a row (several hundred metres at 2 km),
+and bearings to a tile's centre triangulate worse than ranging (issue #27's
+table).  So, for each cloud the tiles make (``clouds_in_tiles``), its pixels
+say where it is:
+
+- the **cloud pixels**: the paper's colour test (section 4: R, G, B above
+  ``min_channel`` and R/B above ``min_red_blue_ratio``, Long et al.) over
+  the cloud's tiles;
+- its **columns**: image columns in which at least ``COLUMN_SHARE`` of the
+  cloud's rows are cloud pixels; its middle ``u`` is the cloud-pixel-weighted
+  mean column, its width their extent;
+- its **base**: the lowest image row, over those columns, in which at least
+  ``ROW_SHARE`` of them are cloud pixels; not seen (None) when that row is
+  the last one of the cloud's tiles and the tile below is not usable sky,
+  since the base may then lie lower.
+
+When the colour test finds too few cloud pixels (a grey or backlit cloud the
+learned detector still flags), the tiles' own geometry is reported, with the
+tile's errors: ``from_pixels`` False.  Pixel errors (``u_sigma_px``,
+``base_sigma_px``) are the half-pixel quantisation plus the spread of the
+measurement the geometry check measured on rendered skies where the truth is
+known (``soarguide.evaluation.geometry_errors``, docs/evaluation.md).
+
+Coordinates are the detector grid's frame (``grid.width`` x ``grid.height``
+px, row 0 at the top), whatever size the image was.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from soarguide.detector.colour import is_cloud_bgr
+
+COLUMN_SHARE = 0.15     # a column belongs to the cloud when this share of its rows (within its tiles) is cloud
+ROW_SHARE = 0.3         # the base is the lowest row in which this share of the cloud's columns is cloud
+GEOMETRY_RED_BLUE = 0.85  # R/B above this for a cloud pixel here: stricter than the detector's 0.6, which
+                         # passes the pale haze near the horizon (R/B about 0.72), and the base must be cloud
+MIN_CLOUD_PIXELS = 50   # fewer cloud pixels than this over a cloud's tiles: its tiles' geometry is reported
+# Pixel errors (1024 x 576 px frame).  u: measured, the robust spread against rendered truth (16.6 px over 109
+# clouds, ``python -m soarguide.evaluation.geometry_errors --frames 100``).  The base: measured 0.7 px on
+# rendered skies, whose bases are drawn ruler-flat; a real base is ragged and shaded, so 8 px (0.5 deg) is
+# assumed instead, an assumption stated in docs/evaluation.md and run both ways in the Monte Carlo.
+PIXEL_SIGMA_U = 17.0
+PIXEL_SIGMA_BASE = 8.0
+
+
+@dataclass(frozen=True)
+class PixelCloud:
+    """One cloud in one frame, in the detector grid's pixels."""
+
+    u_px: float                 # middle column
+    u_sigma_px: float
+    base_v_px: float | None     # the base's row; None: not seen (it may lie lower)
+    base_sigma_px: float
+    width_px: float
+    evidence: float             # its tiles' evidence, summed
+    from_pixels: bool           # False: the tiles' geometry (too few cloud-coloured pixels)
+    tiles: tuple[tuple[int, int], ...]
+
+
+def clouds_in_tiles(cloud: np.ndarray, usable: np.ndarray) -> list[list[tuple[int, int]]]:
+    """The clouds a frame's cumuliform tiles make, each a list of (row, col); (rows, cols) bool arrays.
+
+    Per column, each run of cumuliform rows is one cloud's part; its lowest row is where its base is (or
+    below, when the tile under it is not usable sky).  Runs in neighbouring columns join only when their
+    bases agree: cloud bases lie at one height, so the base's row is the cloud's range, and a near cloud above
+    a far one (a run ending higher) is another cloud, not its top.
+    """
+    rows, cols = cloud.shape
+    runs: list[tuple[int, int, int, bool]] = []        # (col, top, bottom, base seen)
+    for c in range(cols):
+        r = 0
+        while r < rows:
+            if cloud[r, c]:
+                top = r
+                while r + 1 < rows and cloud[r + 1, c]:
+                    r += 1
+                runs.append((c, top, r, r + 1 < rows and bool(usable[r + 1, c])))
+            r += 1
+    parent = list(range(len(runs)))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, (ci, ti, bi, si) in enumerate(runs):
+        for j, (cj, tj, bj, sj) in enumerate(runs):
+            if cj == ci + 1 and bi == bj and si == sj and tj <= bi and ti <= bj:
+                parent[find(j)] = find(i)
+    groups: dict[int, list[tuple[int, int]]] = {}
+    for i, (c, top, bottom, _) in enumerate(runs):
+        groups.setdefault(find(i), []).extend((r, c) for r in range(top, bottom + 1))
+    return list(groups.values())
+
+
+def tile_geometry(tiles: list[tuple[int, int]], usable: np.ndarray, evidence: np.ndarray, cw: float, ch: float,
+                   rows: int) -> PixelCloud:
+    rr = np.array([t[0] for t in tiles])
+    cc = np.array([t[1] for t in tiles])
+    w = np.maximum(evidence[rr, cc], 1e-9)
+    n_cols = len(set(cc.tolist()))
+    base_row = int(rr.max())
+    seen = all(r + 1 < rows and usable[r + 1, c] for r, c in tiles if r == base_row)
+    return PixelCloud(float(np.average((cc + 0.5) * cw, weights=w)), cw / math.sqrt(12.0 if n_cols == 1 else 24.0),
+                      (base_row + 0.5) * ch if seen else None, ch / math.sqrt(12.0),
+                      max((n_cols - 1) * cw, cw / 2.0), float(evidence[rr, cc].sum()), False, tuple(tiles))
+
+
+def measure_tile_clouds(evidence: np.ndarray, usable: np.ndarray, grid_width: float, grid_height: float,
+                        threshold: float) -> list[PixelCloud]:
+    """Every cloud of one frame with its tiles' geometry only (no image: the Monte Carlo's grid-only
+    detector, a replay without frames)."""
+    cloud = usable & (evidence >= threshold)
+    rows, cols = evidence.shape
+    return [tile_geometry(tiles, usable, evidence, grid_width / cols, grid_height / rows, rows)
+            for tiles in clouds_in_tiles(cloud, usable)]
+
+
+def measure_clouds(bgr: np.ndarray, evidence: np.ndarray, usable: np.ndarray, grid_width: int, grid_height: int,
+                   threshold: float, min_channel: float, min_red_blue_ratio: float) -> list[PixelCloud]:
+    """Every cloud of one frame with its pixel geometry.
+
+    ``bgr``: the frame (any size with the grid's aspect; a frame shorter than the grid is its top part);
+    ``evidence``, ``usable``: (rows, cols) per tile (usable: analysed sky).  Tiles with evidence at or above
+    ``threshold`` are cloud.
+    """
+    rows, cols = evidence.shape
+    cloud = usable & (evidence >= threshold)
+    if not cloud.any():
+        return []
+    scale = bgr.shape[1] / grid_width                     # image px per grid px
+    cw, ch = grid_width / cols, grid_height / rows
+    out = []
+    for tiles in clouds_in_tiles(cloud, usable):
+        r0, r1 = min(t[0] for t in tiles), max(t[0] for t in tiles) + 1
+        c0, c1 = min(t[1] for t in tiles), max(t[1] for t in tiles) + 1
+        y0, y1 = int(round(r0 * ch * scale)), min(int(round(r1 * ch * scale)), bgr.shape[0])
+        x0, x1 = int(round(c0 * cw * scale)), min(int(round(c1 * cw * scale)), bgr.shape[1])
+        if y1 <= y0 or x1 <= x0:
+            continue
+        mask = is_cloud_bgr(bgr[y0:y1, x0:x1], min_channel, min_red_blue_ratio)
+        # Only the cloud's own tiles: a neighbouring tile in the box that is not cloud is not searched.
+        inside = np.zeros(mask.shape, bool)
+        for r, c in tiles:
+            ya, yb = int(round(r * ch * scale)) - y0, int(round((r + 1) * ch * scale)) - y0
+            xa, xb = int(round(c * cw * scale)) - x0, int(round((c + 1) * cw * scale)) - x0
+            inside[max(ya, 0):yb, max(xa, 0):xb] = True
+        mask &= inside
+        if int(mask.sum()) < MIN_CLOUD_PIXELS * scale * scale:
+            out.append(tile_geometry(tiles, usable, evidence, cw, ch, rows))
+            continue
+        col_share = mask.sum(axis=0) / np.maximum(inside.sum(axis=0), 1)
+        columns = np.nonzero(col_share >= COLUMN_SHARE)[0]
+        if len(columns) == 0:
+            out.append(tile_geometry(tiles, usable, evidence, cw, ch, rows))
+            continue
+        weight = mask[:, columns].sum(axis=0).astype(np.float64)
+        u = (x0 + float(np.average(columns + 0.5, weights=weight))) / scale
+        width = (columns[-1] - columns[0] + 1) / scale
+        row_share = mask[:, columns].mean(axis=1)
+        base_rows = np.nonzero(row_share >= ROW_SHARE)[0]
+        base_v: float | None = None
+        if len(base_rows):
+            base_y = int(base_rows[-1])
+            at_bottom = base_y >= mask.shape[0] - 1 - max(1, int(0.02 * mask.shape[0]))
+            # Touching its tiles' bottom edge, over a tile that is not sky: the base may lie lower.
+            tiles_below_sky = all(r + 1 < rows and usable[r + 1, c] for r, c in tiles if r == r1 - 1)
+            if not at_bottom or tiles_below_sky:
+                base_v = (y0 + base_y + 1.0) / scale
+        rr = np.array([t[0] for t in tiles])
+        cc = np.array([t[1] for t in tiles])
+        out.append(PixelCloud(u, math.hypot(0.5, PIXEL_SIGMA_U), base_v, math.hypot(0.5, PIXEL_SIGMA_BASE), width,
+                              float(evidence[rr, cc].sum()), True, tuple(tiles)))
+    return out
+
+
+def attach_clouds(result, threshold: float, min_channel: float) -> None:
+    """Measure ``result``'s clouds on its own frame (a detector's FrameResult: its image, evidence and
+    excluded tiles) and keep them on it (``result.clouds``, in its grid's pixels)."""
+    image = getattr(result, "image", None)
+    usable = ~np.asarray(result.excluded, bool)
+    evidence = np.asarray(result.evidence, dtype=np.float64)
+    if image is None or getattr(image, "size", 0) == 0:
+        clouds = measure_tile_clouds(evidence, usable, result.grid.width, result.grid.height, threshold)
+    else:
+        clouds = measure_clouds(image, evidence, usable, result.grid.width, result.grid.height, threshold,
+                                min_channel, GEOMETRY_RED_BLUE)
+    result.clouds = tuple(clouds)

@@ -1,0 +1,225 @@
+"""Cloud tracks (issue #27): pixel geometry, the filter, association, the ranking and guidance that use them."""
+
+import math
+
+import numpy as np
+import pytest
+
+from soarguide.camera import CameraModel
+from soarguide.cloud_tracks import CloudSighting, CloudTracker, sightings_from_clouds
+from soarguide.detector import create_detector
+from soarguide.detector.cloud_geometry import attach_clouds, clouds_in_tiles, measure_clouds, measure_tile_clouds
+from soarguide.guidance import GuidanceMachine, Inputs
+from soarguide.pose import Pose
+from soarguide.ranking import AircraftState, rank
+from soarguide.settings import (CameraSettings, GuidanceSettings, RankingSettings, Settings, SkyMapSettings,
+                                TrackSettings)
+from soarguide.sim.render import CloudSprite, render_sky
+from soarguide.skymap import Observation, SkyMap
+
+CAMERA = CameraModel(CameraSettings())
+ANALYSED = np.array([[True] * 4] * 3 + [[False] * 4])
+
+
+def look_at(camera, pose, cloud_n, cloud_e, base_agl, diameter=600.0):
+    """(u, base v) px of a cloud's middle and its base's far edge, seen from ``pose``."""
+    dn, de = cloud_n - pose.north_m, cloud_e - pose.east_m
+    d = math.hypot(dn, de)
+    rel = math.degrees(math.atan2(de, dn)) - pose.heading_deg
+    el_far = math.degrees(math.atan2(base_agl - pose.alt_m, d + diameter / 2))
+    u, v, _ = camera.project(np.array(rel), np.array(el_far), pose.pitch_deg, pose.roll_deg)
+    return float(u), float(v), math.degrees(2 * math.atan(diameter / 2 / d))
+
+
+# ---------------------------------------------------------------- tiles into clouds
+def test_a_near_cloud_above_a_far_one_is_two_clouds_not_one():
+    cloud = np.zeros((4, 4), bool)
+    cloud[0, 1] = True              # near: high in the frame, its base in row 0
+    cloud[1, 1] = False
+    cloud[2, 1] = True              # far: low in the frame
+    cloud[0, 2] = True              # beside the near one, the same base row: the same cloud
+    groups = clouds_in_tiles(cloud, ANALYSED)
+    assert sorted(sorted(g) for g in groups) == [[(0, 1), (0, 2)], [(2, 1)]]
+
+
+def test_neighbouring_columns_with_different_bases_are_different_clouds():
+    cloud = np.zeros((4, 4), bool)
+    cloud[0:2, 0] = True            # base in row 1
+    cloud[0, 1] = True              # base in row 0: nearer
+    assert len(clouds_in_tiles(cloud, ANALYSED)) == 2
+
+
+def test_a_base_on_the_last_usable_row_is_not_seen():
+    ev = np.zeros((4, 4))
+    ev[2, 1] = 20.0                 # the row under it is the excluded ground row
+    (c,) = measure_tile_clouds(ev, ANALYSED, 1024, 576, 7.0)
+    assert c.base_v_px is None and not c.from_pixels
+    ev = np.zeros((4, 4))
+    ev[1, 1] = 20.0
+    (c,) = measure_tile_clouds(ev, ANALYSED, 1024, 576, 7.0)
+    assert c.base_v_px == pytest.approx(1.5 * 144)
+
+
+# ---------------------------------------------------------------- pixel geometry
+def test_pixels_place_a_rendered_cloud_far_finer_than_its_tile():
+    # One cumulus, its middle at u = 330 and its base at v = 250, inside tile (1, 1): 256-512 x 144-288 px.
+    img = render_sky(1024, 576, [CloudSprite(330.0, 250.0 - 0.35 * 40.0, 40.0)], seed=3)
+    ev = np.zeros((4, 4))
+    ev[1, 1] = 20.0
+    (c,) = measure_clouds(img, ev, ANALYSED, 1024, 576, 7.0, 120.0, 0.85)
+    assert c.from_pixels
+    assert abs(c.u_px - 330.0) < 15.0           # the tile's centre is at 384
+    assert abs(c.base_v_px - 250.0) < 15.0      # the tile's middle is at 216
+    (t,) = measure_tile_clouds(ev, ANALYSED, 1024, 576, 7.0)
+    assert abs(t.u_px - 330.0) > 50.0 and abs(t.base_v_px - 250.0) > 30.0
+
+
+def test_a_clear_sky_tile_flagged_by_mistake_keeps_its_tiles_geometry():
+    img = render_sky(1024, 576, [], seed=1)
+    ev = np.zeros((4, 4))
+    ev[0, 2] = 20.0
+    (c,) = measure_clouds(img, ev, ANALYSED, 1024, 576, 7.0, 120.0, 0.85)
+    assert not c.from_pixels and c.u_px == pytest.approx(2.5 * 256)
+
+
+def test_the_app_measures_clouds_on_the_detectors_own_frame():
+    s = Settings()
+    det = create_detector(s.detector)
+    img = render_sky(1024, 576, [CloudSprite(520.0, 200.0, 80.0)], seed=5)
+    r = det.detect(img)
+    attach_clouds(r, s.tracks.tile_evidence, s.detector.colour.min_channel)
+    assert r.clouds and any(c.from_pixels and abs(c.u_px - 520.0) < 30.0 for c in r.clouds)
+
+
+# ---------------------------------------------------------------- the filter
+def sighting_of(pose, n, e, base, t, sigma_b=1.0, sigma_e=0.5):
+    u, v, width = look_at(CAMERA, pose, n, e, base)
+    bearing, elev = CAMERA.ray_angles(np.array(u), np.array(v), pose.pitch_deg, pose.roll_deg)
+    return CloudSighting(t, (float(bearing) + pose.heading_deg) % 360.0, sigma_b, float(elev), sigma_e, width, 20.0,
+                         (pose.north_m, pose.east_m, pose.alt_m))
+
+
+def test_one_sighting_places_a_cloud_from_its_base_and_the_configured_base_height():
+    tracker = CloudTracker(TrackSettings(), 1500.0)
+    pose = Pose(0.0, 0.0, 0.0, 0.0, 700.0, 0.0, 0.0)
+    tracker.update([sighting_of(pose, 2000.0, 300.0, 1500.0, 0.0)], 0.0, None)
+    (tr,) = tracker.tracks
+    assert math.hypot(tr.north_m - 2000.0, tr.east_m - 300.0) < 150.0
+    major, minor, _ = tr.ellipse()
+    assert major > 2 * minor            # along the line of sight: the base height's error dominates
+
+
+def test_sightings_from_a_moving_aircraft_triangulate_a_wrong_base_away():
+    # The configured base is 200 m too low: ranging alone puts the cloud far too near; the baseline flown
+    # across the bearing fixes the position and learns the base.
+    rng = np.random.default_rng(0)
+    tracker = CloudTracker(TrackSettings(), 1300.0)
+    first = None
+    for k in range(40):
+        t = 12.0 * k
+        pose = Pose(t, 0.0, 0.0, 0.0, 700.0, 0.0, 12.0 * t)          # flying east, cloud to the north
+        s = sighting_of(pose, 2500.0, 2800.0, 1500.0, t)
+        s = CloudSighting(s.t, s.bearing_deg + rng.normal(0, 1.0), 1.0, s.elevation_deg + rng.normal(0, 0.5), 0.5,
+                          s.width_deg, s.evidence, s.viewpoint)
+        tracker.update([s], t, None)
+        if first is None:
+            first = math.hypot(tracker.tracks[0].north_m - 2500.0, tracker.tracks[0].east_m - 2800.0)
+    (tr,) = tracker.tracks
+    err = math.hypot(tr.north_m - 2500.0, tr.east_m - 2800.0)
+    assert first > 250.0 and err < 120.0 and err < first / 3
+    assert abs(tr.base_agl_m - 1500.0) < 100.0
+    assert tr.ellipse()[0] < 150.0
+
+
+def test_a_sighting_far_from_every_track_starts_a_new_one_and_unseen_tracks_in_view_die():
+    st = TrackSettings(max_misses=3)
+    tracker = CloudTracker(st, 1500.0)
+    pose = Pose(0.0, 0.0, 0.0, 0.0, 700.0, 0.0, 0.0)
+    a, b = sighting_of(pose, 2000.0, 0.0, 1500.0, 0.0), sighting_of(pose, 2000.0, 900.0, 1500.0, 0.0)
+    tracker.update([a, b], 0.0, None)
+    tracker.update([a, b], 1.0, None)
+    assert len(tracker.tracks) == 2 and all(tr.hits == 2 for tr in tracker.tracks)
+    from soarguide.cloud_tracks import View
+    view = View(350.0, 40.0, 0.0, 40.0)       # both in view, neither seen
+    for k in range(3):
+        tracker.update([], 2.0 + k, view, (0.0, 0.0, 700.0))
+    assert tracker.tracks == [] and tracker.died == 2
+
+
+def test_a_drifting_cloud_moves_with_the_wind_estimate():
+    tracker = CloudTracker(TrackSettings(lean="drift"), 1500.0)
+    tracker.wind_ne_mps = (0.0, 5.0)
+    pose = Pose(0.0, 0.0, 0.0, 0.0, 700.0, 0.0, 0.0)
+    tracker.update([sighting_of(pose, 2000.0, 0.0, 1500.0, 0.0)], 0.0, None)
+    x, _ = tracker.predicted(tracker.tracks[0], 100.0)
+    assert x[1] - tracker.tracks[0].east_m == pytest.approx(500.0)
+    fixed = CloudTracker(TrackSettings(lean="plume"), 1500.0)
+    fixed.wind_ne_mps = (0.0, 5.0)
+    fixed.update([sighting_of(pose, 2000.0, 0.0, 1500.0, 0.0)], 0.0, None)
+    assert fixed.predicted(fixed.tracks[0], 100.0)[0][1] == pytest.approx(fixed.tracks[0].east_m)
+
+
+# ---------------------------------------------------------------- the sky map, ranking and guidance
+def tracked_sky(n=2500.0, e=300.0, base=1500.0, frames=30):
+    tracker = CloudTracker(TrackSettings(), base)
+    sky = SkyMap(SkyMapSettings(), CAMERA, tracker)
+    for k in range(frames):
+        t = 2.0 * k
+        pose = Pose(t, 0.0, 0.0, 0.0, 700.0, 25.0 * t, 0.0)
+        u, v, width = look_at(CAMERA, pose, n, e, base)
+        row, col = int(min(2, v // 144)), int(u // 256)
+        ev = np.zeros((4, 4))
+        ev[row, col] = 20.0
+        from soarguide.detector.cloud_geometry import PixelCloud
+        cloud = PixelCloud(u, 17.0, v, 8.0, width * 1024 / 60.0, 20.0, True, ((row, col),))
+        sky.add_with_pose(Observation(t, ev, ANALYSED, (cloud,), (1024, 576)), pose)
+    return sky
+
+
+def test_the_sky_map_keeps_a_track_where_the_cloud_is():
+    sky = tracked_sky()
+    (tr,) = [t for t in sky.tracks.tracks if t.hits > 5]
+    assert math.hypot(tr.north_m - 2500.0, tr.east_m - 300.0) < 80.0
+    snap = sky.snapshot()
+    assert snap["tracks"][0]["sigma_major_m"] > 0 and "major_axis_deg" in snap["tracks"][0]
+
+
+def test_ranking_offers_the_track_at_its_position_with_its_chances():
+    sky = tracked_sky()
+    r = RankingSettings(cloud_base_agl_m=1500.0)
+    (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), r, search_max_radius_m=450.0)
+    assert c.track_id is not None and c.reachable
+    assert math.hypot(c.north_m - 2500.0, c.east_m - 300.0) < 80.0
+    assert 0.9 < c.find_probability <= 1.0 and c.reach_probability > 0.9
+    # A track not yet placed well enough is no target.
+    (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), RankingSettings(cloud_base_agl_m=1500.0,
+                                                                                max_target_sigma_m=1.0))
+    assert not c.reachable and "not yet placed" in c.reason
+
+
+def test_guidance_searches_circles_sized_to_the_tracks_error_then_gives_the_cloud_up():
+    sky = tracked_sky()
+    g = GuidanceSettings()
+    m = GuidanceMachine(g, RankingSettings(cloud_base_agl_m=1500.0), sky)
+    x = Inputs(t=60.0, north_m=750.0, east_m=0.0, alt_m=700.0, heading_deg=0.0, climb_mps=-1.0,
+               detection_age_s=0.0, enabled=True)
+    out = m.tick(x)
+    assert [i.kind for i in out] == ["divert"]
+    target = m.target
+    rings = m.search_rings(target)
+    assert rings[0] == g.search_step_m / 2 and rings[-1] >= min(g.search_sigmas * target.sigma_major_m,
+                                                                g.search_max_radius_m) - g.search_step_m
+    assert out[0].data["search_radius_m"] == rings[0]
+    # At the aim: every circle flown in turn, each a re-aim with its radius, then the cloud is given up.
+    n, e = m.target_pos
+    t, radii = 61.0, [rings[0]]
+    for _ in range(200):
+        out = m.tick(Inputs(t=t, north_m=n, east_m=e, alt_m=650.0, heading_deg=0.0, climb_mps=-1.0,
+                            detection_age_s=0.0, enabled=True, ground_speed_mps=12.0))
+        radii += [i.data["search_radius_m"] for i in out if i.kind == "divert"]
+        if any(i.kind == "resume" for i in out):
+            break
+        t += 5.0
+    assert radii == rings
+    assert target.track_id in m.visited_tracks
+    assert "searched" in m.transitions[-1].reason

@@ -79,6 +79,7 @@ class CloudSighting:
     width_deg: float                   # apparent width
     evidence: float                    # the cloud's tiles' evidence, summed
     viewpoint: tuple[float, float, float]   # aircraft north, east, altitude (m) at capture
+    fine: bool = True                  # placed finer than its tiles (pixels); a coarse one starts no track
 
 
 @dataclass(frozen=True)
@@ -98,12 +99,15 @@ class View:
 
 def sightings_from_clouds(clouds: Iterable[PixelCloud], camera: CameraModel, grid_width: float, grid_height: float,
                           usable: np.ndarray, pose_heading_deg: float, pitch_deg: float, roll_deg: float, t: float,
-                          viewpoint: tuple[float, float, float],
-                          min_bearing_sigma_deg: float = 0.5) -> tuple[list[CloudSighting], View | None]:
+                          viewpoint: tuple[float, float, float], min_bearing_sigma_deg: float = 0.5,
+                          tiles_only: bool = False) -> tuple[list[CloudSighting], View | None]:
     """A frame's clouds (pixels, ``soarguide.detector.cloud_geometry``) as sky sightings with the pose at
     capture, and what the frame could have seen (its usable tiles' angles; None when none was usable).
 
-    Pixel errors become angle errors at the camera's scale (degrees per pixel across and down)."""
+    Pixel errors become angle errors at the camera's scale (degrees per pixel across and down).  A cloud the
+    pixels could not place (its tiles' geometry: too few cloud-coloured pixels, often a false detection in
+    clear sky) is a coarse sighting: it may update a track but starts none, unless the frame had no pixel
+    geometry at all (``tiles_only``)."""
     if not usable.any():
         return [], None
     rows, cols = usable.shape
@@ -129,7 +133,7 @@ def sightings_from_clouds(clouds: Iterable[PixelCloud], camera: CameraModel, gri
         out.append(CloudSighting(t, (float(bearing) + pose_heading_deg) % 360.0,
                                  max(min_bearing_sigma_deg, c.u_sigma_px * sx * deg_x), elev,
                                  max(0.1, c.base_sigma_px * sy * deg_y), c.width_px * sx * deg_x, c.evidence,
-                                 viewpoint))
+                                 viewpoint, c.from_pixels or tiles_only))
     return out, view
 
 
@@ -190,7 +194,9 @@ class CloudTrack:
     hits: int = 1
     misses: int = 0
     ranged: bool = False           # a base elevation has been used (else: bearings only so far)
-    history: deque = field(default_factory=lambda: deque(maxlen=64))   # (t, size_m, evidence)
+    # (t, apparent width rad, viewpoint north, east): sizes are taken with the current position, so that a
+    # range estimate still converging does not read as growth.
+    history: deque = field(default_factory=lambda: deque(maxlen=64))
     _growth: tuple = (-1, -1.0, None)     # (history length, last seen, slope): the growth fit's cache
 
     @property
@@ -224,7 +230,9 @@ class CloudTrack:
         return self._growth[2]
 
     def _fit_growth(self) -> float | None:
-        pts = [(t, s) for t, s, _ in self.history if t >= self.last_seen_t - GROWTH_WINDOW_S]
+        n, e = float(self.kf.x[0]), float(self.kf.x[1])
+        pts = [(t, max(math.hypot(n - vn, e - ve) * w, 1.0)) for t, w, vn, ve in self.history
+               if t >= self.last_seen_t - GROWTH_WINDOW_S]
         if len(pts) < 4 or pts[-1][0] - pts[0][0] < 30.0:
             return None
         t = np.array([p[0] for p in pts])
@@ -307,8 +315,8 @@ class CloudTracker:
         return b, max(spread, 0.25 * math.sqrt(prior_var))
 
     def _birth(self, s: CloudSighting) -> None:
-        if s.elevation_deg is None:
-            return     # a bearing alone places nothing
+        if s.elevation_deg is None or not s.fine:
+            return     # a bearing alone places nothing; a coarse sighting is too often clear sky
         base, sigma_base = self.base_estimate()
         n0, e0, a0 = s.viewpoint
         h = base - a0
@@ -331,7 +339,7 @@ class CloudTracker:
         kf.x = x
         kf.P = j @ cov @ j.T + np.diag([1.0, 1.0, 0.0])
         tr = CloudTrack(self._next_id, kf, s.t, s.t, s.t, size, s.evidence, ranged=True)
-        tr.history.append((s.t, size, s.evidence))
+        tr.history.append((s.t, math.radians(s.width_deg), n0, e0))
         self._next_id += 1
         self.born += 1
         self.tracks.append(tr)
@@ -352,7 +360,7 @@ class CloudTracker:
         seen_size = float(np.clip(d * math.radians(s.width_deg), MIN_SIZE_M, MAX_SIZE_M))
         tr.size_m = (1.0 - SIZE_SMOOTHING) * tr.size_m + SIZE_SMOOTHING * seen_size
         tr.evidence = 0.7 * tr.evidence + 0.3 * s.evidence
-        tr.history.append((s.t, seen_size, s.evidence))
+        tr.history.append((s.t, math.radians(s.width_deg), vp[0], vp[1]))
 
     def update(self, sightings: Iterable[CloudSighting], t: float, view: View | None,
                viewpoint: tuple[float, float, float] | None = None) -> None:

@@ -133,6 +133,8 @@ class GuidanceMachine:
     _rings: list[float] = field(default_factory=list)   # a tracked target's search circles, m (empty: the grid's)
     _ring: int = 0                # the circle flown now
     visited_tracks: set[int] = field(default_factory=set)
+    learned_tracks: set[int] = field(default_factory=set)   # tracks a learning leg was flown for (once each)
+    _learning: bool = False       # the divert flies a learning leg, not to a cloud
     held_by: str | None = None    # another plugin whose orbit the vehicle flies: it hands back, not this machine
     _last: Inputs | None = None   # the latest tick's inputs (where the aircraft was when another plugin acted)
     scan: str = "none"            # the dashboard's overview: none, pending, running, done, failed
@@ -211,6 +213,10 @@ class GuidanceMachine:
                 self.scan_note = f"waits: {x.hold_reason}"
             elif x.enabled and fresh and best is not None and x.alt_m > self.ranking.alt_min_m:
                 self._divert(best, x, out, "best reachable cloud")
+            elif x.enabled and fresh and x.alt_m > self.ranking.alt_min_m and s.learn_leg_m > 0:
+                learn = self._learnable()
+                if learn is not None:
+                    self._fly_to_learn(learn, x, out)
         elif self.state == State.SCANNING:
             cov = self.sky.coverage()
             if cov >= s.scan_coverage or x.t - self._since > s.scan_timeout_s:
@@ -232,6 +238,13 @@ class GuidanceMachine:
                 reason = "at the altitude floor"
             elif self._timed_out(x.t):
                 reason = "diversion timed out"
+            elif self._learning:
+                if best is not None:
+                    self._learning = False
+                    self._divert(best, x, out, "placed by the learning leg")
+                elif dist < s.arrival_radius_m or x.t - self._divert_since > \
+                        1.5 * s.learn_leg_m / max(x.ground_speed_mps, 3.0):
+                    reason = "learning leg flown; no cloud placed well enough to divert to"
             elif self._rings:
                 reason = self._fly_rings(x, dist, out)
                 if reason is None and best is not None and self._ring == 0 and self._search_since is None:
@@ -302,6 +315,7 @@ class GuidanceMachine:
         self.target, self.target_pos, self._far_point, self._cloud_pos = None, None, None, None
         self._search_since = None
         self._rings, self._ring = [], 0
+        self._learning = False
         self.ranker.target = None
 
     def _thermal_used(self, north_m: float, east_m: float) -> None:
@@ -490,6 +504,39 @@ class GuidanceMachine:
             self.target.score = score
             out.append(Intent("divert", f"refined aim: {best.reason}", *best_pos,
                               data={"bearing_deg": round(best.bearing_deg, 1), "distance_m": round(best.distance_m)}))
+
+    def _learnable(self) -> Candidate | None:
+        """The best track that would be a target but for its position's error (reachable by its chances, not
+        yet placed), if no learning leg was flown for it yet."""
+        for c in self.candidates:
+            if (c.track_id is not None and not c.placed and c.track_id not in self.learned_tracks and
+                    c.reach_probability >= self.ranking.min_reach_probability and
+                    c.track_id not in self.visited_tracks):
+                return c
+        return None
+
+    def _fly_to_learn(self, c: Candidate, x: Inputs, out: list[Intent]) -> None:
+        """A leg across the cloud's bearing (the baseline triangulation needs), toward the destination's side."""
+        s = self.settings
+        assert c.track_id is not None
+        self.learned_tracks.add(c.track_id)
+        sign = 1.0
+        if x.destination is not None:
+            dest = math.degrees(math.atan2(x.destination[1] - x.east_m, x.destination[0] - x.north_m))
+            right = math.radians(c.bearing_deg + s.learn_offset_deg)
+            left = math.radians(c.bearing_deg - s.learn_offset_deg)
+            d = math.radians(dest)
+            sign = 1.0 if math.cos(right - d) >= math.cos(left - d) else -1.0
+        h = math.radians(c.bearing_deg + sign * s.learn_offset_deg)
+        leg = (x.north_m + s.learn_leg_m * math.cos(h), x.east_m + s.learn_leg_m * math.sin(h))
+        self._drop_target()
+        self._learning = True
+        self.target_pos = leg
+        self._divert_since = x.t
+        why = (f"flying to learn: track {c.track_id} is placed only to +-{c.sigma_major_m:.0f} m; a "
+               f"{s.learn_leg_m:.0f} m leg {s.learn_offset_deg:.0f} deg off its bearing to triangulate it")
+        self._go(State.DIVERTING, x.t, why)
+        out.append(Intent("divert", why, *leg, data={"learning_leg": True}))
 
     def _refine_track_aim(self, best: Candidate, cloud_pos: tuple[float, float], x: Inputs, out: list[Intent]) -> None:
         """The target's track moved (a new sighting, or its drift): re-aim once it is ``reaim_shift_m`` off,

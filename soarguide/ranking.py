@@ -82,6 +82,7 @@ class Candidate:
     base_agl_m: float | None = None
     find_probability: float = 1.0   # chance the search finds its core (the share of its ellipse searched)
     lift_probability: float = 1.0   # chance it still lifts (from its growth)
+    placed: bool = True             # its position is known well enough to be a target (max_target_sigma_m)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -306,7 +307,8 @@ def rank_tracks(tracker: CloudTracker, aircraft: AircraftState, s: RankingSettin
         cand = Candidate(bearing, elev, dist, True, reachable, tr.evidence, score, reason,
                          distance_far_m=dist + 2.0 * sigma_d, reach_probability=round(p_reach, 3), track_id=tr.id,
                          north_m=float(x[0]), east_m=float(x[1]), sigma_major_m=major, sigma_minor_m=minor,
-                         base_agl_m=base, find_probability=round(p_find, 3), lift_probability=round(p_lift, 3))
+                         base_agl_m=base, find_probability=round(p_find, 3), lift_probability=round(p_lift, 3),
+                         placed=known)
         if exclude is not None and exclude(cand):
             continue
         out.append(cand)

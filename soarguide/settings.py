@@ -329,6 +329,13 @@ class GuidanceSettings:
                                  max=1000.0)
     search_max_radius_m: float = param(450.0, "m", "the widest search circle around a tracked cloud; a cloud known "
                                        "worse than this is searched only this far", min=10.0, max=5000.0)
+    learn_leg_m: float = param(0.0, "m", "fly to learn: when the best cloud track is not yet placed well enough to "
+                               "be a target, fly a leg this long across its bearing (learn_offset_deg off it) to "
+                               "triangulate it, then divert if it is placed; 0: off (the Monte Carlo decides)",
+                               min=0.0, max=10000.0)
+    learn_offset_deg: float = param(60.0, "deg", "the learning leg's heading off the cloud's bearing (toward the "
+                                    "destination's side): 90 is the widest baseline, 0 flies at the cloud",
+                                    min=0.0, max=90.0)
     reaim_shift_m: float = param(80.0, "m", "a tracked target whose estimate moves this far re-aims the divert "
                                  "(before its search begins)", min=1.0, max=5000.0)
     thermal_rise_mps: float = param(2.5, "m/s", "rise speed of a thermal, for how far upwind of its cloud the lift "

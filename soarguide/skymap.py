@@ -232,7 +232,8 @@ class SkyMap:
                                                    self.tracks.settings.tile_evidence))
             sightings, view = sightings_from_clouds(clouds, self.camera, gw, gh, usable, pose.heading_deg,
                                                     pose.pitch_deg, pose.roll_deg, t_flight, viewpoint,
-                                                    self.tracks.settings.min_bearing_sigma_deg)
+                                                    self.tracks.settings.min_bearing_sigma_deg,
+                                                    tiles_only=obs.clouds is None)
             self.tracks.update(sightings, t_flight, view, viewpoint)
 
     def add_sightings(self, t: float, view_left_deg: float, view_right_deg: float, bearings: np.ndarray,

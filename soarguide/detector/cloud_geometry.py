@@ -14,9 +14,10 @@ say where it is:
   cloud's rows are cloud pixels; its middle ``u`` is the cloud-pixel-weighted
   mean column, its width their extent;
 - its **base**: the lowest image row, over those columns, in which at least
-  ``ROW_SHARE`` of them are cloud pixels; not seen (None) when that row is
-  the last one of the cloud's tiles and the tile below is not usable sky,
-  since the base may then lie lower.
+  ``ROW_SHARE`` of them are cloud pixels; when that is its tiles' lower
+  edge, the search goes on down into the sky tile below (too little of the
+  cloud there for the detector to flag it); not seen (None) when the tile
+  below is not usable sky, since the base may then lie lower.
 
 When the colour test finds too few cloud pixels (a grey or backlit cloud the
 learned detector still flags), the tiles' own geometry is reported, with the
@@ -174,8 +175,17 @@ def measure_clouds(bgr: np.ndarray, evidence: np.ndarray, usable: np.ndarray, gr
             at_bottom = base_y >= mask.shape[0] - 1 - max(1, int(0.02 * mask.shape[0]))
             # Touching its tiles' bottom edge, over a tile that is not sky: the base may lie lower.
             tiles_below_sky = all(r + 1 < rows and usable[r + 1, c] for r, c in tiles if r == r1 - 1)
-            if not at_bottom or tiles_below_sky:
+            if not at_bottom:
                 base_v = (y0 + base_y + 1.0) / scale
+            elif tiles_below_sky:
+                # The cloud goes on into the sky tile below, too little of it for the detector to flag that
+                # tile: its base is there, where its rows stop being cloud (else a base cut at the tile edge
+                # would read too high, and the cloud too near).
+                y2 = min(int(round((r1 + 1) * ch * scale)), bgr.shape[0])
+                below = is_cloud_bgr(bgr[y1:y2, x0:x1], min_channel, min_red_blue_ratio)[:, columns]
+                cont = below.mean(axis=1) >= ROW_SHARE if below.size else np.zeros(0, bool)
+                run = int(np.argmin(cont)) if (~cont).any() else len(cont)
+                base_v = (y1 + run) / scale
         rr = np.array([t[0] for t in tiles])
         cc = np.array([t[1] for t in tiles])
         out.append(PixelCloud(u, math.hypot(0.5, PIXEL_SIGMA_U), base_v, math.hypot(0.5, PIXEL_SIGMA_BASE), width,

@@ -164,8 +164,12 @@ class SimulatedDetector:
             below_sky = all(r + 1 < self.rows and self.analysed[r + 1, c] for r, c in tiles if r == rr.max())
             base: float | None = v_base
             if v_base > bottom:
-                base = bottom if below_sky else None
+                # As cloud_geometry looks for it: on into the sky tile below (to its lower edge), never past one
+                # that is not sky.
+                base = min(v_base, bottom + ch) if below_sky else None
+            # Its two edges each as uncertain as its middle (an assumption: the width is not measured apart).
             width = 2.0 * self.camera.focal_px * math.tan(math.radians(min(float(half[k]), 80.0)))
+            width = max(2.0, width + math.sqrt(2.0) * PIXEL_SIGMA_U * self.rng.standard_normal())
             out.append(PixelCloud(u, math.hypot(0.5, PIXEL_SIGMA_U), base, math.hypot(0.5, PIXEL_SIGMA_BASE), width,
                                   float(evidence[rr, cc].sum()), True, tuple(tiles)))
         return tuple(out)

@@ -84,12 +84,17 @@ class DivertTrace:
         self.no_lift = 0
         self.target: int | None = None
 
-    def divert(self, t: float, alt_m: float, aim_n: float, aim_e: float) -> None:
-        """A divert (or a re-aim) was sent: its target is the lifting clouded core nearest the aim.  A re-aim
-        at the same target goes on measuring its closest pass, and its error replaces the target's final one."""
+    def divert(self, t: float, alt_m: float, aim_n: float, aim_e: float, arrive_s: float = 0.0) -> None:
+        """A divert (or a re-aim) was sent: its target is the lifting clouded core nearest the aim when the
+        aircraft gets there (``arrive_s`` from now: a drifting core moves meanwhile, and an aim that leads it is
+        right).  A re-aim at the same target goes on measuring its closest pass, and its error replaces the
+        target's final one."""
         cn, ce, idx = self.atm.lifting_cores(t, alt_m, (aim_n, aim_e), TARGET_SEARCH_M)
         clouded = self.atm.cloud_visible(idx, t)
         cn, ce, idx = cn[clouded], ce[clouded], idx[clouded]
+        if len(idx) and arrive_s > 0:
+            at = [self.atm.core_of(int(i), alt_m, t + arrive_s) for i in idx]
+            cn, ce = np.array([p[0] for p in at]), np.array([p[1] for p in at])
         if len(idx) == 0:
             self.close()
             self.no_lift += 1
@@ -386,8 +391,12 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
             for intent in machine.tick(inputs):
                 ok = link.execute(intent)
                 machine.command_result(core.t, intent, ok)
-                if ok and intent.kind == "divert":
-                    trace.divert(core.t, s.alt_m, intent.north_m, intent.east_m)
+                if ok and intent.kind == "divert" and intent.data.get("learning_leg"):
+                    trace.close()          # a leg flown to triangulate a cloud aims at no lift
+                elif ok and intent.kind == "divert":
+                    arrive_s = math.hypot(intent.north_m - s.north_m, intent.east_m - s.east_m) / \
+                        max(_ground_speed(s, atm), 3.0)
+                    trace.divert(core.t, s.alt_m, intent.north_m, intent.east_m, arrive_s)
                 elif ok and intent.kind == "resume":
                     trace.close()
         elif oracle is not None:

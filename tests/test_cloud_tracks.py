@@ -223,3 +223,53 @@ def test_guidance_searches_circles_sized_to_the_tracks_error_then_gives_the_clou
     assert radii == rings
     assert target.track_id in m.visited_tracks
     assert "searched" in m.transitions[-1].reason
+
+
+def test_a_coarse_sighting_starts_no_track_but_a_tiles_only_frame_does():
+    tracker = CloudTracker(TrackSettings(), 1500.0)
+    pose = Pose(0.0, 0.0, 0.0, 0.0, 700.0, 0.0, 0.0)
+    s = sighting_of(pose, 2000.0, 0.0, 1500.0, 0.0)
+    coarse = CloudSighting(s.t, s.bearing_deg, 4.0, s.elevation_deg, 2.5, s.width_deg, s.evidence, s.viewpoint, False)
+    tracker.update([coarse], 0.0, None)
+    assert tracker.tracks == []
+    tracker.update([s], 1.0, None)
+    assert len(tracker.tracks) == 1
+    # Without any pixel geometry (the Monte Carlo's 'tiles' mode, a replay without frames) tiles start tracks.
+    sky = SkyMap(SkyMapSettings(), CAMERA, CloudTracker(TrackSettings(), 1500.0))
+    ev = np.zeros((4, 4))
+    ev[1, 1] = 20.0
+    sky.add_with_pose(Observation(0.0, ev, ANALYSED), pose)
+    assert len(sky.tracks.tracks) == 1
+
+
+def test_a_base_just_below_its_flagged_tile_is_found_in_the_sky_tile_under_it():
+    # The cloud's base at v = 300 lies in row 2 (288-432), too little of it there for that tile to be flagged.
+    img = render_sky(1024, 576, [CloudSprite(384.0, 300.0 - 0.35 * 90.0, 90.0)], seed=2)
+    ev = np.zeros((4, 4))
+    ev[1, 1] = 20.0
+    (c,) = measure_clouds(img, ev, ANALYSED, 1024, 576, 7.0, 120.0, 0.85)
+    assert c.base_v_px is not None and abs(c.base_v_px - 300.0) < 10.0
+
+
+def test_fly_to_learn_flies_a_leg_across_the_bearing_once_per_track():
+    sky = tracked_sky(frames=3)            # a young track, placed worse than a target needs
+    ranking = RankingSettings(cloud_base_agl_m=1500.0, max_target_sigma_m=20.0)
+    m = GuidanceMachine(GuidanceSettings(learn_leg_m=600.0), ranking, sky)
+    x = Inputs(t=6.0, north_m=100.0, east_m=0.0, alt_m=700.0, heading_deg=0.0, climb_mps=-1.0,
+               detection_age_s=0.0, enabled=True, destination=(10000.0, 0.0))
+    out = m.tick(x)
+    assert [i.kind for i in out] == ["divert"] and out[0].data.get("learning_leg")
+    (c,) = [c for c in m.candidates if c.track_id is not None]
+    leg_bearing = math.degrees(math.atan2(out[0].east_m, out[0].north_m - 100.0)) % 360.0
+    off = (leg_bearing - c.bearing_deg + 180.0) % 360.0 - 180.0
+    assert abs(abs(off) - 60.0) < 2.0
+    assert math.hypot(out[0].north_m - 100.0, out[0].east_m) == pytest.approx(600.0)
+    # The leg flown and the cloud still not placed: hand back, and no second leg for that track.
+    far = Inputs(t=200.0, north_m=out[0].north_m, east_m=out[0].east_m, alt_m=690.0, heading_deg=0.0,
+                 climb_mps=-1.0, detection_age_s=0.0, enabled=True, destination=(10000.0, 0.0))
+    assert [i.kind for i in m.tick(far)] == ["resume"]
+    m.tick(far)
+    assert m.tick(far) == [] and m.state.value == "IDLE"
+    # Off by default.
+    m2 = GuidanceMachine(GuidanceSettings(), ranking, tracked_sky(frames=3))
+    assert m2.tick(x) == []

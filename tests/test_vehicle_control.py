@@ -94,8 +94,10 @@ class Flight:
 
     def __init__(self, plugins, accept=True, extra=()):
         self.vehicle = FakeVehicle(accept)
+        # One frame's tiles place the cloud: the sky map's bins rank it (a cloud track needs sightings from
+        # several frames; these tests are about who holds the vehicle, not about placing clouds).
         self.app = App(load_settings(None, [f"app.plugins={list(plugins)!r}", "ranking.cloud_base_agl_m=1000.0",
-                                            *extra]), self.vehicle)
+                                            "ranking.source='grid'", *extra]), self.vehicle)
         self.t = 0.0
         self.sent_at: list[float] = []   # the aircraft's north (m) when each command was sent
         self.app.flight_time = lambda: self.t

@@ -91,11 +91,6 @@ class View:
     elevation_lo_deg: float
     elevation_hi_deg: float
 
-    def holds(self, bearing_deg: float, elevation_deg: float) -> bool:
-        span = (self.bearing_hi_deg - self.bearing_lo_deg) % 360.0
-        return ((bearing_deg - self.bearing_lo_deg) % 360.0 <= span and
-                self.elevation_lo_deg <= elevation_deg <= self.elevation_hi_deg)
-
 
 def sightings_from_clouds(clouds: Iterable[PixelCloud], camera: CameraModel, grid_width: float, grid_height: float,
                           usable: np.ndarray, pose_heading_deg: float, pitch_deg: float, roll_deg: float, t: float,
@@ -111,26 +106,39 @@ def sightings_from_clouds(clouds: Iterable[PixelCloud], camera: CameraModel, gri
     if not usable.any():
         return [], None
     rows, cols = usable.shape
-    ang = camera.quadrant_angles(rows, cols, pitch_deg, roll_deg)
-    rel_lo, rel_hi = np.minimum(ang.left, ang.right), np.maximum(ang.left, ang.right)
-    view = View(float((rel_lo[usable].min() + pose_heading_deg) % 360.0),
-                float((rel_hi[usable].max() + pose_heading_deg) % 360.0),
-                float(ang.elevation_low[usable].min()), float(ang.elevation_high[usable].max()))
+    cw, ch = camera.width / cols, camera.height / rows
+    rr, cc = np.nonzero(usable)
+    # The usable tiles' edges (the middles of their left, right, bottom and top sides), one ray batch.
+    u_edges = np.concatenate([cc * cw, (cc + 1.0) * cw, (cc + 0.5) * cw, (cc + 0.5) * cw])
+    v_edges = np.concatenate([(rr + 0.5) * ch, (rr + 0.5) * ch, (rr + 1.0) * ch, rr * ch])
+    b_edges, e_edges = camera.ray_angles(u_edges, v_edges, pitch_deg, roll_deg)
+    n = len(rr)
+    _, e_mid = camera.ray_angles((cc + 0.5) * cw, (rr + 0.5) * ch, pitch_deg, roll_deg)
+    left, right = b_edges[:n], b_edges[n:2 * n]
+    low, high = np.minimum(e_edges[2 * n:3 * n], e_mid), np.maximum(e_edges[3 * n:], e_mid)
+    view = View(float((np.minimum(left, right).min() + pose_heading_deg) % 360.0),
+                float((np.maximum(left, right).max() + pose_heading_deg) % 360.0), float(low.min()), float(high.max()))
+    clouds = list(clouds)
+    if not clouds:
+        return [], view
     sx, sy = camera.width / grid_width, camera.height / grid_height        # camera px per grid px
     deg_x = camera.settings.hfov_deg / camera.width
     deg_y = camera.vfov_deg / camera.height
-    ch = grid_height / rows
+    gh = grid_height / rows
+    u = np.array([c.u_px * sx for c in clouds])
+    v_mid = np.array([0.5 * (min(r for r, _ in c.tiles) * gh + (c.base_v_px if c.base_v_px is not None else
+                                                               (max(r for r, _ in c.tiles) + 1.0) * gh)) * sy
+                      for c in clouds])
+    v_base = np.array([(c.base_v_px if c.base_v_px is not None else 0.0) * sy for c in clouds])
+    angles_b, angles_e = camera.ray_angles(np.concatenate([u, u]), np.concatenate([v_mid, v_base]), pitch_deg,
+                                           roll_deg)
     out = []
-    for c in clouds:
-        r_lo = min(r for r, _ in c.tiles)
-        v_ref = c.base_v_px if c.base_v_px is not None else (max(r for r, _ in c.tiles) + 1.0) * ch
-        v_mid = 0.5 * (r_lo * ch + v_ref)
-        bearing, _ = camera.ray_angles(c.u_px * sx, v_mid * sy, pitch_deg, roll_deg)
+    for k, c in enumerate(clouds):
         elev = None
         if c.base_v_px is not None:
-            _, e = camera.ray_angles(c.u_px * sx, c.base_v_px * sy, pitch_deg, roll_deg)
-            elev = float(e) if MIN_ELEVATION_DEG <= float(e) <= MAX_ELEVATION_DEG else None
-        out.append(CloudSighting(t, (float(bearing) + pose_heading_deg) % 360.0,
+            e = float(angles_e[len(clouds) + k])
+            elev = e if MIN_ELEVATION_DEG <= e <= MAX_ELEVATION_DEG else None
+        out.append(CloudSighting(t, (float(angles_b[k]) + pose_heading_deg) % 360.0,
                                  max(min_bearing_sigma_deg, c.u_sigma_px * sx * deg_x), elev,
                                  max(0.1, c.base_sigma_px * sy * deg_y), c.width_px * sx * deg_x, c.evidence,
                                  viewpoint, c.from_pixels or tiles_only))
@@ -449,9 +457,6 @@ class CloudTracker:
             alive = alive[: st.max_tracks]
         self.died += len(self.tracks) - len(alive)
         self.tracks = alive
-
-    def confirmed(self) -> list[CloudTrack]:
-        return [tr for tr in self.tracks if tr.hits >= self.settings.min_hits and tr.ranged]
 
     def confirmed_at(self, t: float) -> tuple[list[CloudTrack], np.ndarray, np.ndarray]:
         """The confirmed tracks and their (x (N, 3), P (N, 3, 3)) predicted to time t."""

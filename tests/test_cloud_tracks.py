@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from soarguide.camera import CameraModel
-from soarguide.cloud_tracks import CloudSighting, CloudTracker, sightings_from_clouds
+from soarguide.cloud_tracks import CloudSighting, CloudTracker
 from soarguide.detector import create_detector
 from soarguide.detector.cloud_geometry import attach_clouds, clouds_in_tiles, measure_clouds, measure_tile_clouds
 from soarguide.guidance import GuidanceMachine, Inputs

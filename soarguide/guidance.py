@@ -20,6 +20,15 @@ reason):
   altitude floor is reached,
   guidance is paused, or ``divert_timeout_s`` passes.  A new target that is
   clearly better (the ranker's hysteresis) re-sends the divert.
+  A tracked target (a cloud track, ``ranking.source = "tracks"``) has no far
+  point: it is re-aimed on the way when its estimate moves
+  ``reaim_shift_m``, and at the aim its search flies circles
+  ``search_step_m`` apart out to ``search_sigmas`` of its error ellipse
+  (``search_rings``), each timed from when the aircraft is on it; after the
+  last the cloud is visited.  With ``learn_leg_m`` set, a reachable track
+  not yet placed well enough is first given a baseline: a leg across its
+  bearing (DIVERTING with no cloud), then the divert as soon as a cloud is
+  placed, or the hand-back when the leg is flown.
 - THERMALLING: the autopilot's soaring controller (ArduSoar) or the
   thermal_loiter plugin centres the lift.  -> RESUMING after
   ``thermal_exit_s`` without climb; -> DIVERTING instead when the lift was
@@ -241,7 +250,7 @@ class GuidanceMachine:
             elif self._learning:
                 if best is not None:
                     self._learning = False
-                    self._divert(best, x, out, "placed by the learning leg")
+                    self._divert(best, x, out, "a cloud placed during the learning leg")
                 elif dist < s.arrival_radius_m or x.t - self._divert_since > \
                         1.5 * s.learn_leg_m / max(x.ground_speed_mps, 3.0):
                     reason = "learning leg flown; no cloud placed well enough to divert to"

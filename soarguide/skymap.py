@@ -21,7 +21,9 @@ detector's counts are already Kalman-smoothed, and what the camera sees now
 is the best estimate now) and blends into bins it covers partly, in
 proportion to the covered share.  Bins out of view keep their evidence, which
 halves every ``half_life_s`` (clouds live minutes).  Coverage is the share of
-azimuth bins seen within the last ``coverage_window_s``.
+azimuth bins seen within the last ``coverage_window_s``.  Both are flight
+seconds: frames come stamped in the app's (wall) clock, and ``time_scale``
+converts.
 
 Frames are placed with the pose at their capture time (``PoseHistory``);
 frames without a trusted pose are dropped and counted.
@@ -64,7 +66,8 @@ class SkyMap:
                  time_scale: float = 1.0) -> None:
         self.settings = settings
         self.tracks = tracks
-        # Frames come stamped in the app's clock (wall seconds); the tracks' motion and ages are flight seconds.
+        # Frames come stamped in the app's clock (wall seconds); the half-life, the coverage window and the
+        # tracks' motion and ages are flight seconds (a 20x simulation forgets as a real flight would).
         self.time_scale = time_scale
         self.camera = camera
         self.bin_deg = settings.azimuth_bin_deg
@@ -92,13 +95,13 @@ class SkyMap:
             return
         dt = t - self.time
         if dt > 0:
-            self.evidence *= 0.5 ** (dt / self.settings.half_life_s)
+            self.evidence *= 0.5 ** (dt * self.time_scale / self.settings.half_life_s)   # flight seconds
             self.time = t
 
     def coverage(self, t: float | None = None) -> float:
         """Share of the 360 deg seen within the coverage window before t."""
         now = self.time if t is None else t
-        return float(np.mean(self.az_last_seen >= now - self.settings.coverage_window_s))
+        return float(np.mean(self.az_last_seen >= now - self.settings.coverage_window_s / self.time_scale))
 
     # --------------------------------------------------------------- updates
     def _below_horizon(self, rows: int, cols: int, pitch: float, roll: float) -> np.ndarray:

@@ -146,29 +146,9 @@ def sightings_from_clouds(clouds: Iterable[PixelCloud], camera: CameraModel, gri
 
 
 # ---------------------------------------------------------------- the filter's measurement model
-def _measure(x: np.ndarray, viewpoint: tuple[float, float, float], size_m: float) -> np.ndarray:
-    """[bearing rad, elevation rad] of the base's far edge of a cloud at x seen from the viewpoint."""
-    n0, e0, a0 = viewpoint
-    dn, de = x[0] - n0, x[1] - e0
-    d = math.hypot(dn, de)
-    return np.array([math.atan2(de, dn), math.atan2(x[2] - a0, d + size_m / 2.0)])
-
-
-def _jacobian(x: np.ndarray, viewpoint: tuple[float, float, float], size_m: float) -> np.ndarray:
-    n0, e0, a0 = viewpoint
-    dn, de = x[0] - n0, x[1] - e0
-    d2 = max(dn * dn + de * de, 1.0)
-    d = math.sqrt(d2)
-    h = x[2] - a0
-    far = d + size_m / 2.0
-    q = far * far + h * h
-    # d(elev)/d(d) = -h / q, d(d)/d(n) = dn / d
-    return np.array([[-de / d2, dn / d2, 0.0],
-                     [-h / q * dn / d, -h / q * de / d, far / q]])
-
-
 def _measure_all(x: np.ndarray, viewpoint: tuple[float, float, float], size_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``_measure`` and ``_jacobian`` of N tracks at once: (N, 2) and (N, 2, 3)."""
+    """[bearing rad, elevation rad] of the base's far edge of N clouds at x (N, 3) seen from the viewpoint, and
+    its Jacobian: (N, 2) and (N, 2, 3).  d(elev)/d(d) = -h / q, d(d)/d(n) = dn / d."""
     n0, e0, a0 = viewpoint
     dn, de = x[:, 0] - n0, x[:, 1] - e0
     d2 = np.maximum(dn * dn + de * de, 1.0)
@@ -181,6 +161,20 @@ def _measure_all(x: np.ndarray, viewpoint: tuple[float, float, float], size_m: n
     j[:, 0, 0], j[:, 0, 1] = -de / d2, dn / d2
     j[:, 1, 0], j[:, 1, 1], j[:, 1, 2] = -h / q * dn / d, -h / q * de / d, far / q
     return z, j
+
+
+def _measure_one(x: np.ndarray, viewpoint: tuple[float, float, float], size_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """``_measure_all`` of one cloud: (2,) and (2, 3)."""
+    z, j = _measure_all(np.asarray(x, dtype=np.float64).reshape(1, 3), viewpoint, np.array([size_m]))
+    return z[0], j[0]
+
+
+def _ellipse(p: np.ndarray, sigmas: float = 1.0) -> tuple[float, float, float]:
+    """(semi-major m, semi-minor m, major axis bearing deg clockwise from north) of a 2 x 2 position covariance."""
+    vals, vecs = np.linalg.eigh(p)
+    vals = np.maximum(vals, 0.0)
+    return (sigmas * math.sqrt(vals[1]), sigmas * math.sqrt(vals[0]),
+            math.degrees(math.atan2(vecs[1, 1], vecs[0, 1])) % 180.0)
 
 
 def _residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -224,11 +218,7 @@ class CloudTrack:
 
     def ellipse(self, sigmas: float = 1.0) -> tuple[float, float, float]:
         """(semi-major m, semi-minor m, major axis bearing deg clockwise from north) of the position's error."""
-        vals, vecs = np.linalg.eigh(self.position_cov())
-        vals = np.maximum(vals, 0.0)
-        major = vecs[:, 1]
-        return (sigmas * math.sqrt(vals[1]), sigmas * math.sqrt(vals[0]),
-                math.degrees(math.atan2(major[1], major[0])) % 180.0)
+        return _ellipse(self.position_cov(), sigmas)
 
     def growth_per_min(self) -> float | None:
         """Slope of log apparent size per minute over the last GROWTH_WINDOW_S (None: too little history);
@@ -267,45 +257,40 @@ class CloudTracker:
             return self.wind_ne_mps
         return (0.0, 0.0)
 
-    def _predict(self, tr: CloudTrack, t: float) -> None:
-        """Move the track's estimate to time t (linear motion: exact however long the step)."""
-        dt = t - tr.t
-        if dt <= 0:
-            return
-        vn, ve = self._velocity()
-        tr.kf.x[0] += vn * dt
-        tr.kf.x[1] += ve * dt
-        q = self.settings.position_walk_mps ** 2 * dt
-        tr.kf.P[0, 0] += q
-        tr.kf.P[1, 1] += q
-        tr.kf.P[2, 2] += 1.0 * dt      # the base drifts slowly through the day (1 m^2/s: 8 m in a minute)
-        tr.t = t
-
-    def predicted(self, tr: CloudTrack, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(x, P) of a track at time t, without changing it."""
-        dt = max(0.0, t - tr.t)
-        vn, ve = self._velocity()
-        x = tr.kf.x.copy()
-        x[0] += vn * dt
-        x[1] += ve * dt
-        p = tr.kf.P.copy()
-        q = self.settings.position_walk_mps ** 2 * dt
-        p[0, 0] += q
-        p[1, 1] += q
-        return x, p
-
-    def _stack(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(x (N, 3), P (N, 3, 3)) of every track predicted to time t, stacked."""
-        x = np.array([tr.kf.x for tr in self.tracks], dtype=np.float64).reshape(-1, 3)
-        p = np.array([tr.kf.P for tr in self.tracks], dtype=np.float64).reshape(-1, 3, 3)
-        dt = np.maximum(t - np.array([tr.t for tr in self.tracks]), 0.0)
+    def _moved(self, x: np.ndarray, p: np.ndarray, dt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Estimates x (N, 3) and covariances p (N, 3, 3) carried forward by dt (N,) s, in place: the drift, the
+        position's random walk and the base's slow drift through the day (1 m^2/s: 8 m in a minute).  Linear
+        motion, so exact however long the step."""
         vn, ve = self._velocity()
         x[:, 0] += vn * dt
         x[:, 1] += ve * dt
         q = self.settings.position_walk_mps ** 2 * dt
         p[:, 0, 0] += q
         p[:, 1, 1] += q
+        p[:, 2, 2] += 1.0 * dt
         return x, p
+
+    def _predict(self, tr: CloudTrack, t: float) -> None:
+        """Move the track's estimate to time t."""
+        dt = t - tr.t
+        if dt <= 0:
+            return
+        tr.kf.x = np.ascontiguousarray(tr.kf.x, dtype=np.float64).reshape(3)
+        tr.kf.P = np.ascontiguousarray(tr.kf.P, dtype=np.float64)
+        self._moved(tr.kf.x.reshape(1, 3), tr.kf.P.reshape(1, 3, 3), np.array([dt]))   # views: in place
+        tr.t = t
+
+    def predicted(self, tr: CloudTrack, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x, P) of a track at time t, without changing it: what ``_predict`` would make of it."""
+        x, p = self._moved(tr.kf.x.reshape(1, 3).copy(), tr.kf.P.reshape(1, 3, 3).copy(),
+                           np.array([max(0.0, t - tr.t)]))
+        return x[0], p[0]
+
+    def _stack(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x (N, 3), P (N, 3, 3)) of every track predicted to time t, stacked."""
+        x = np.array([tr.kf.x for tr in self.tracks], dtype=np.float64).reshape(-1, 3)
+        p = np.array([tr.kf.P for tr in self.tracks], dtype=np.float64).reshape(-1, 3, 3)
+        return self._moved(x, p, np.maximum(t - np.array([tr.t for tr in self.tracks]), 0.0))
 
     # ------------------------------------------------------------ updates
     def base_estimate(self) -> tuple[float, float]:
@@ -357,7 +342,9 @@ class CloudTracker:
         vp, size = s.viewpoint, tr.size_m
         kf = tr.kf
         kf.dim_z = len(rows)
-        kf.update(z, lambda x: _jacobian(x, vp, size)[rows], lambda x: _measure(x, vp, size)[rows], R=r,
+        # filterpy evaluates both at the prior: one evaluation serves them.
+        z_pred, jac = _measure_one(kf.x, vp, size)
+        kf.update(z, lambda x: jac[rows], lambda x: z_pred[rows], R=r,
                   residual=_residual)
         kf.P = 0.5 * (kf.P + kf.P.T)
         tr.last_seen_t = s.t
@@ -471,13 +458,11 @@ class CloudTracker:
         out = []
         for tr in self.tracks:
             x, p = self.predicted(tr, t)
-            vals, vecs = np.linalg.eigh(p[:2, :2])
-            vals = np.maximum(vals, 0.0)
+            major, minor, axis = _ellipse(p[:2, :2])
             g = tr.growth_per_min()
             out.append({"id": tr.id, "north_m": round(float(x[0]), 1), "east_m": round(float(x[1]), 1),
-                        "base_agl_m": round(float(x[2]), 1), "sigma_major_m": round(math.sqrt(vals[1]), 1),
-                        "sigma_minor_m": round(math.sqrt(vals[0]), 1),
-                        "major_axis_deg": round(math.degrees(math.atan2(vecs[1, 1], vecs[0, 1])) % 180.0, 1),
+                        "base_agl_m": round(float(x[2]), 1), "sigma_major_m": round(major, 1),
+                        "sigma_minor_m": round(minor, 1), "major_axis_deg": round(axis, 1),
                         "size_m": round(tr.size_m), "evidence": round(tr.evidence, 2), "hits": tr.hits,
                         "confirmed": tr.hits >= self.settings.min_hits and tr.ranged,
                         "age_s": round(t - tr.born_t, 1), "unseen_s": round(t - tr.last_seen_t, 1),

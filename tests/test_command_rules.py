@@ -161,3 +161,14 @@ def test_an_upload_cut_off_by_a_crash_is_recognised_as_soarguides_own():
     assert journal.half_written(new, new, previous, skip_home=True) and journal.half_written(previous, new, previous, True)
     someone = [home, wp(5, 250.0), wp(6, 260.0)]
     assert not journal.half_written(someone, new, previous, skip_home=True)
+
+
+def test_a_divert_never_goes_in_after_the_operators_last_item():
+    """Seen under load in the ArduPilot closed loop: a divert right after soarguide's own hand-back read a
+    MISSION_CURRENT still counting the edit's items (2 in a home + one waypoint mission), appended the divert
+    after the operator's last item, and ArduPlane went to RTL on reaching it."""
+    from soarguide.vehicle.mavsdk_vehicle import MavsdkVehicle
+    real = MavsdkVehicle._real_item
+    assert real(2, 2) == 1          # stale: the operator's only waypoint, not after it
+    assert real(1, 2) == 1 and real(3, 5) == 3 and real(0, 5) == 1
+    assert real(7, 5) == 4 and real(1, 1) == 1

@@ -94,6 +94,15 @@ class MissionsMixin:
             return c - 1
         return self._original_current
 
+    @staticmethod
+    def _real_item(item: int, n_items: int) -> int:
+        """``item`` as an item of a mission of ``n_items`` that AUTO can fly: at least 1 (ArduPilot's home is
+        item 0) and at most the last.  In AUTO the current item is always a real one, so a larger value is
+        telemetry not yet updated (MISSION_CURRENT right after soarguide's own hand-back still counts the
+        edit's items): taken as it was, a divert would go in *after* the operator's last item, and ArduPlane
+        changes to RTL when it reaches it (commands.cpp: mission complete)."""
+        return min(max(1, item), max(1, n_items - 1))
+
     async def reaim_mission(self, lat_deg: float, lon_deg: float, alt_rel_m: float,
                             search_radius_m: float | None = None, may_fly: Any = None) -> bool:
         """ArduPilot: a waypoint toward the cloud inserted before the operator's current item, inside AUTO.
@@ -133,7 +142,8 @@ class MissionsMixin:
         if not original:
             log.warning("event=mission_empty (no home item; not diverting)")
             return False
-        at = min(max(1, self._original_current), len(original))
+        self._original_current = self._real_item(self._original_current, len(original))
+        at = self._original_current
         log.info("event=reaim insert_at=%d mission_current=%d items=%d", at, self.state.mission_current, len(original))
 
         def renumbered(orig: Any, seq: int) -> Any:
@@ -195,7 +205,7 @@ class MissionsMixin:
         if self._not_ours(on_board):
             self._someone_else_s("left as it is")
             return False
-        current = min(max(1, self._operator_item_now()), max(1, len(original) - 1))
+        current = self._real_item(self._operator_item_now(), len(original))
         items = journal.with_one_current(original, current, MissionItem)
         self._upload_incomplete = True
         if not await self._command("MISSION_RESTORE", lambda: self._transfer(lambda: mission.upload_mission(items)),

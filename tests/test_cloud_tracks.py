@@ -186,13 +186,13 @@ def test_the_sky_map_keeps_a_track_where_the_cloud_is():
 
 def test_ranking_offers_the_track_at_its_position_with_its_chances():
     sky = tracked_sky()
-    r = RankingSettings(cloud_base_agl_m=1500.0)
+    r = RankingSettings(cloud_base_agl_m=1500.0, source="tracks")
     (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), r, search_max_radius_m=450.0)
     assert c.track_id is not None and c.reachable
     assert math.hypot(c.north_m - 2500.0, c.east_m - 300.0) < 80.0
     assert 0.9 < c.find_probability <= 1.0 and c.reach_probability > 0.9
     # A track not yet placed well enough is no target.
-    (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), RankingSettings(cloud_base_agl_m=1500.0,
+    (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), RankingSettings(cloud_base_agl_m=1500.0, source="tracks",
                                                                                 max_target_sigma_m=1.0))
     assert not c.reachable and "not yet placed" in c.reason
 
@@ -200,7 +200,7 @@ def test_ranking_offers_the_track_at_its_position_with_its_chances():
 def test_guidance_searches_circles_sized_to_the_tracks_error_then_gives_the_cloud_up():
     sky = tracked_sky()
     g = GuidanceSettings()
-    m = GuidanceMachine(g, RankingSettings(cloud_base_agl_m=1500.0), sky)
+    m = GuidanceMachine(g, RankingSettings(cloud_base_agl_m=1500.0, source="tracks"), sky)
     x = Inputs(t=60.0, north_m=750.0, east_m=0.0, alt_m=700.0, heading_deg=0.0, climb_mps=-1.0,
                detection_age_s=0.0, enabled=True)
     out = m.tick(x)
@@ -253,7 +253,7 @@ def test_a_base_just_below_its_flagged_tile_is_found_in_the_sky_tile_under_it():
 
 def test_fly_to_learn_flies_a_leg_across_the_bearing_once_per_track():
     sky = tracked_sky(frames=3)            # a young track, placed worse than a target needs
-    ranking = RankingSettings(cloud_base_agl_m=1500.0, max_target_sigma_m=20.0)
+    ranking = RankingSettings(cloud_base_agl_m=1500.0, max_target_sigma_m=20.0, source="tracks")
     m = GuidanceMachine(GuidanceSettings(learn_leg_m=600.0), ranking, sky)
     x = Inputs(t=6.0, north_m=100.0, east_m=0.0, alt_m=700.0, heading_deg=0.0, climb_mps=-1.0,
                detection_age_s=0.0, enabled=True, destination=(10000.0, 0.0))

@@ -207,8 +207,7 @@ def ranking_for(strategy: str, settings: Settings, day: Day, floor_m: float, gli
     aircraft and day (its glide ratio, the release band's floor, the forecast cloud base)."""
     r = replace(settings.ranking, cloud_base_agl_m=day.forecast_cloud_base_m, alt_min_m=floor_m,
                 glide_ratio=min(200.0, glide_ratio))
-    if strategy in ("heading-only", "ranked-grid"):
-        r = replace(r, source="grid")
+    r = replace(r, source="grid" if strategy in ("heading-only", "ranked-grid") else "tracks")
     if strategy == "heading-only":
         # The paper's idea: toward the strongest cloud seen, its distance and the reach ignored.
         r = replace(r, glide_ratio=200.0, safety_margin=1.0, distance_weight=0.0, elevation_weight=0.0,

@@ -26,7 +26,7 @@ primitive count), taken at local maxima in azimuth.  For each candidate:
   slightly stronger doubtful one).  Higher in
   the image means nearer and gets priority (paper section 6.1).
 
-With cloud tracks (``ranking.source = "tracks"``, the default when the sky
+With cloud tracks (``ranking.source = "tracks"``, when the sky
 map has a tracker) each confirmed track is a candidate at its estimated
 position (``rank_tracks``): distance and bearing from where the aircraft is
 now, elevation of its estimated base, and, instead of a band's span, the

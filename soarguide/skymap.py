@@ -31,7 +31,7 @@ frames without a trusted pose are dropped and counted.
 The same frames feed the map's cloud tracks (``soarguide.cloud_tracks``),
 when it has a tracker: the clouds the frame's tiles make, placed on the
 ground with their covariance.  The bins stay for coverage, the overview and
-the paper's metrics; ranking uses the tracks (``ranking.source``).
+the paper's metrics; ranking uses them with ``ranking.source = "tracks"``.
 """
 
 from __future__ import annotations

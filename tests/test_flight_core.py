@@ -187,3 +187,71 @@ def test_in_the_pilots_throttle_modes_the_motor_is_left_alone(mode):
     c.motor_on, c.s.alt_m = True, 260.0
     c.step(0.1)
     assert c.motor_on
+
+
+def _divert_then_operator_waypoint(c):
+    """The operator's waypoint with a one-turn NAV_LOITER_TURNS put before it near the aircraft, as soarguide's
+    re-aim inserts one, flown until the turn is done and the waypoint is the current item."""
+    from soarguide.sim.emulator.mission import NAV_LOITER_TURNS
+    m = c.mission
+    home, wp = m.listing()[0], m.item(1)
+    lat, lon = c.home.to_global(c.s.north_m + 300.0, c.s.east_m)
+    divert = dataclasses.replace(wp, seq=1, command=NAV_LOITER_TURNS, param1=1.0, param3=60.0,
+                                 x=int(round(lat * 1e7)), y=int(round(lon * 1e7)))
+    m.replace_all([home, divert, dataclasses.replace(wp, seq=2)])
+    assert m.set_current(1)
+    assert fly(c, 300, until=lambda c: m.current == 2)
+    return home, wp
+
+
+def test_ardupilot_flies_its_loaded_item_while_a_hand_back_upload_rewrites_the_mission():
+    """AP_Mission flies a copy of the running navigation command (_nav_cmd): MISSION_COUNT's truncate only
+    lowers the count, items written in the transfer change storage, and only MISSION_SET_CURRENT restarts the
+    command from storage.  The emulator once moved the index onto the finished divert at the truncate,
+    counted its old turns as done and went to RTL ("Mission complete"): half the ArduPilot closed-loop runs
+    with cloud tracks ended so, for a flaw real ArduPlane does not have."""
+    c = core("ardupilot")
+    m = c.mission
+    home, wp = _divert_then_operator_waypoint(c)
+    flying = m.active_item()
+    m.truncate(2)                          # the hand-back: home and the operator's waypoint
+    fly(c, 2.0)
+    assert m.current == 2 and m.active_item() == flying and m.count() == 2   # index past the end, still flown
+    m.write_item(0, home)
+    m.write_item(1, dataclasses.replace(wp, seq=1))
+    fly(c, 2.0)
+    m.upload_complete()
+    fly(c, 2.0)
+    assert m.current == 2 and c.mode == "AUTO"
+    assert m.set_current(1)
+    fly(c, 10.0)
+    assert c.mode == "AUTO" and m.current == 1 and (m.active_item().x, m.active_item().y) == (wp.x, wp.y)
+    assert not any("Mission complete" in e for e in c.log.events)
+
+
+def test_ardupilot_finishing_the_loaded_item_past_a_truncated_end_completes_the_mission():
+    """The other side of the same rule, as strict as the firmware: when the running command completes while
+    the count says the mission ends before it, advance_current_nav_cmd finds nothing and ArduPlane goes RTL."""
+    c = core("ardupilot")
+    m = c.mission
+    _divert_then_operator_waypoint(c)
+    m.truncate(2)
+    c.s.north_m, c.s.east_m = c.home.to_local(m.active_item().x / 1e7, m.active_item().y / 1e7)   # at the waypoint
+    fly(c, 2.0)
+    assert c.mode == "RTL" and any("Mission complete" in e for e in c.log.events)
+
+
+def test_ardupilot_replacing_the_running_item_takes_effect_when_auto_is_entered_again():
+    """replace_cmd: "replacing the current active command will have no effect until the command is
+    restarted"; entering AUTO (AP_Mission::resume) reloads it from storage."""
+    c = core("ardupilot")
+    m = c.mission
+    fly(c, 2.0)
+    before = c.target_point()
+    lat, lon = c.home.to_global(0.0, 5000.0)
+    m.write_item(1, dataclasses.replace(m.item(1), x=int(round(lat * 1e7)), y=int(round(lon * 1e7))))
+    fly(c, 2.0)
+    assert c.target_point() == before
+    assert c.set_mode("FBWB", "test") and c.set_mode("AUTO", "test")
+    fly(c, 0.5)
+    assert c.target_point() == pytest.approx((0.0, 5000.0), abs=1.0)

@@ -98,9 +98,9 @@ class FlightCore:
         self.netto_filtered = 0.0
         self.cruise_since = 0.0
         self.mission_finished = False
-        self._leg_seq: tuple[int, float, float] | None = None   # the item (index, position) the leg flies to
+        # The current item's progress since it started (MissionStore.starts): where its leg began (ArduPlane's
+        # prev_WP_loc, for the finish line) and the angle a NAV_LOITER_TURNS has swept.
         self._leg_start: tuple[float, float] | None = None
-        self._turns_key: tuple[int, float, float] | None = None   # NAV_LOITER_TURNS progress
         self._turns_swept = 0.0
         self._turns_last: float | None = None
         self.statustexts: list[tuple[int, str]] = []       # drained by the MAVLink side
@@ -144,8 +144,10 @@ class FlightCore:
             self.thermal = None
         if nav == P.NAV_MISSION:
             self.mission_finished = False
-            if self.mission.current < self.mission.first_seq:
-                self.mission.current = self.mission.first_seq
+            if previous != name:
+                # ModeAuto::_enter -> AP_Mission::start_or_resume -> resume (MIS_RESTART 0): the current item
+                # reloaded and restarted.  Asking for the mode already in changes nothing (Plane::set_mode).
+                self.mission.resume()
         if previous != name:
             self.cruise_since = self.t if nav != P.NAV_THERMAL else self.cruise_since
             self.log.mode_changes.append((round(self.t, 1), name, reason))
@@ -163,7 +165,7 @@ class FlightCore:
         """Target of the current mission item; runs DO_JUMPs; None at mission end."""
         m = self.mission
         for _ in range(m.count() + 2):   # bounded: a DO_JUMP loop cannot hang the tick
-            item = m.item(m.current)
+            item = m.active_item()
             if item is None:
                 return None
             if item.command == DO_JUMP:
@@ -178,6 +180,10 @@ class FlightCore:
             if not item.is_nav():
                 m.current += 1   # DO_* commands: nothing to fly
                 continue
+            if m.needs_start():
+                self._start_item()
+                item = m.active_item()
+                assert item is not None
             if item.command == NAV_RETURN_TO_LAUNCH:
                 return "rtl"
             if item.command == NAV_TAKEOFF and self.in_air:
@@ -186,6 +192,13 @@ class FlightCore:
                 continue
             return self.home.to_local(item.x / 1e7, item.y / 1e7)
         return None
+
+    def _start_item(self) -> None:
+        """The current navigation item starts: loaded (ArduPlane's copy), its leg from here (set_next_WP's
+        prev_WP_loc = current_loc) and its turns from zero (do_loiter_turns)."""
+        self.mission.start_current()
+        self._leg_start = (self.s.north_m, self.s.east_m)
+        self._turns_swept, self._turns_last = 0.0, None
 
     def _reach(self, seq: int) -> None:
         self.reached.append(seq)
@@ -210,14 +223,11 @@ class FlightCore:
                 self.loiter_centre = (self.s.north_m, self.s.east_m)
             return Demand(centre=self.loiter_centre, radius_m=self._loiter_radius())
         tn, te = nav  # type: ignore[misc]
-        item = self.mission.item(self.mission.current)
+        item = self.mission.active_item()
         if item is not None and item.command in (NAV_LOITER_UNLIM, NAV_LAND):
             return Demand(centre=(tn, te), radius_m=self._loiter_radius())
         if item is not None and item.command == NAV_LOITER_TURNS:
             return self._loiter_turns_demand(item, tn, te)
-        leg = (self.mission.current, round(tn, 1), round(te, 1))
-        if self._leg_seq != leg:   # a new leg (also after an upload that put another item at this index)
-            self._leg_seq, self._leg_start = leg, (self.s.north_m, self.s.east_m)
         dist = math.hypot(tn - self.s.north_m, te - self.s.east_m)
         if dist <= self._acceptance_m(item, tn, te) or self._passed(tn, te):
             self._reach(self.mission.current)
@@ -229,9 +239,6 @@ class FlightCore:
         """NAV_LOITER_TURNS (ArduPlane verify_loiter_turns): circle param3 m (WP_LOITER_RAD when 0) for param1
         turns, counting the angle swept once on the circle, then go on to the next item."""
         radius = abs(item.param3) or self._loiter_radius()
-        key = (self.mission.current, round(tn, 1), round(te, 1))
-        if self._turns_key != key:
-            self._turns_key, self._turns_swept, self._turns_last = key, 0.0, None
         dn, de = self.s.north_m - tn, self.s.east_m - te
         if math.hypot(dn, de) < radius + 30.0:
             bearing = math.degrees(math.atan2(de, dn))
@@ -354,7 +361,7 @@ class FlightCore:
         if nav == P.NAV_LOITER_HERE:
             return self.loiter_centre
         if nav == P.NAV_MISSION:
-            item = self.mission.item(self.mission.current)
+            item = self.mission.active_item()
             if item is not None and item.is_nav() and item.command != NAV_RETURN_TO_LAUNCH:
                 return self.home.to_local(item.x / 1e7, item.y / 1e7)
         return None

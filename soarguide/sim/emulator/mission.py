@@ -17,6 +17,12 @@ personality (``Personality.mission_*``):
   (``MissionItemProtocol_Waypoints::truncate`` -> ``AP_Mission::truncate``), and
   each item replaces or appends its slot (``replace_item`` / ``append_item``),
   so a transfer that stops half way leaves a half-written mission flying;
+- ArduPilot flies a copy of its current navigation command (``AP_Mission::_nav_cmd``),
+  loaded when the command starts: "replacing the current active command will
+  have no effect until the command is restarted" (``AP_Mission::replace_cmd``),
+  ``truncate`` only lowers ``_cmd_total`` and leaves the running command (and
+  its index, which MISSION_CURRENT reports) alone, and ``set_current_cmd`` or
+  ``resume`` (entering AUTO) reload it from storage, its progress anew;
 - ArduPilot's download is not what was uploaded: ``get_item``
   (``MissionItemProtocol_Waypoints.cpp``) flags an item ``current`` by comparing
   its *command id* with the current index (true only by accident), and
@@ -129,6 +135,11 @@ class MissionStore:
         self.jumps_done: dict[int, int] = {}
         self.home_item: MissionItem | None = None
         self.cleared = False     # ArduPilot after a clear: _cmd_total 0, so a download counts no item at all
+        # The navigation item being flown, as loaded when it started (ArduPilot's _nav_cmd; see the module's
+        # docstring), and how many starts there have been: an item's progress (its leg, its turns) belongs
+        # to one start.
+        self.running: MissionItem | None = None
+        self.starts = 0
 
     # -- what a download sees
     def listing(self) -> list[MissionItem]:
@@ -150,6 +161,35 @@ class MissionStore:
             return self.listing()[0]
         return self.items[k] if 0 <= k < len(self.items) else None
 
+    # -- the item being flown
+    def active_item(self) -> MissionItem | None:
+        """What the vehicle flies at ``current``: ArduPilot its loaded copy, whatever storage holds now; PX4
+        the stored item."""
+        if self.home_item_zero and self.running is not None and self.running.seq == self.current:
+            return self.running
+        return self.item(self.current)
+
+    def needs_start(self) -> bool:
+        """True when the item at ``current`` has not been started: a new index, a reload, or (PX4, which reads
+        its items afresh) another item at that index."""
+        if self.running is None or self.running.seq != self.current:
+            return True
+        return not self.home_item_zero and self.running != self.item(self.current)
+
+    def start_current(self) -> None:
+        """The item at ``current`` starts (``AP_Mission::start_command``): loaded from storage."""
+        self.running = self.item(self.current)
+        self.starts += 1
+
+    def resume(self) -> None:
+        """Entering AUTO / MISSION (``AP_Mission::resume``): the current command reloaded from storage and
+        restarted; when storage no longer holds its index ("it is illogical to ever resume flying to a
+        command that has been excluded from the current mission") the mission starts from its first item."""
+        if not self.first_seq <= self.current <= self.last_seq:
+            self.current = self.first_seq
+            self.jumps_done.clear()
+        self.running = None
+
     # -- changes
     def replace_all(self, uploaded: list[MissionItem], current: int | None = None) -> None:
         """The whole mission at once (PX4 at the last item; the Monte Carlo's edits).  ``current``: the item
@@ -159,19 +199,19 @@ class MissionStore:
         body = uploaded[1:] if self.home_item_zero else uploaded
         self.items = [replace(it, seq=i + (1 if self.home_item_zero else 0)) for i, it in enumerate(body)]
         self.jumps_done.clear()
+        self.running = None
         first = 1 if self.home_item_zero else 0
         self.current = first if self.items else 0
         if current is not None and 0 <= current < len(self.items):
             self.current = current
 
     def truncate(self, count: int) -> None:
-        """ArduPilot on MISSION_COUNT (``AP_Mission::truncate``): keep at most ``count`` items, home included."""
+        """ArduPilot on MISSION_COUNT (``AP_Mission::truncate``): keep at most ``count`` items, home included.
+        Only the count changes: the running command flies on, its index possibly past the new end, until it
+        completes (then the mission does, at the end of storage) or is restarted."""
         keep = max(0, count - (1 if self.home_item_zero else 0))
         if len(self.items) > keep:
             self.items = self.items[:keep]
-        last = self.count() - 1
-        if self.current > last:
-            self.current = min(self.first_seq, last) if last >= 0 else 0
 
     def write_item(self, seq: int, item: MissionItem) -> None:
         """ArduPilot on each MISSION_ITEM_INT of an upload: replace the slot or append (``replace_item`` /
@@ -187,16 +227,16 @@ class MissionStore:
             self.items.append(stored)
 
     def upload_complete(self) -> None:
-        """The last item of an ArduPilot upload is in: DO_JUMP counters start afresh."""
+        """The last item of an ArduPilot upload is in: DO_JUMP counters start afresh.  The current index is
+        left where it is (``MissionItemProtocol_Waypoints::complete`` only reports "Flight plan received")."""
         self.jumps_done.clear()
-        if not self.first_seq <= self.current <= self.last_seq:
-            self.current = self.first_seq if self.items else 0
 
     def clear(self) -> None:
         self.cleared = True
         self.items = []
         self.jumps_done.clear()
         self.current = 0
+        self.running = None
 
     def set_current(self, seq: int) -> bool:
         """MISSION_SET_CURRENT: False when ``seq`` is not a valid item."""
@@ -211,6 +251,7 @@ class MissionStore:
         elif not 0 <= seq < len(self.items):
             return False
         self.current = seq
+        self.running = None    # set_current_cmd: nav_cmd_loaded = false, the item restarts from storage
         return True
 
     @property

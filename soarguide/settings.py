@@ -267,11 +267,10 @@ class RankingSettings:
     max_target_sigma_m: float = param(250.0, "m", "a cloud track becomes a target only when its position is known "
                                       "this well (1-sigma, the error ellipse's major axis): until then the aircraft "
                                       "flies on and every frame sharpens it", min=1.0, max=1e5)
-    source: str = param("grid", "-", "what candidates come from: 'grid' (the sky map's azimuth bins, ranged from "
-                        "their elevation band; the default) or 'tracks' (cloud tracks with positions and covariances: "
-                        "the Monte Carlo's 'ranked', not yet the default, since the ArduPilot closed loop under load "
-                        "ended in RTL in about half the runs with it, not understood yet; docs/skymap.md)",
-                        choices=("grid", "tracks"))
+    source: str = param("tracks", "-", "what candidates come from: 'tracks' (cloud tracks with positions and "
+                        "covariances, the default; docs/skymap.md, 'Cloud tracks') or 'grid' (the sky map's "
+                        "azimuth bins, ranged from their elevation band: the paper's sky map, and the policy "
+                        "before cloud tracks)", choices=("grid", "tracks"))
 
 
 # --------------------------------------------------------------------------

@@ -16,9 +16,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 
 class GroundStation:
-    def __init__(self, port: int) -> None:
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
-                                               dialect="ardupilotmega")
+    def __init__(self, port: int, source_system: int = 255) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=source_system,
+                                               source_component=190, dialect="ardupilotmega")
         self.heartbeats: list = []
         self.modes: list[str] = []
         self.texts: list[str] = []

@@ -224,8 +224,10 @@ def test_mission_upload_download_round_trip(sim):
 
 def test_an_upload_cut_off_half_way(sim):
     """ArduPilot writes items as they arrive (MissionItemProtocol::handle_mission_count truncates, then
-    replace_item/append_item per item): a transfer that stops after two items leaves a half-written mission.
-    PX4 keeps the old mission whole until the last item (mavlink_mission.cpp, the dataman's other slot)."""
+    replace_item/append_item per item): a transfer that stops after two items leaves a half-written mission,
+    and until the transfer times out (8 s without an item: "Mission upload timeout", MISSION_ACK
+    OPERATION_CANCELLED) nobody may even read it.  PX4 keeps the old mission whole until the last item
+    (mavlink_mission.cpp, the dataman's other slot)."""
     kind, gcs, _ = sim
     body = five_items()
     upload = ([(0, 16, 0, 0, 0, 0, 0, 0, 0.0)] + body) if is_ap(kind) else body
@@ -238,6 +240,11 @@ def test_an_upload_cut_off_half_way(sim):
         assert gcs.wait_request(seq, 3.0, since=t) is not None
         gcs.conn.mav.mission_item_int_send(1, 1, seq, *new_wp[:2], 0, 1, *new_wp[2:], 0)
     assert gcs.wait_request(2, 3.0, since=t) is not None
+    if is_ap(kind):
+        denied = gcs.request(lambda: gcs.conn.mav.mission_request_list_send(1, 1, 0), "MISSION_ACK")
+        assert denied is not None and denied.type == mav.MAV_MISSION_DENIED
+        cancelled = gcs.wait("MISSION_ACK", 15.0, since=t, cond=lambda m: m.type == mav.MAV_MISSION_OPERATION_CANCELLED)
+        assert cancelled is not None and "Mission upload timeout" in gcs.texts
     after = gcs.download_mission()
     if is_ap(kind):
         assert len(after) == 4                                             # truncated at MISSION_COUNT
@@ -245,6 +252,43 @@ def test_an_upload_cut_off_half_way(sim):
         assert item_tuple(after[2]) == before[2] and item_tuple(after[3]) == before[3]   # old items left
     else:
         assert [item_tuple(m) for m in after] == before
+
+
+def test_an_upload_holds_ardupilots_mission_against_every_other_link(sim):
+    """ArduPilot has one MissionItemProtocol per item type, shared by every link, and "the GCS uploading a set
+    of items has a mutex over the mission" (MissionItemProtocol.h): while a person's ground station uploads,
+    a download (its count or an item), another sender's upload and a clear are all refused, so soarguide can
+    neither read a half-written mission nor write over it.  PX4 answers the other link from the old
+    mission, which stays whole until the upload's last item."""
+    kind, gcs, proc = sim
+    other = GroundStation(proc.port, source_system=1)     # on the app's link, as soarguide would be
+    try:
+        assert other.wait_heartbeat() is not None
+        items = other.download_mission()
+        before = [item_tuple(m) for m in items]
+        t = time.monotonic()
+        gcs.conn.mav.mission_count_send(1, 1, len(items), 0)      # the person's upload begins ...
+        assert gcs.wait_request(0, 3.0, since=t) is not None         # ... and waits for its first item
+        count = other.request(lambda: other.conn.mav.mission_request_list_send(1, 1, 0),
+                              "MISSION_ACK" if is_ap(kind) else "MISSION_COUNT")
+        item = other.request(lambda: other.conn.mav.mission_request_int_send(1, 1, 0, 0),
+                             "MISSION_ACK" if is_ap(kind) else "MISSION_ITEM_INT")
+        if is_ap(kind):
+            assert count.type == item.type == mav.MAV_MISSION_DENIED
+            upload = other.request(lambda: other.conn.mav.mission_count_send(1, 1, 2, 0), "MISSION_ACK")
+            clear = other.request(lambda: other.conn.mav.mission_clear_all_send(1, 1, 0), "MISSION_ACK")
+            assert upload.type == mav.MAV_MISSION_DENIED and clear.type == mav.MAV_MISSION_ERROR
+        else:
+            assert count.count == len(items) and item.seq == 0
+        for m in items:                                              # the person's upload goes on, whole
+            gcs.conn.mav.mission_item_int_send(1, 1, m.seq, m.frame, m.command, 0, m.autocontinue, m.param1,
+                                               m.param2, m.param3, m.param4, m.x, m.y, m.z, 0)
+            time.sleep(0.05)
+        done = gcs.wait("MISSION_ACK", 5.0, since=t, cond=lambda m: m.type == mav.MAV_MISSION_ACCEPTED)
+        assert done is not None
+        assert [item_tuple(m) for m in other.download_mission()] == before    # and may be read again
+    finally:
+        other.close()
 
 
 def test_mission_rules_set_current_clear_and_validation(sim):

@@ -215,8 +215,8 @@ class AutopilotEmulator:
                     self.handle(link, msg)
                 except Exception as exc:   # one bad message must not stop the autopilot
                     log.error("emulator: %s from %s not handled: %r", msg.get_type(), link.name, exc)
-            if link.upload is not None and link.upload.stale():
-                link.upload = None   # abandoned transfer (both firmwares time the transfer out)
+            if link.upload is not None and link.upload.stale(self.pers.mission_upload_timeout_s):
+                self._upload_timed_out(link)
         return n
 
     def _for_us(self, msg) -> bool:
@@ -262,8 +262,31 @@ class AutopilotEmulator:
         self._broadcast("param_value_send", *self._param_value(p))   # the new value goes out on every link
 
     # -- missions
+    def _upload_timed_out(self, link: Link) -> None:
+        """An abandoned transfer.  ArduPilot (MissionItemProtocol::update): no item for upload_timeout_ms, then
+        "Mission upload timeout" and MISSION_ACK OPERATION_CANCELLED on the uploading link; PX4 drops it."""
+        up = link.upload
+        link.upload = None
+        if up is not None and self.pers.name == "ardupilot":
+            self.core.text(A.MAV_SEVERITY_WARNING, "Mission upload timeout")
+            link.conn.mav.mission_ack_send(up.sysid, up.compid, A.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+
+    def _receiving(self, mtype: int) -> Link | None:
+        """ArduPilot's link with an upload of this mission type in progress, if any.  One MissionItemProtocol
+        per type serves every link, and "the GCS uploading a set of items has a mutex over the mission"
+        (MissionItemProtocol.h): while it receives, downloads, the item count and other uploads are refused.
+        PX4 keeps a transfer per link (one MavlinkMissionManager per MAVLink instance): None."""
+        if self.pers.name != "ardupilot":
+            return None
+        return next((lk for lk in self.links if lk.upload is not None and lk.upload.mission_type == mtype), None)
+
     def on_mission_request_list(self, link: Link, msg) -> None:
         mtype = getattr(msg, "mission_type", 0)
+        if self._receiving(mtype) is not None:
+            # MissionItemProtocol::handle_mission_request_list: "someone is uploading a mission; reject fetching
+            # of points until done or timeout" (whichever link asks, the uploader's own included)
+            self._ack(link, msg, A.MAV_MISSION_DENIED, mtype)
+            return
         count = self.core.mission.count() if mtype == 0 else len(self.fence) if mtype == FENCE else 0
         link.conn.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), count, mtype)
 
@@ -296,6 +319,11 @@ class AutopilotEmulator:
 
     def on_mission_request_int(self, link: Link, msg) -> None:
         link.int_mode = True
+        if self._receiving(getattr(msg, "mission_type", 0)) is not None:
+            # MissionItemProtocol::handle_mission_request_int: DENIED while receiving (the legacy
+            # MISSION_REQUEST has no such check in handle_mission_request, and is answered)
+            self._ack(link, msg, A.MAV_MISSION_DENIED, getattr(msg, "mission_type", 0))
+            return
         self._send_item(link, msg, legacy=False)
 
     def on_mission_request(self, link: Link, msg) -> None:
@@ -313,6 +341,14 @@ class AutopilotEmulator:
             self.fence = []
             self._ack(link, msg, A.MAV_MISSION_ACCEPTED, mtype)
             return
+        busy = self._receiving(mtype)
+        if busy is not None and (busy.upload.sysid, busy.upload.compid) != (msg.get_srcSystem(), msg.get_srcComponent()):
+            # MissionItemProtocol::handle_mission_count: "someone is already uploading a mission.  If we are
+            # receiving from someone then we will allow them to restart - otherwise we deny."
+            self._ack(link, msg, A.MAV_MISSION_DENIED, mtype)
+            return
+        if busy is not None:
+            busy.upload = None     # the same sender starts again
         if msg.count == 0:
             self.core.mission.clear()
             self._ack(link, msg, A.MAV_MISSION_ACCEPTED)
@@ -417,6 +453,10 @@ class AutopilotEmulator:
 
     def on_mission_clear_all(self, link: Link, msg) -> None:
         mtype = getattr(msg, "mission_type", 0)
+        if self._receiving(mtype) is not None:
+            # MissionItemProtocol::handle_mission_clear_all: success only when not receiving
+            self._ack(link, msg, A.MAV_MISSION_ERROR, mtype)
+            return
         if mtype == 0 and self.pers.name == "ardupilot" and self.core.mode == "AUTO" and not self.core.mission_finished:
             # AP_Mission::clear: "if (_flags.state == MISSION_RUNNING) return false" -> MAV_MISSION_ERROR
             self._ack(link, msg, A.MAV_MISSION_ERROR, mtype)

@@ -56,7 +56,6 @@ NAV_LAST = 95  # MAV_CMD_NAV_LAST: commands up to here are navigation commands (
 GLOBAL_FRAMES = {mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
                  mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
 RELATIVE_FRAMES = {mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
-ITEM_TIMEOUT_S = 2.0   # a transfer with no progress for this long is abandoned (both firmwares time out)
 
 
 @dataclass(frozen=True)
@@ -276,5 +275,6 @@ class Upload:
     def next_seq(self) -> int:
         return len(self.received)
 
-    def stale(self) -> bool:
-        return time.monotonic() - self.last_activity > ITEM_TIMEOUT_S
+    def stale(self, timeout_s: float) -> bool:
+        """No item for ``timeout_s`` (the personality's ``mission_upload_timeout_s``)."""
+        return time.monotonic() - self.last_activity > timeout_s

@@ -38,6 +38,10 @@ class Personality:
     loiter_radius_m: float
     start_mode: str
     stream_groups: dict[int, list[str]] = field(default_factory=dict)   # REQUEST_DATA_STREAM (ArduPilot only)
+    # An upload with no item for this long is abandoned, wall seconds (the peer's clock): ArduPilot's
+    # MissionItemProtocol upload_timeout_ms 8000; PX4's is kept at 2 s here (its 5 s protocol timeout shortens
+    # on a fast link; not emulated in detail).
+    mission_upload_timeout_s: float = 2.0
 
     def mode(self, name: str) -> Mode:
         return next(m for m in self.modes if m.name == name)
@@ -183,7 +187,7 @@ def ardupilot(alt_min: float, alt_max: float, alt_cutoff: float) -> Personality:
     return Personality("ardupilot", mav.MAV_AUTOPILOT_ARDUPILOTMEGA, AP_MODES, dict(AP_STREAMS),
                        ardupilot_params(alt_min, alt_max, alt_cutoff), False, True, AP_CAPS,
                        _version(4, 5, 7), True, wp_radius_m=90.0, loiter_radius_m=60.0, start_mode="AUTO",
-                       stream_groups=AP_GROUPS)
+                       stream_groups=AP_GROUPS, mission_upload_timeout_s=8.0)
 
 
 def make_personality(name: str, alt_min: float, alt_max: float, alt_cutoff: float) -> Personality:

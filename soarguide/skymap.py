@@ -95,15 +95,13 @@ class SkyMap:
             return
         dt = t - self.time
         if dt > 0:
-            # Wall seconds, as before issue #27 (the closed-loop tests' timing was set so; flight seconds are the
-            # fix, undone for now: docs/skymap.md).
-            self.evidence *= 0.5 ** (dt / self.settings.half_life_s)
+            self.evidence *= 0.5 ** (dt * self.time_scale / self.settings.half_life_s)   # flight seconds
             self.time = t
 
     def coverage(self, t: float | None = None) -> float:
         """Share of the 360 deg seen within the coverage window before t."""
         now = self.time if t is None else t
-        return float(np.mean(self.az_last_seen >= now - self.settings.coverage_window_s))
+        return float(np.mean(self.az_last_seen >= now - self.settings.coverage_window_s / self.time_scale))
 
     # --------------------------------------------------------------- updates
     def _below_horizon(self, rows: int, cols: int, pitch: float, roll: float) -> np.ndarray:

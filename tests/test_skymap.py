@@ -233,3 +233,17 @@ def test_reachability_is_the_chance_the_base_lies_within_the_glide_range():
     st = RankingSettings(cloud_base_agl_m=1000.0, glide_ratio=22.0, min_reach_probability=1.0)
     assert not rank(sky, AircraftState(alt_m=250.0), st)[0].reachable
 
+
+def test_half_life_and_coverage_window_are_flight_seconds_in_an_accelerated_simulation():
+    # At 20x, 9 wall seconds are 180 flight seconds: the evidence halves, and a bin seen 7 wall s ago (140
+    # flight s) is out of the 120 s coverage window.
+    fast = SkyMap(SkyMapSettings(), CameraModel(CameraSettings()), time_scale=20.0)
+    real = make_map()
+    for sky in (fast, real):
+        sky.add_with_pose(obs(0.0, np.full((4, 4), 10.0)), Pose(0.0, 0.0))
+    before = fast.evidence.sum()
+    for sky in (fast, real):
+        sky.advance(9.0)
+    assert fast.evidence.sum() == pytest.approx(before / 2.0)
+    assert real.evidence.sum() == pytest.approx(before * 0.5 ** (9.0 / 180.0))
+    assert fast.coverage(7.0) == 0.0 and real.coverage(7.0) > 0.0

@@ -57,6 +57,11 @@ class SimCamera:
         rays = np.stack([fwd, right, np.full_like(fwd, -up)], axis=1)
         body = rays @ (_rot_y(pitch_deg) @ _rot_x(roll_deg))   # level -> body (transpose of body->level)
         cam = body @ self.model._mount                           # body -> camera
+        # A flat base's lowest visible point is its far edge, half a diameter beyond its centre along the line
+        # of sight: the sprite's base is drawn there (the tracker's measurement model, cloud_tracks.py).
+        far = (dist + CLOUD_DIAMETER_M / 2.0) / np.maximum(dist, 1.0)
+        far_rays = np.stack([fwd * far, right * far, np.full_like(fwd, -up)], axis=1)
+        far_cam = far_rays @ (_rot_y(pitch_deg) @ _rot_x(roll_deg)) @ self.model._mount
         out = []
         m = self.model
         for i in np.argsort(-dist):
@@ -64,10 +69,11 @@ class SimCamera:
             if x <= 1.0 or dist[i] > 25000.0:
                 continue
             u = m.width / 2.0 + m.focal_px * y / x
-            v = m.height / 2.0 + m.focal_y_px * z / x
+            fx, _, fz = far_cam[i]
+            v = m.height / 2.0 + m.focal_y_px * fz / max(fx, 1.0)
             size = float(np.clip(m.focal_px * CLOUD_DIAMETER_M / max(dist[i], 1.0) / 2.0, MIN_SPRITE_PX, MAX_SPRITE_PX))
             if -size < u < m.width + size and -size < v < m.height + size:
-                # (u, v) is the base centre; the sprite is centred above it.
+                # u: the cloud's middle; v: its base's far edge; the sprite is centred above it.
                 out.append(CloudSprite(float(u), float(v - 0.35 * size), size, kind=kinds[i],
                                        brightness=float(np.clip(0.75 + strength[i] / 80.0, 0.75, 1.0))))
         return out

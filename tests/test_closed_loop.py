@@ -38,7 +38,8 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
         overrides.append(f"app.plugins=['cloud_divert','{extra_plugin}','geofence_guard','flight_recorder']")
     gcs_port = free_port(socket.SOCK_DGRAM)
     gcs = GroundStation(gcs_port)
-    sim = start_sim_vehicle(DEFAULT_WORLD, SPEEDUP, DURATION_S + 60.0, autopilot=autopilot, gcs_port=gcs_port)
+    # The simulator's own end leaves time for the app's start and its hand-back on a loaded machine.
+    sim = start_sim_vehicle(DEFAULT_WORLD, SPEEDUP, DURATION_S + 120.0, autopilot=autopilot, gcs_port=gcs_port)
     try:
         assert gcs.wait_heartbeat() is not None
         mission_before = [item_tuple(m) for m in gcs.download_mission()]
@@ -53,6 +54,7 @@ def test_guided_flight_on_each_firmware(tmp_path, autopilot):
         gcs.close()
 
     assert snap["detector"]["frames"] > 10
+    assert snap["detector"]["method"] == "tile_classifier", snap["detector"]   # the default, no fallback
     # Every frame analysed with its pose's horizon, and no tile flagged while mostly below it (the demo's
     # 900 s flight flagged 97 such tiles in banks before the detectors took the horizon; issue #25).
     assert snap["detector"]["frames_with_horizon"] > 10 and snap["detector"]["ground_flags"] == 0

@@ -98,7 +98,7 @@ class FlightCore:
         self.netto_filtered = 0.0
         self.cruise_since = 0.0
         self.mission_finished = False
-        # The current item's progress since it started (MissionStore.starts): where its leg began (ArduPlane's
+        # The current item's progress since it started (_start_item): where its leg began (ArduPlane's
         # prev_WP_loc, for the finish line) and the angle a NAV_LOITER_TURNS has swept.
         self._leg_start: tuple[float, float] | None = None
         self._turns_swept = 0.0

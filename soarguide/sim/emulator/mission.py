@@ -135,10 +135,8 @@ class MissionStore:
         self.home_item: MissionItem | None = None
         self.cleared = False     # ArduPilot after a clear: _cmd_total 0, so a download counts no item at all
         # The navigation item being flown, as loaded when it started (ArduPilot's _nav_cmd; see the module's
-        # docstring), and how many starts there have been: an item's progress (its leg, its turns) belongs
-        # to one start.
+        # docstring).
         self.running: MissionItem | None = None
-        self.starts = 0
 
     # -- what a download sees
     def listing(self) -> list[MissionItem]:
@@ -178,7 +176,6 @@ class MissionStore:
     def start_current(self) -> None:
         """The item at ``current`` starts (``AP_Mission::start_command``): loaded from storage."""
         self.running = self.item(self.current)
-        self.starts += 1
 
     def resume(self) -> None:
         """Entering AUTO / MISSION (``AP_Mission::resume``): the current command reloaded from storage and

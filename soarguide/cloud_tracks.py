@@ -445,9 +445,13 @@ class CloudTracker:
         self.died += len(self.tracks) - len(alive)
         self.tracks = alive
 
+    def is_confirmed(self, tr: CloudTrack) -> bool:
+        """Seen often enough, and ranged at least once (a base elevation used), to be a candidate."""
+        return tr.hits >= self.settings.min_hits and tr.ranged
+
     def confirmed_at(self, t: float) -> tuple[list[CloudTrack], np.ndarray, np.ndarray]:
         """The confirmed tracks and their (x (N, 3), P (N, 3, 3)) predicted to time t."""
-        keep = [k for k, tr in enumerate(self.tracks) if tr.hits >= self.settings.min_hits and tr.ranged]
+        keep = [k for k, tr in enumerate(self.tracks) if self.is_confirmed(tr)]
         if not keep:
             return [], np.zeros((0, 3)), np.zeros((0, 3, 3))
         x, p = self._stack(t)
@@ -464,7 +468,7 @@ class CloudTracker:
                         "base_agl_m": round(float(x[2]), 1), "sigma_major_m": round(major, 1),
                         "sigma_minor_m": round(minor, 1), "major_axis_deg": round(axis, 1),
                         "size_m": round(tr.size_m), "evidence": round(tr.evidence, 2), "hits": tr.hits,
-                        "confirmed": tr.hits >= self.settings.min_hits and tr.ranged,
+                        "confirmed": self.is_confirmed(tr),
                         "age_s": round(t - tr.born_t, 1), "unseen_s": round(t - tr.last_seen_t, 1),
                         "growth_per_min": None if g is None else round(g, 3)})
         return out

@@ -97,9 +97,10 @@ class MissionsMixin:
     @staticmethod
     def _real_item(item: int, n_items: int) -> int:
         """``item`` as an item of a mission of ``n_items`` that AUTO can fly: at least 1 (ArduPilot's home is
-        item 0) and at most the last.  In AUTO the current item is always a real one, so a larger value is
-        telemetry not yet updated (MISSION_CURRENT right after soarguide's own hand-back still counts the
-        edit's items): taken as it was, a divert would go in *after* the operator's last item, and ArduPlane
+        item 0) and at most the last.  A larger value is what ArduPlane reports between an upload's
+        MISSION_COUNT and its MISSION_SET_CURRENT (``AP_Mission::truncate`` leaves the running command's
+        index past the new end; the emulator does the same), or telemetry not yet updated after soarguide's
+        own hand-back: taken as it was, a divert would go in *after* the operator's last item, and ArduPlane
         changes to RTL when it reaches it (commands.cpp: mission complete)."""
         return min(max(1, item), max(1, n_items - 1))
 

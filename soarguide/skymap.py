@@ -66,6 +66,9 @@ class SkyMap:
                  time_scale: float = 1.0) -> None:
         self.settings = settings
         self.tracks = tracks
+        # Whether frames update the tracks.  Always, in the service (the dashboard shows them); the Monte Carlo
+        # turns it off for a strategy that ranks from the bins, which never reads them.
+        self.feed_tracks = True
         # Frames come stamped in the app's clock (wall seconds); the half-life, the coverage window and the
         # tracks' motion and ages are flight seconds (a 20x simulation forgets as a real flight would).
         self.time_scale = time_scale
@@ -221,7 +224,7 @@ class SkyMap:
         self.az_last_seen[seen.any(axis=0)] = obs.t
         self.origin[:, take] = np.array([pose.north_m, pose.east_m, pose.alt_m])[:, None]
         self.frames_used += 1
-        if self.tracks is not None:
+        if self.tracks is not None and self.feed_tracks:
             usable = obs.analysed & ~ground
             viewpoint = (pose.north_m, pose.east_m, pose.alt_m)
             t_flight = self.track_time(obs.t)

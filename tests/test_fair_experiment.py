@@ -175,3 +175,29 @@ def test_an_oracle_aims_where_a_drifting_core_will_be_on_arrival():
     assert pick is not None
     now_n, now_e = day.atmosphere.core_of(0, core.s.alt_m, core.t)
     assert pick[1] == pytest.approx(now_n, abs=1.0) and pick[2] > now_e + 200.0    # downwind of where it is now
+
+
+@pytest.mark.parametrize("lean", ["plume", "drift"])
+def test_a_strategy_ranking_from_the_bins_flies_the_same_without_its_tracks(lean, monkeypatch):
+    """The Monte Carlo does not feed the cloud tracker for a strategy that ranks from the sky map's bins (a
+    speed-up): its flights must be exactly those it flies with the tracker fed, diverts included."""
+    from soarguide.skymap import SkyMap
+    sc = load_day("cumulus-day", [f"air.lean={lean}"])
+    st = load_settings(None, [])
+    dist = detector_distribution(sc, st)
+    days = [random_day(sc, np.random.default_rng([3, k])) for k in range(3)]
+
+    def flights():
+        return [fly_day(sc, st, d, s, dist, k).to_dict() for k, d in enumerate(days)
+                for s in ("heading-only", "ranked-grid")]
+
+    unfed = flights()
+    real = SkyMap.add_with_pose
+
+    def fed(self, obs, pose):
+        self.feed_tracks = True
+        real(self, obs, pose)
+
+    monkeypatch.setattr(SkyMap, "add_with_pose", fed)
+    assert flights() == unfed
+    assert sum(f["diversions"] for f in unfed) > 0

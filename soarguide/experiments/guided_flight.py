@@ -349,6 +349,8 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
         tracker = CloudTracker(replace(settings.tracks, lean=atm.lean), ranking.cloud_base_agl_m)
         tracker.wind_ne_mps = wind_estimate
         sky = SkyMap(settings.skymap, CameraModel(settings.camera), tracker)
+        # A strategy that ranks from the bins reads the tracker's settings (its lean), never its tracks.
+        sky.feed_tracks = ranking.source == "tracks"
         machine = GuidanceMachine(settings.guidance, ranking, sky)
         detector = SimulatedDetector(settings, distribution, rng, len(day.atmosphere.columns), sc.geometry)
     next_frame = next_tick = 0.0

@@ -201,3 +201,16 @@ def test_a_strategy_ranking_from_the_bins_flies_the_same_without_its_tracks(lean
     monkeypatch.setattr(SkyMap, "add_with_pose", fed)
     assert flights() == unfed
     assert sum(f["diversions"] for f in unfed) > 0
+
+
+def test_a_flight_finds_the_air_as_it_is_whatever_flew_that_day_before_it():
+    """Every strategy flies the same day's ``Atmosphere`` in turn, from the same start: the nearby-column cache
+    of a flight that ended near the start, late in the day, must not stand for the next flight's early air."""
+    live_then_dead = _column(100.0, 0.0, cloudy=True)          # lifts from before t = 0 to t = 3000
+    shared = _day([live_then_dead]).atmosphere
+    fresh = _day([live_then_dead]).atmosphere
+    assert shared.vertical_wind_mps(100.0, 0.0, 500.0, 3500.0) <= 0.0     # the earlier flight's late air
+    lift = fresh.vertical_wind_mps(100.0, 0.0, 500.0, 0.0)
+    assert lift > 1.0
+    assert shared.vertical_wind_mps(100.0, 0.0, 500.0, 0.0) == lift
+    assert shared.nearest_core(100.0, 0.0, 500.0, 0.0) == fresh.nearest_core(100.0, 0.0, 500.0, 0.0)

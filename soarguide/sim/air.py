@@ -250,7 +250,9 @@ class Atmosphere:
         metres or a column is born or dies, so it is rebuilt every NEARBY_REFRESH_S or NEARBY_MOVE_M.
         """
         key = self._nearby_key.get(radius_m)
-        if key is not None and t_s < key[0] + NEARBY_REFRESH_S and math.hypot(north_m - key[1], east_m - key[2]) < NEARBY_MOVE_M:
+        # Only forward in time: every strategy flies the same day's air in turn from the same start, and a set
+        # cached late in one flight does not hold early in the next.
+        if key is not None and key[0] <= t_s < key[0] + NEARBY_REFRESH_S and math.hypot(north_m - key[1], east_m - key[2]) < NEARBY_MOVE_M:
             return self._nearby_idx[radius_m]
         c = self.columns
         wind = math.hypot(self.wind_n_mps, self.wind_e_mps)

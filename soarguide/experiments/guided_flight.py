@@ -293,22 +293,26 @@ class Oracle:
         live_on_arrival = lift_end > core.t + t_arr + 120.0
         reach = ok & (z_arr > floor + 15.0) & live_on_arrival
         if self.used:
-            reach &= ~np.isin(idx, np.fromiter(self.used, dtype=np.int64))
-        if not reach.any():
+            reach &= np.fromiter((i not in self.used for i in idx.tolist()), bool, len(idx))
+        # The climb is needed only where the core is reachable (every other gain is -inf): computed for those,
+        # at the turn's radius and at the core in one call.
+        m = np.flatnonzero(reach)
+        if len(m) == 0:
             return None
         c = atm.columns
-        z = np.maximum(z_arr, 1.0)
-        climb = updraft_mps(np.full(len(idx), radius), z, atm.zi_m, atm.wstar_mps,
-                            c.wgain[idx], c.rgain[idx], atm.env_sink_mps) - thermal_sink
+        z = np.maximum(z_arr[m], 1.0)
+        im = idx[m]
+        w = updraft_mps(np.concatenate([np.full(len(m), radius), np.zeros(len(m))]), np.concatenate([z, z]),
+                        atm.zi_m, atm.wstar_mps, np.tile(c.wgain[im], 2), np.tile(c.rgain[im], 2), atm.env_sink_mps)
+        climb, core_w = w[: len(m)] - thermal_sink, w[len(m):]
         # ArduSoar must take it: the core's netto beats the thermalling sink by SOAR_VSPEED (with a margin,
         # since the vario's filter does not see the full peak on one pass).
-        core_w = updraft_mps(np.zeros(len(idx)), z, atm.zi_m, atm.wstar_mps, c.wgain[idx], c.rgain[idx],
-                             atm.env_sink_mps)
         triggers = core_w - thermal_sink > self.vspeed + 0.2
-        gain = np.where(reach & triggers & (climb > ORACLE_MIN_CLIMB_MPS), climb, -np.inf)
-        k = int(np.argmax(gain))
-        if not np.isfinite(gain[k]):
+        gain = np.where(triggers & (climb > ORACLE_MIN_CLIMB_MPS), climb, -np.inf)
+        j = int(np.argmax(gain))
+        if not np.isfinite(gain[j]):
             return None
+        k = int(m[j])
         if atm.lean == "drift":
             # A drifting thermal moves with the wind while the aircraft flies to a ground-fixed point: aim where
             # the core will be on arrival (a plume's core does not move, so this is for the drift model only).

@@ -292,11 +292,11 @@ class Oracle:
         lift_end = atm.columns.lift_end_s[idx]
         live_on_arrival = lift_end > core.t + t_arr + 120.0
         reach = ok & (z_arr > floor + 15.0) & live_on_arrival
-        if self.used:
-            reach &= np.fromiter((i not in self.used for i in idx.tolist()), bool, len(idx))
-        # The climb is needed only where the core is reachable (every other gain is -inf): computed for those,
-        # at the turn's radius and at the core in one call.
+        # The climb is needed only where the core is reachable and not used (every other gain is -inf):
+        # computed for those, at the turn's radius and at the core in one call.
         m = np.flatnonzero(reach)
+        if self.used:
+            m = m[np.fromiter((i not in self.used for i in idx[m].tolist()), bool, len(m))]
         if len(m) == 0:
             return None
         c = atm.columns

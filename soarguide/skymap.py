@@ -171,38 +171,8 @@ class SkyMap:
         base = np.floor(lo.min() / 360.0) * 360.0 if len(lo) else 0.0
         overlap = np.clip(np.minimum((hi - base)[:, None], edges[None, 1:]) -
                           np.maximum((lo - base)[:, None], edges[None, :-1]), 0, None)
-        bins = np.arange(overlap.shape[1]) % self.n_az
-        az_cover = np.zeros((self.n_el, self.n_az))
-        obs_ev = np.zeros((self.n_el, self.n_az))
-        seen_lo = np.zeros((self.n_el, self.n_az))
-        seen_hi = np.zeros((self.n_el, self.n_az))
-        ev_lo = np.zeros((self.n_el, self.n_az))
-        ev_hi = np.zeros((self.n_el, self.n_az))
-        for b in range(self.n_el):
-            b0, b1 = self.band_edges[b], self.band_edges[b + 1]
-            part_lo, part_hi = np.maximum(q_low, b0), np.minimum(q_high, b1)
-            m = part_hi > part_lo
-            if not m.any():
-                continue
-            ov = overlap[m]
-            ev_share = (part_hi[m] - part_lo[m]) / q_height[m]   # the quadrant's evidence that falls in this band
-            cov = np.bincount(bins, weights=ov.sum(0), minlength=self.n_az) / self.bin_deg
-            az_cover[b] = cov
-            obs_ev[b] = np.bincount(bins, weights=(ov * (score[m] * ev_share / width[m])[:, None]).sum(0),
-                                    minlength=self.n_az)
-            # Seen: the union of the parts of the quadrants over each bin.  The evidence's own span: the
-            # evidence-weighted mean of those parts (the seen span where there is no evidence).
-            qi, bi = np.nonzero(ov > 0)
-            lo_u, hi_u = np.full(self.n_az, np.inf), np.full(self.n_az, -np.inf)
-            np.minimum.at(lo_u, bins[bi], part_lo[m][qi])
-            np.maximum.at(hi_u, bins[bi], part_hi[m][qi])
-            seen_lo[b], seen_hi[b] = np.where(cov > 0, lo_u, 0.0), np.where(cov > 0, hi_u, 0.0)
-            wq = ov * (score[m] * ev_share)[:, None]
-            wsum = np.bincount(bins, weights=wq.sum(0), minlength=self.n_az)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                for out, part in ((ev_lo, part_lo[m]), (ev_hi, part_hi[m])):
-                    acc = np.bincount(bins, weights=(wq * part[:, None]).sum(0), minlength=self.n_az)
-                    out[b] = np.where(wsum > 0, acc / wsum, seen_lo[b] if out is ev_lo else seen_hi[b])
+        az_cover, obs_ev, seen_lo, seen_hi, ev_lo, ev_hi = _frame_cells(
+            overlap, self.band_edges, q_low, q_high, q_height, score, width, self.n_az, self.bin_deg)
         seen = az_cover > 0
         # What a cell forgets: the share of its evidence's own elevation span that this frame saw, times the
         # azimuth share of the cell it covered.  Full cover replaces, partial cover blends; obs_ev is already
@@ -304,3 +274,45 @@ class SkyMap:
             "frames_dropped_no_pose": self.frames_dropped_no_pose,
             "tracks": [] if self.tracks is None or not np.isfinite(now) else self.tracks.snapshot(self.track_time(now)),
         }
+
+
+def _frame_cells(overlap: np.ndarray, band_edges: np.ndarray, q_low: np.ndarray, q_high: np.ndarray,
+                 q_height: np.ndarray, score: np.ndarray, width: np.ndarray, n_az: int,
+                 bin_deg: float) -> tuple[np.ndarray, ...]:
+    """What one frame's quadrants put in each (band, bin) cell, all bands at once.
+
+    ``overlap`` (T, 3 n_az): each of the T quadrants' azimuth overlap (deg) with every bin of an unwrapped
+    axis of three turns; ``q_low``, ``q_high``, ``q_height`` (T,): its elevation span (deg); ``score``,
+    ``width`` (T,): its evidence and azimuth width (deg).  Returns six (n_el, n_az) arrays: the azimuth share
+    of each cell covered, the evidence it receives, the union of the covered parts' elevations (low, high;
+    0 where uncovered) and the evidence-weighted mean of those parts (the covered span where no evidence).
+
+    A quadrant's evidence is split between bands by the share of its elevation span in each.  A quadrant
+    that misses a band contributes exact zeros to its sums, so every sum adds the same numbers in the same
+    order as one band at a time would.
+    """
+    b0, b1 = band_edges[:-1, None], band_edges[1:, None]
+    part_lo, part_hi = np.maximum(q_low[None, :], b0), np.minimum(q_high[None, :], b1)      # (B, T)
+    inside = part_hi > part_lo
+    ov = np.where(inside[:, :, None], overlap[None, :, :], 0.0)                              # (B, T, 3 n_az)
+    ev_share = np.where(inside, (part_hi - part_lo) / q_height, 0.0)    # the quadrant's evidence in the band
+    n_el = len(band_edges) - 1
+
+    def per_bin(x: np.ndarray) -> np.ndarray:
+        # (B, 3 n_az) onto (B, n_az): the three turns of the unwrapped axis added, first to last.
+        return x.reshape(n_el, 3, n_az).sum(axis=1)
+
+    cov = per_bin(ov.sum(axis=1)) / bin_deg
+    obs_ev = per_bin((ov * (score * ev_share / width)[:, :, None]).sum(axis=1))
+    # Seen: the union of the parts of the quadrants over each bin.  The evidence's own span: the
+    # evidence-weighted mean of those parts (the seen span where there is no evidence).
+    hit = ov > 0
+    lo_u = np.where(hit, part_lo[:, :, None], np.inf).min(axis=1).reshape(n_el, 3, n_az).min(axis=1)
+    hi_u = np.where(hit, part_hi[:, :, None], -np.inf).max(axis=1).reshape(n_el, 3, n_az).max(axis=1)
+    seen_lo, seen_hi = np.where(cov > 0, lo_u, 0.0), np.where(cov > 0, hi_u, 0.0)
+    wq = ov * (score * ev_share)[:, :, None]
+    wsum = per_bin(wq.sum(axis=1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ev_lo = np.where(wsum > 0, per_bin((wq * part_lo[:, :, None]).sum(axis=1)) / wsum, seen_lo)
+        ev_hi = np.where(wsum > 0, per_bin((wq * part_hi[:, :, None]).sum(axis=1)) / wsum, seen_hi)
+    return cov, obs_ev, seen_lo, seen_hi, ev_lo, ev_hi

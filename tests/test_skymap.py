@@ -6,7 +6,7 @@ import pytest
 from soarguide.camera import CameraModel
 from soarguide.pose import Pose, PoseHistory
 from soarguide.ranking import AircraftState, Ranker, estimate_distance, glide_range_m, rank
-from soarguide.settings import CameraSettings, RankingSettings, SkyMapSettings
+from soarguide.settings import CameraSettings, RankingSettings, Settings, SkyMapSettings
 from soarguide.skymap import Observation, SkyMap
 
 ANALYSED = np.array([[True] * 4] * 3 + [[False] * 4])
@@ -247,3 +247,58 @@ def test_half_life_and_coverage_window_are_flight_seconds_in_an_accelerated_simu
     assert fast.evidence.sum() == pytest.approx(before / 2.0)
     assert real.evidence.sum() == pytest.approx(before * 0.5 ** (9.0 / 180.0))
     assert fast.coverage(7.0) == 0.0 and real.coverage(7.0) > 0.0
+
+
+def _cells_one_band_at_a_time(overlap, band_edges, q_low, q_high, q_height, score, width, n_az, bin_deg):
+    """The sky map's placement as it was written first, one elevation band at a time (the reference)."""
+    n_el = len(band_edges) - 1
+    bins = np.arange(overlap.shape[1]) % n_az
+    out = [np.zeros((n_el, n_az)) for _ in range(6)]
+    az_cover, obs_ev, seen_lo, seen_hi, ev_lo, ev_hi = out
+    for b in range(n_el):
+        part_lo, part_hi = np.maximum(q_low, band_edges[b]), np.minimum(q_high, band_edges[b + 1])
+        m = part_hi > part_lo
+        if not m.any():
+            continue
+        ov = overlap[m]
+        ev_share = (part_hi[m] - part_lo[m]) / q_height[m]
+        cov = np.bincount(bins, weights=ov.sum(0), minlength=n_az) / bin_deg
+        az_cover[b] = cov
+        obs_ev[b] = np.bincount(bins, weights=(ov * (score[m] * ev_share / width[m])[:, None]).sum(0), minlength=n_az)
+        qi, bi = np.nonzero(ov > 0)
+        lo_u, hi_u = np.full(n_az, np.inf), np.full(n_az, -np.inf)
+        np.minimum.at(lo_u, bins[bi], part_lo[m][qi])
+        np.maximum.at(hi_u, bins[bi], part_hi[m][qi])
+        seen_lo[b], seen_hi[b] = np.where(cov > 0, lo_u, 0.0), np.where(cov > 0, hi_u, 0.0)
+        wq = ov * (score[m] * ev_share)[:, None]
+        wsum = np.bincount(bins, weights=wq.sum(0), minlength=n_az)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            for dst, part, seen in ((ev_lo, part_lo[m], seen_lo), (ev_hi, part_hi[m], seen_hi)):
+                acc = np.bincount(bins, weights=(wq * part[:, None]).sum(0), minlength=n_az)
+                dst[b] = np.where(wsum > 0, acc / wsum, seen[b])
+    return tuple(out)
+
+
+def test_all_bands_at_once_places_exactly_what_one_band_at_a_time_did():
+    """The placement runs over every band in one pass (a speed-up for the companion computer and the Monte
+    Carlo): bit for bit the numbers of the band-by-band loop, on frames at any attitude."""
+    from soarguide.skymap import _frame_cells
+    s = Settings()
+    sky = SkyMap(s.skymap, CameraModel(s.camera))
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        ang = sky._angles(4, 4, float(rng.uniform(-20, 40)), float(rng.uniform(-50, 50)))
+        sel = rng.random(16) < 0.8
+        heading = float(rng.uniform(0, 360))
+        left, right = ang.left.ravel()[sel] + heading, ang.right.ravel()[sel] + heading
+        lo, hi = np.minimum(left, right), np.maximum(left, right)
+        q_low, q_high = ang.elevation_low.ravel()[sel], ang.elevation_high.ravel()[sel]
+        score = np.where(rng.random(sel.sum()) < 0.3, 0.0, rng.gamma(1.0, 4.0, sel.sum()))
+        edges = np.arange(-sky.n_az, 2 * sky.n_az + 1) * sky.bin_deg
+        base = np.floor(lo.min() / 360.0) * 360.0
+        overlap = np.clip(np.minimum((hi - base)[:, None], edges[None, 1:]) -
+                          np.maximum((lo - base)[:, None], edges[None, :-1]), 0, None)
+        args = (overlap, sky.band_edges, q_low, q_high, np.maximum(q_high - q_low, 1e-9), score,
+                np.maximum(hi - lo, 1e-9), sky.n_az, sky.bin_deg)
+        for got, want in zip(_frame_cells(*args), _cells_one_band_at_a_time(*args)):
+            assert np.array_equal(got, want)

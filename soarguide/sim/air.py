@@ -193,6 +193,8 @@ class Atmosphere:
         self._rise = self.rise_mps * np.maximum(c.wgain, 0.3)
         self._nearby_key: dict[float, tuple[float, float, float]] = {}
         self._nearby_idx: dict[float, np.ndarray] = {}
+        self._rows_of: np.ndarray | None = None
+        self._rows: tuple[np.ndarray, ...] = ()
         self._build_index()
 
     def _build_index(self) -> None:
@@ -286,7 +288,7 @@ class Atmosphere:
         if len(idx) == 0:
             return env
         c = self.columns
-        cn, ce, ramp = self._cores(idx, z_m, t_s)
+        cn, ce, ramp = self._cores(idx, z_m, t_s, keep=True)
         d2 = np.where(ramp > 0.0, (cn - north_m) ** 2 + (ce - east_m) ** 2, np.inf)
         k = int(np.argmin(d2))
         if not np.isfinite(d2[k]):
@@ -301,19 +303,30 @@ class Atmosphere:
         idx = self._nearby(north_m, east_m, t_s)
         if len(idx) == 0:
             return None
-        cn, ce, live = self._cores(idx, z_m, t_s)
+        cn, ce, live = self._cores(idx, z_m, t_s, keep=True)
         d = np.where(live > 0.0, np.hypot(cn - north_m, ce - east_m), np.inf)
         k = int(np.argmin(d))
         r2 = float(mean_radius_m(z_m, self.zi_m)) * self.columns.rgain[idx[k]]
         return (float(cn[k]), float(ce[k])) if d[k] < within_r2 * r2 else None
 
-    def _cores(self, idx: np.ndarray, z_m: float, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _cores(self, idx: np.ndarray, z_m: float, t_s: float,
+               keep: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(north, east, lift envelope) of columns ``idx`` at height z and time t."""
-        c = self.columns
-        off = self._offset_s(idx, z_m, t_s)
-        ramp = np.minimum(np.clip((t_s - c.born_s[idx]) / RAMP_S, 0.0, 1.0),
-                          np.clip((self._lift_end[idx] - t_s) / RAMP_S, 0.0, 1.0))
-        return c.trigger_n[idx] + self.wind_n_mps * off, c.trigger_e[idx] + self.wind_e_mps * off, ramp
+        if idx is self._rows_of:
+            rows = self._rows
+        else:
+            c = self.columns
+            rows = (c.trigger_n[idx], c.trigger_e[idx], c.born_s[idx], self._lift_end[idx], self._rise[idx])
+            if keep:
+                # The flight model asks for the same nearby set every step until it is rebuilt: its rows are
+                # gathered once.
+                self._rows, self._rows_of = rows, idx
+        trigger_n, trigger_e, born, lift_end, rise = rows
+        off = np.maximum(t_s - born, 0.0) if self.lean == "drift" else z_m / rise
+        # np.minimum(np.maximum(.)) is np.clip's arithmetic without its wrapper's cost.
+        ramp = np.minimum(np.minimum(np.maximum((t_s - born) / RAMP_S, 0.0), 1.0),
+                          np.minimum(np.maximum((lift_end - t_s) / RAMP_S, 0.0), 1.0))
+        return trigger_n + self.wind_n_mps * off, trigger_e + self.wind_e_mps * off, ramp
 
     def clouds(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Clouds in the sky at time t: (north, east, diameter m, active?, column index).

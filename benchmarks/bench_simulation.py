@@ -4,7 +4,10 @@
 
 One process, one core (BLAS threads set to 1).  Prints one line per strategy:
 
-    strategy=... flights=... wall_s=... ms_per_flight=... mean_flight_s=... ms_per_flight_minute=...
+    strategy=... flights=... wall_s=... cpu_s=... ms_per_flight=... mean_flight_s=... ms_per_flight_minute=...
+
+(``cpu_s`` is this process's CPU time over the same flights: on a shared machine it leaves out the time
+other work took the core; ``ms_per_flight`` is wall time per flight)
 
 and one line for the app's guidance code path during ranked flights, per decision: one frame's detections
 placed in the sky map (SkyMap.add_with_pose) plus one GuidanceMachine tick with its ranking, each timed
@@ -14,7 +17,7 @@ around exactly that call (the simulated detector's drawing is not part of it):
 
 and the projection of a 1000-day run of every strategy on this machine's cores:
 
-    projected_1000_days_s=... cores=...
+    projected_1000_days_s=... projected_1000_days_from_cpu_s=... cores=...
 """
 
 from __future__ import annotations
@@ -49,13 +52,16 @@ def main() -> int:
     dist = detector_distribution(sc, st)
     days = [random_day(sc, np.random.default_rng([a.seed, k])) for k in range(a.days)]
     per_flight: dict[str, float] = {}
+    cpu_per_flight: dict[str, float] = {}
     for strategy in STRATEGIES:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         flown = [fly_day(sc, st, d, strategy, dist, k) for k, d in enumerate(days)]
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        cpu_per_flight[strategy] = cpu / len(days)
         mean_s = float(np.mean([f.flight_time_s for f in flown]))
         per_flight[strategy] = wall / len(days)
-        print(f"strategy={strategy} flights={len(days)} wall_s={wall:.2f} ms_per_flight={1000 * wall / len(days):.1f} "
+        print(f"strategy={strategy} flights={len(days)} wall_s={wall:.2f} cpu_s={cpu:.2f} "
+              f"ms_per_flight={1000 * wall / len(days):.1f} "
               f"mean_flight_s={mean_s:.0f} ms_per_flight_minute={1000 * wall / len(days) / (mean_s / 60):.1f}")
 
     # The guidance code path, timed around the calls themselves during ranked flights.
@@ -85,7 +91,8 @@ def main() -> int:
     print(f"decision_p50_ms={np.percentile(decision, 50):.3f} decision_p99_ms={np.percentile(decision, 99):.3f} "
           f"place_p50_ms={np.percentile(place_ms, 50):.3f} tick_p50_ms={np.percentile(tick_ms, 50):.3f} decisions={n}")
     cores = os.cpu_count() or 1
-    print(f"projected_1000_days_s={1000 * sum(per_flight.values()) / cores:.0f} cores={cores}")
+    print(f"projected_1000_days_s={1000 * sum(per_flight.values()) / cores:.0f} "
+          f"projected_1000_days_from_cpu_s={1000 * sum(cpu_per_flight.values()) / cores:.0f} cores={cores}")
     return 0
 
 

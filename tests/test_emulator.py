@@ -278,6 +278,14 @@ def test_an_upload_holds_ardupilots_mission_against_every_other_link(sim):
             upload = other.request(lambda: other.conn.mav.mission_count_send(1, 1, 2, 0), "MISSION_ACK")
             clear = other.request(lambda: other.conn.mav.mission_clear_all_send(1, 1, 0), "MISSION_ACK")
             assert upload.type == mav.MAV_MISSION_DENIED and clear.type == mav.MAV_MISSION_ERROR
+            # An item from the other sender, the very one asked for: DENIED, answered on the uploading link
+            # (MissionItemProtocol::handle_mission_item), and the person's upload goes on.
+            m = items[0]
+            sent = time.monotonic()
+            other.conn.mav.mission_item_int_send(1, 1, 0, m.frame, m.command, 0, m.autocontinue, m.param1,
+                                                 m.param2, m.param3, m.param4, m.x, m.y, m.z, 0)
+            denied = gcs.wait("MISSION_ACK", 3.0, since=sent, cond=lambda a: a.type == mav.MAV_MISSION_DENIED)
+            assert denied is not None and denied.target_system == 1
         else:
             assert count.count == len(items) and item.seq == 0
         for m in items:                                              # the person's upload goes on, whole
@@ -289,6 +297,31 @@ def test_an_upload_holds_ardupilots_mission_against_every_other_link(sim):
         assert [item_tuple(m) for m in other.download_mission()] == before    # and may be read again
     finally:
         other.close()
+
+
+def test_ardupilot_answers_an_item_out_of_turn_and_asks_again(sim):
+    """An item other than the one asked for: ArduPilot answers MISSION_ACK INVALID_SEQUENCE and keeps the
+    upload (MissionItemProtocol::handle_mission_item), then asks again for the item it waits for after a
+    second without one (MissionItemProtocol::update); the upload then completes."""
+    kind, gcs, _ = sim
+    if not is_ap(kind):
+        pytest.skip("ArduPilot's rule")
+    items = gcs.download_mission()
+    t = time.monotonic()
+    gcs.conn.mav.mission_count_send(1, 1, len(items), 0)
+    assert gcs.wait_request(0, 3.0, since=t) is not None
+    m = items[1]
+    sent = time.monotonic()
+    gcs.conn.mav.mission_item_int_send(1, 1, 1, m.frame, m.command, 0, m.autocontinue, m.param1, m.param2,
+                                       m.param3, m.param4, m.x, m.y, m.z, 0)
+    wrong = gcs.wait("MISSION_ACK", 3.0, since=sent)
+    assert wrong is not None and wrong.type == mav.MAV_MISSION_INVALID_SEQUENCE
+    assert gcs.wait_request(0, 3.0, since=sent) is not None                  # asked again, not given up
+    for m in items:
+        gcs.conn.mav.mission_item_int_send(1, 1, m.seq, m.frame, m.command, 0, m.autocontinue, m.param1,
+                                           m.param2, m.param3, m.param4, m.x, m.y, m.z, 0)
+        time.sleep(0.05)
+    assert gcs.wait("MISSION_ACK", 5.0, since=sent, cond=lambda a: a.type == mav.MAV_MISSION_ACCEPTED) is not None
 
 
 def test_mission_rules_set_current_clear_and_validation(sim):

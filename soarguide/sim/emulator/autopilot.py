@@ -30,6 +30,8 @@ FENCE = mav.MAV_MISSION_TYPE_FENCE
 # MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION / _EXCLUSION, _CIRCLE_INCLUSION / _EXCLUSION (and RETURN_POINT)
 FENCE_COMMANDS = {5000, 5001, 5002, 5003, 5004}
 HEARTBEAT_HZ = 1.0
+# MissionItemProtocol::update: wp_recv_timeout_ms = 1000 + the link's stream slowdown (0 on a clear link)
+ARDUPILOT_ITEM_REREQUEST_S = 1.0
 A = mav  # MAVLink constants
 
 # Messages the emulator can produce, by id (for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE).
@@ -217,6 +219,10 @@ class AutopilotEmulator:
                     log.error("emulator: %s from %s not handled: %r", msg.get_type(), link.name, exc)
             if link.upload is not None and link.upload.stale(self.pers.mission_upload_timeout_s):
                 self._upload_timed_out(link)
+            elif (link.upload is not None and self.pers.name == "ardupilot"
+                  and time.monotonic() - link.upload.last_request > ARDUPILOT_ITEM_REREQUEST_S):
+                # MissionItemProtocol::update: "resend request if we haven't gotten one"
+                self._request_item(link, link.upload, link.upload.next_seq())
         return n
 
     def _for_us(self, msg) -> bool:
@@ -366,6 +372,7 @@ class AutopilotEmulator:
             link.conn.mav.mission_request_int_send(up.sysid, up.compid, seq, up.mission_type)
         else:
             link.conn.mav.mission_request_send(up.sysid, up.compid, seq, up.mission_type)
+        up.last_request = time.monotonic()
 
     def on_mission_item_int(self, link: Link, msg) -> None:
         if msg.current == 2:
@@ -373,6 +380,11 @@ class AutopilotEmulator:
             return
         if msg.get_type() == "MISSION_ITEM_INT":
             link.int_mode = True
+        if self.pers.name == "ardupilot":
+            uploader = self._ardupilot_item_link(link, msg)
+            if uploader is None:
+                return
+            link = uploader
         up = link.upload
         if up is None:
             # Outside a transfer: ArduPilot GCS_MAVLINK::handle_mission_item and PX4 handle_mission_item_both
@@ -412,6 +424,26 @@ class AutopilotEmulator:
         self._ack(link, msg, A.MAV_MISSION_ACCEPTED)
 
     on_mission_item = on_mission_item_int
+
+    def _ardupilot_item_link(self, link: Link, msg) -> Link | None:
+        """The link whose upload an item belongs to, or None when ArduPilot refuses it: GCS_Common.cpp
+        handle_mission_item answers MAV_MISSION_ERROR when no upload of its type is in progress;
+        MissionItemProtocol::handle_mission_item answers INVALID_SEQUENCE for an item other than the one it
+        asked for, then DENIED for one from another sender than the uploader, both on the uploading link
+        (``send_mission_ack(msg, ...)`` uses the protocol's own link) and with the upload left running."""
+        mtype = getattr(msg, "mission_type", 0)
+        uploader = self._receiving(mtype)
+        if uploader is None:
+            self._ack(link, msg, A.MAV_MISSION_ERROR, mtype)
+            return None
+        up = uploader.upload
+        if msg.seq != up.next_seq():
+            self._ack(uploader, msg, A.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return None
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != (up.sysid, up.compid):
+            self._ack(uploader, msg, A.MAV_MISSION_DENIED, mtype)
+            return None
+        return uploader
 
     def _fence_item(self, link: Link, msg, up: Upload, item: MissionItem) -> None:
         """A fence upload (mission type 1): polygon vertices and circles, kept whole once the last item is

@@ -268,6 +268,7 @@ class Upload:
     sysid: int
     compid: int
     last_activity: float
+    last_request: float = 0.0     # when the item it waits for was last asked for
 
     def next_seq(self) -> int:
         return len(self.received)

@@ -142,3 +142,31 @@ def test_the_runtime_reproduces_the_model_files_frozen_video_figures():
     assert balanced_accuracy(p, y, det.threshold) == pytest.approx(recorded["ba"], abs=0.005)
     assert recorded["ba"] > 0.5
 
+
+
+def test_the_held_out_scores_become_the_simulations_perception():
+    """``soarguide train --model pretrained --score-distributions``: the drone originals' held-out probabilities,
+    in the sky map's unit (the threshold maps to 7 primitive-equivalents), one entry per labelled tile, and
+    the frame-to-frame correlation taken within each video; augmented copies and photos are left out."""
+    from soarguide.evaluation import backbone_train as bt
+    rng = np.random.default_rng(0)
+    n_frames, tiles = 8, 12
+    video = np.array(["a"] * n_frames + ["b"] * n_frames + ["a"] * 2 + ["p"])
+    copy = np.array([0] * (2 * n_frames) + [1, 1] + [0])
+    domain = np.array(["drone"] * (2 * n_frames + 2) + ["ccsn"])
+    label = (rng.random((len(video), tiles)) < 0.4).astype(np.int8)
+    label[0, 0] = -1                                      # an unlabelled tile
+    label[-1] = -1
+    u = bt.Units(np.zeros((len(video), tiles, 1), np.float32), np.ones((len(video), tiles)), label,
+                 np.ones((len(video), tiles)), domain, video, np.array([""] * len(video)),
+                 np.zeros(len(video), bool), np.zeros(len(video), bool), copy)
+    persistent = rng.random(tiles)                       # each tile keeps its look from frame to frame
+    prob = np.clip(0.35 * label + 0.5 * persistent[None, :] + 0.02 * rng.standard_normal(label.shape), 0, 1)
+    d = bt.drone_score_distribution(u, prob, 0.5, 4, "drone-sky")
+    originals = label[: 2 * n_frames]
+    assert d["cumuliform"]["tiles"] == int((originals == 1).sum())
+    assert d["other"]["tiles"] == int((originals == 0).sum())
+    assert d["threshold_evidence"] == pytest.approx(7.0)
+    assert max(d["cumuliform"]["quantiles"]) == pytest.approx(prob[: 2 * n_frames][originals == 1].max() / 0.5 * 7, abs=1e-3)
+    assert d["held_out"] is True and d["method"] == "pretrained"
+    assert d["frame_to_frame_rank_correlation"] > 0.8

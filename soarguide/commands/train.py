@@ -48,6 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cv-folds", type=int, default=4,
                         help="with --model cnn: grouped folds of the selection cross-validation (0: skip it)")
     parser.add_argument("--seed", type=int, default=0, help="with --model cnn: random seed")
+    parser.add_argument("--score-distributions", metavar="FILE", default=None,
+                        help="with --model pretrained: write the evidence its held-out folds gave each class of "
+                             "drone tile (the selection videos, leave-one-video-out), for the flight simulation's "
+                             "detector model (config/perception/)")
     parser.add_argument("--rethreshold", action="store_true",
                         help="adapt the configured model (tile classifier or tile CNN) to DATASET, e.g. labels of a "
                              "new camera from `soarguide label`: only its probability threshold moves; says whether "
@@ -170,10 +174,20 @@ def run_pretrained(args: argparse.Namespace, settings: Settings) -> int:
                                    progress=bar.update)
         say = lambda m: print(f"soarguide: fold {m} done", file=sys.stderr, flush=True)  # noqa: E731
         recipe = bt.SHIPPED_RECIPE
-        selection = bt.selection_figures(units, recipe, say) if args.cv_folds > 1 else {}
+        held_out = bt.selection_probabilities(units, recipe, say) if args.cv_folds > 1 else None
+        selection = bt.held_out_figures(*held_out) if held_out is not None else {}
         params, frozen = bt.frozen_figures(units, recipe)
     except (DatasetError, TrainingUnavailable, ModelError) as exc:
         return bad_input(exc)
+    if args.score_distributions and held_out is not None:
+        from soarguide.evaluation import score_distribution as sd
+        try:
+            sd.write(args.score_distributions, bt.drone_score_distribution(*held_out, params.threshold, g.cols,
+                                                                          str(args.dataset)))
+        except (OSError, ValueError) as exc:
+            print(f"soarguide: cannot write {args.score_distributions}: {exc}", file=sys.stderr)
+            return 2
+        print(f"soarguide: score distributions written to {args.score_distributions}", file=sys.stderr)
     digest = hashlib.sha256(backbone_path.read_bytes()).hexdigest()
     head = bt.make_head(params, recipe, backbone_path, digest,
                         bt.provenance(units, args.dataset, args.ccsn, PRETRAINED_COPIES, backbone_path),
@@ -199,6 +213,12 @@ def print_cv(cv_summary: dict, pooled: Confusion, videos: dict[str, Confusion]) 
 
 
 def run(args: argparse.Namespace, settings: Settings) -> int:
+    if args.score_distributions and (args.model != "pretrained" or args.rethreshold or args.cv_folds <= 1):
+        # The other models' held-out scores come from `soarguide eval DATASET --cv video --score-distributions`.
+        print("soarguide: --score-distributions goes with --model pretrained and its folds (--cv-folds above 1); "
+              "for the tile classifier use `soarguide eval DATASET --cv video --score-distributions FILE`",
+              file=sys.stderr)
+        return 2
     if args.rethreshold:
         return run_rethreshold(args, settings)
     if args.model == "cnn":

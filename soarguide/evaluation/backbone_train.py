@@ -39,6 +39,7 @@ from soarguide.evaluation.backbone_split import frozen_ccsn_group, frozen_video
 from soarguide.evaluation.cnn_train import augment, random_crop, training_photos
 from soarguide.evaluation.datasets import TileDataset
 from soarguide.evaluation.photos import DEFAULT_RULE_SHARE, auc
+from soarguide.evaluation import score_distribution as sd
 from soarguide.evaluation.rethreshold import balanced_accuracy
 from soarguide.evaluation.train import TrainingUnavailable, agreement_weights
 from soarguide.settings import DetectorSettings
@@ -251,9 +252,21 @@ def _fold_of_group(group: str, n: int) -> int:
     return hashlib.sha1(group.encode()).digest()[1] % n
 
 
-def selection_figures(u: Units, recipe: Recipe, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+def selection_figures(u: Units, recipe: Recipe, progress: Callable[[str], None] | None = None,
+                      ) -> dict[str, Any]:
     """Held-out scores over the non-frozen data: each selection video by a head fitted without it (and all
     selection CCSN groups), each CCSN fold by a head fitted without it (and all selection videos)."""
+    return held_out_figures(*selection_probabilities(u, recipe, progress))
+
+
+def held_out_figures(sel: Units, prob: np.ndarray) -> dict[str, Any]:
+    """The selection figures of held-out probabilities (``selection_probabilities``)."""
+    return {"kind": "selection", "drone": drone_figures(sel, prob), "ccsn": photo_figures(sel, prob)}
+
+
+def selection_probabilities(u: Units, recipe: Recipe, progress: Callable[[str], None] | None = None,
+                            ) -> tuple[Units, np.ndarray]:
+    """(the non-frozen units, each tile's held-out probability (U, T)): the folds of ``selection_figures``."""
     sel = u.subset(~u.frozen)
     prob = np.zeros(sel.label.shape)
     for v in sorted(set(sel.group[sel.domain == "drone"])):
@@ -267,7 +280,32 @@ def selection_figures(u: Units, recipe: Recipe, progress: Callable[[str], None] 
         prob[test] = score_units(sel.subset(test), fit_head(sel.subset(~test), recipe), recipe.parts, recipe.hand)
         if progress:
             progress(f"ccsn fold {k}")
-    return {"kind": "selection", "drone": drone_figures(sel, prob), "ccsn": photo_figures(sel, prob)}
+    return sel, prob
+
+
+def drone_score_distribution(sel: Units, prob: np.ndarray, threshold: float, cols: int,
+                             dataset: str) -> dict[str, Any]:
+    """The simulated detector's perception (``score_distribution``) from held-out tile probabilities: the
+    drone units' originals (copy 0, in the data set's frame order), each tile's evidence in the sky map's
+    unit, with the frame-to-frame rank correlation of a tile's evidence within its video."""
+    m = (sel.domain == "drone") & (sel.copy == 0)
+    video = sel.group[m]
+    index = np.zeros(len(video), np.int64)
+    seen: dict[str, int] = {}
+    for i, v in enumerate(video):        # the units follow the frames in order: a frame's place in its video
+        index[i] = seen.get(v, 0)
+        seen[v] = index[i] + 1
+    label, p = sel.label[m], prob[m]
+    keep = label >= 0
+    u_idx, t_idx = np.nonzero(keep)
+    evidence = sd.tile_evidence(p[keep], threshold, True)
+    keys = [(str(video[k]), int(t) // cols, int(t) % cols) for k, t in zip(u_idx, t_idx)]
+    corr = sd.frame_to_frame_correlation(evidence, label[keep] == 1, keys, index[u_idx])
+    return sd.distribution(evidence, label[keep] == 1, dataset=dataset, method="pretrained",
+                           protocol="leave-one-video-out over the selection videos (each scored by a head fitted "
+                                    "without it, as soarguide train --model pretrained's selection figures)",
+                           held_out=True, threshold_evidence=float(sd.tile_evidence(threshold, threshold, True)),
+                           frame_to_frame=corr)
 
 
 def frozen_figures(u: Units, recipe: Recipe) -> tuple[Any, dict[str, Any]]:

@@ -252,8 +252,7 @@ def _fold_of_group(group: str, n: int) -> int:
     return hashlib.sha1(group.encode()).digest()[1] % n
 
 
-def selection_figures(u: Units, recipe: Recipe, progress: Callable[[str], None] | None = None,
-                      ) -> dict[str, Any]:
+def selection_figures(u: Units, recipe: Recipe, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Held-out scores over the non-frozen data: each selection video by a head fitted without it (and all
     selection CCSN groups), each CCSN fold by a head fitted without it (and all selection videos)."""
     return held_out_figures(*selection_probabilities(u, recipe, progress))
@@ -264,8 +263,8 @@ def held_out_figures(sel: Units, prob: np.ndarray) -> dict[str, Any]:
     return {"kind": "selection", "drone": drone_figures(sel, prob), "ccsn": photo_figures(sel, prob)}
 
 
-def selection_probabilities(u: Units, recipe: Recipe, progress: Callable[[str], None] | None = None,
-                            ) -> tuple[Units, np.ndarray]:
+def selection_probabilities(u: Units, recipe: Recipe,
+                            progress: Callable[[str], None] | None = None) -> tuple[Units, np.ndarray]:
     """(the non-frozen units, each tile's held-out probability (U, T)): the folds of ``selection_figures``."""
     sel = u.subset(~u.frozen)
     prob = np.zeros(sel.label.shape)

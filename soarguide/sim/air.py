@@ -232,16 +232,16 @@ class Atmosphere:
         return np.sort(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
 
     # ------------------------------------------------------------ geometry
-    def _offset_s(self, idx: np.ndarray | slice, z_m: float, t_s: float) -> np.ndarray:
-        """Seconds of wind that carry columns ``idx`` from their trigger at height z and time t: the lean
-        z / rise of a fixed-source plume, or the time since birth of a drifting thermal."""
+    def _offset_s(self, born_s: np.ndarray, rise_mps: np.ndarray, z_m: float, t_s: float) -> np.ndarray:
+        """Seconds of wind that carry columns (their birth times and rise speeds) from their trigger at height z
+        and time t: the lean z / rise of a fixed-source plume, or the time since birth of a drifting thermal."""
         if self.lean == "drift":
-            return np.maximum(t_s - self.columns.born_s[idx], 0.0)
-        return z_m / self._rise[idx]
+            return np.maximum(t_s - born_s, 0.0)
+        return z_m / rise_mps
 
     def core_at(self, z_m: float, t_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(north, east) of every column's core at height z and time t: the trigger plus its downwind offset."""
-        off = self._offset_s(slice(None), z_m, t_s)
+        off = self._offset_s(self.columns.born_s, self._rise, z_m, t_s)
         return (self.columns.trigger_n + self.wind_n_mps * off, self.columns.trigger_e + self.wind_e_mps * off)
 
     def _nearby(self, north_m: float, east_m: float, t_s: float, radius_m: float = NEARBY_RADIUS_M) -> np.ndarray:
@@ -322,7 +322,7 @@ class Atmosphere:
                 # gathered once.
                 self._rows, self._rows_of = rows, idx
         trigger_n, trigger_e, born, lift_end, rise = rows
-        off = np.maximum(t_s - born, 0.0) if self.lean == "drift" else z_m / rise
+        off = self._offset_s(born, rise, z_m, t_s)
         # np.minimum(np.maximum(.)) is np.clip's arithmetic without its wrapper's cost.
         ramp = np.minimum(np.minimum(np.maximum((t_s - born) / RAMP_S, 0.0), 1.0),
                           np.minimum(np.maximum((lift_end - t_s) / RAMP_S, 0.0), 1.0))

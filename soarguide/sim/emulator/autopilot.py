@@ -387,13 +387,13 @@ class AutopilotEmulator:
             link = uploader
         up = link.upload
         if up is None:
-            # Outside a transfer: ArduPilot GCS_MAVLINK::handle_mission_item and PX4 handle_mission_item_both
-            # answer MAV_MISSION_ERROR ("IGN MISSION_ITEM: No transfer"); PX4 acks a repeat of the last item
+            # PX4 outside a transfer (ArduPilot's cases are _ardupilot_item_link's): handle_mission_item_both
+            # answers MAV_MISSION_ERROR ("IGN MISSION_ITEM: No transfer"), and acks a repeat of the last item
             # of the upload it just finished (its ACK was lost).
             repeat = self.pers.name == "px4" and link.last_upload_count and msg.seq == link.last_upload_count - 1
             self._ack(link, msg, A.MAV_MISSION_ACCEPTED if repeat else A.MAV_MISSION_ERROR)
             return
-        if msg.seq != up.next_seq():
+        if msg.seq != up.next_seq():     # PX4 (ArduPilot answered INVALID_SEQUENCE above): asked for again
             self._request_item(link, up, up.next_seq())
             return
         item = MissionItem.from_msg(msg)

@@ -273,3 +273,17 @@ def test_fly_to_learn_flies_a_leg_across_the_bearing_once_per_track():
     # Off by default.
     m2 = GuidanceMachine(GuidanceSettings(), ranking, tracked_sky(frames=3))
     assert m2.tick(x) == []
+
+
+def test_two_cumulus_apart_in_one_tile_are_measured_apart():
+    # Two small cumulus side by side in tile (1, 1) (256-512 x 144-288 px), clear sky between them: the
+    # pixels give each its own middle, where the tiles' geometry (and one cloud per tile) would blend them.
+    img = render_sky(1024, 576, [CloudSprite(300.0, 230.0 - 0.35 * 20.0, 20.0),
+                                 CloudSprite(460.0, 230.0 - 0.35 * 20.0, 20.0)], seed=4)
+    ev = np.zeros((4, 4))
+    ev[1, 1] = 20.0
+    clouds = measure_clouds(img, ev, ANALYSED, 1024, 576, 7.0, 120.0, 0.85)
+    assert len(clouds) == 2 and all(c.from_pixels for c in clouds)
+    left, right = sorted(clouds, key=lambda c: c.u_px)
+    assert abs(left.u_px - 300.0) < 15.0 and abs(right.u_px - 460.0) < 15.0
+    assert all(abs(c.base_v_px - 230.0) < 15.0 for c in clouds)

@@ -263,3 +263,30 @@ def test_eval_writes_a_score_distribution_the_simulation_loads(tmp_path, capsys)
     bad.write_text(json.dumps({"format": sd.FORMAT, "cumuliform": {"quantiles": [3, 1]}, "other": {}}))
     with pytest.raises(ValueError, match="ascending"):
         sd.load(bad)
+
+
+def two_columns(bearings_deg, distance_m=2000.0, size_m=250.0, alt_m=250.0, base_elevation_deg=19.0):
+    """Two grown clouds at one distance and the given bearings from north, seen from (0, 0, alt_m)."""
+    b = np.radians(np.array(bearings_deg, dtype=np.float64))
+    zi = alt_m + (distance_m + size_m / 2.0) * math.tan(math.radians(base_elevation_deg))
+    cols = Columns(distance_m * np.cos(b), distance_m * np.sin(b), np.full(2, -3000.0), np.full(2, 3500.0),
+                   np.full(2, 0.9), np.full(2, 0.05), np.full(2, 1.3), np.ones(2), np.full(2, size_m))
+    return Atmosphere(zi, 2.5, 0.0, 0.0, cols)
+
+
+def test_the_simulated_detector_measures_clouds_apart_as_the_pixels_would():
+    """Two cumulus with clear sky between them are two measured clouds, each at its own bearing; two that
+    touch in the image are one, between them, as the pixels of one blob would place it."""
+    st = load_settings(None, [])
+    det = SimulatedDetector(st, degenerate_distribution(), np.random.default_rng(0), 2)
+    cam = det.camera
+    a = two_columns([-10.0, 10.0])
+    det.frame(a, 0.0, 0.0, 0.0, 250.0, 0.0, 0.0, 0.0)
+    apart = sorted(det.last_clouds, key=lambda c: c.u_px)
+    truth_u, _, _ = cam.project(np.array([-10.0, 10.0]), np.array([20.0, 20.0]), 0.0, 0.0)
+    assert len(apart) == 2 and all(c.from_pixels and c.base_v_px is not None for c in apart)
+    for c, u in zip(apart, truth_u):
+        assert abs(c.u_px - u) < 4.0 * c.u_sigma_px
+    det.frame(two_columns([-4.0, 4.0]), 0.0, 0.0, 0.0, 250.0, 0.0, 0.0, 0.0)
+    (one,) = det.last_clouds
+    assert abs(one.u_px - cam.width / 2.0) < 4.0 * one.u_sigma_px

@@ -10,6 +10,13 @@ say where it is:
 - the **cloud pixels**: the paper's colour test (section 4: R, G, B above
   ``min_channel`` and R/B above ``min_red_blue_ratio``, Long et al.) over
   the cloud's tiles;
+- the **separate clouds** among them (``cloud_parts``): one tile is 15 deg
+  wide and often holds two or three cumulus; pieces apart by at least
+  ``SEPARATING_GAP_PX`` of clear sky are different clouds, each measured
+  on its own (a near cloud beside a far one would otherwise be one cloud
+  at a blended bearing, and the nearer one never tracked); pieces closer
+  than that, or than ``GAP_SHARE`` of the narrower one's width, are one
+  cloud's towers;
 - its **columns**: image columns in which at least ``COLUMN_SHARE`` of the
   cloud's rows are cloud pixels; its middle ``u`` is the cloud-pixel-weighted
   mean column, its width their extent;
@@ -35,6 +42,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from soarguide.detector.colour import is_cloud_bgr
@@ -44,11 +52,14 @@ ROW_SHARE = 0.3         # the base is the lowest row in which this share of the 
 GEOMETRY_RED_BLUE = 0.85  # R/B above this for a cloud pixel here: stricter than the detector's 0.6, which
                          # passes the pale haze near the horizon (R/B about 0.72), and the base must be cloud
 MIN_CLOUD_PIXELS = 50   # fewer cloud pixels than this over a cloud's tiles: its tiles' geometry is reported
-# Pixel errors (1024 x 576 px frame).  u: measured, the robust spread against rendered truth (16.6 px over 109
-# clouds, ``python -m soarguide.evaluation.geometry_errors --frames 100``).  The base: measured 0.7 px on
+SEPARATING_GAP_PX = 8   # clear sky at least this wide (grid px: 0.5 deg at the default camera) between pieces
+GAP_SHARE = 1.0         # ... and at least this share of the narrower piece's width makes them two clouds
+# Pixel errors (1024 x 576 px frame).  u: measured, the robust spread against rendered truth (12.7 px over 354
+# clouds, ``python -m soarguide.evaluation.geometry_errors --frames 300``, with clouds apart in the image
+# measured apart; 22 px when a tile group was one cloud).  The base: measured 0.7 px on
 # rendered skies, whose bases are drawn ruler-flat; a real base is ragged and shaded, so 8 px (0.5 deg) is
 # assumed instead, an assumption stated in docs/evaluation.md and run both ways in the Monte Carlo.
-PIXEL_SIGMA_U = 17.0
+PIXEL_SIGMA_U = 12.7
 PIXEL_SIGMA_BASE = 8.0
 
 
@@ -151,46 +162,111 @@ def measure_clouds(bgr: np.ndarray, evidence: np.ndarray, usable: np.ndarray, gr
         mask = is_cloud_bgr(bgr[y0:y1, x0:x1], min_channel, min_red_blue_ratio)
         # Only the cloud's own tiles: a neighbouring tile in the box that is not cloud is not searched.
         inside = np.zeros(mask.shape, bool)
+        tile_boxes = []
         for r, c in tiles:
             ya, yb = int(round(r * ch * scale)) - y0, int(round((r + 1) * ch * scale)) - y0
             xa, xb = int(round(c * cw * scale)) - x0, int(round((c + 1) * cw * scale)) - x0
             inside[max(ya, 0):yb, max(xa, 0):xb] = True
+            tile_boxes.append(((r, c), max(ya, 0), yb, max(xa, 0), xb))
         mask &= inside
-        if int(mask.sum()) < MIN_CLOUD_PIXELS * scale * scale:
-            out.append(tile_geometry(tiles, usable, evidence, cw, ch, rows))
-            continue
-        col_share = mask.sum(axis=0) / np.maximum(inside.sum(axis=0), 1)
-        columns = np.nonzero(col_share >= COLUMN_SHARE)[0]
-        if len(columns) == 0:
-            out.append(tile_geometry(tiles, usable, evidence, cw, ch, rows))
-            continue
-        weight = mask[:, columns].sum(axis=0).astype(np.float64)
-        u = (x0 + float(np.average(columns + 0.5, weights=weight))) / scale
-        width = (columns[-1] - columns[0] + 1) / scale
-        row_share = mask[:, columns].mean(axis=1)
-        base_rows = np.nonzero(row_share >= ROW_SHARE)[0]
-        base_v: float | None = None
-        if len(base_rows):
-            base_y = int(base_rows[-1])
-            at_bottom = base_y >= mask.shape[0] - 1 - max(1, int(0.02 * mask.shape[0]))
-            # Touching its tiles' bottom edge, over a tile that is not sky: the base may lie lower.
-            tiles_below_sky = all(r + 1 < rows and usable[r + 1, c] for r, c in tiles if r == r1 - 1)
-            if not at_bottom:
-                base_v = (y0 + base_y + 1.0) / scale
-            elif tiles_below_sky:
-                # The cloud goes on into the sky tile below, too little of it for the detector to flag that
-                # tile: its base is there, where its rows stop being cloud (else a base cut at the tile edge
-                # would read too high, and the cloud too near).
-                y2 = min(int(round((r1 + 1) * ch * scale)), bgr.shape[0])
-                below = is_cloud_bgr(bgr[y1:y2, x0:x1], min_channel, min_red_blue_ratio)[:, columns]
-                cont = below.mean(axis=1) >= ROW_SHARE if below.size else np.zeros(0, bool)
-                run = int(np.argmin(cont)) if (~cont).any() else len(cont)
-                base_v = (y1 + run) / scale
-        rr = np.array([t[0] for t in tiles])
-        cc = np.array([t[1] for t in tiles])
-        out.append(PixelCloud(u, math.hypot(0.5, PIXEL_SIGMA_U), base_v, math.hypot(0.5, PIXEL_SIGMA_BASE), width,
-                              float(evidence[rr, cc].sum()), True, tuple(tiles)))
+        min_pixels = MIN_CLOUD_PIXELS * scale * scale
+        parts = cloud_parts(mask, SEPARATING_GAP_PX * scale, min_pixels) if int(mask.sum()) >= min_pixels else []
+        measured = []
+        below_sky = all(r + 1 < rows and usable[r + 1, c] for r, c in tiles if r == r1 - 1)
+        for part in parts:
+            own = tuple(rc for rc, ya, yb, xa, xb in tile_boxes if part[ya:yb, xa:xb].any()) or tuple(tiles)
+            c = _part_geometry(part, inside, bgr, (x0, x1, y0, y1), scale, ch, r1, below_sky, min_channel,
+                               min_red_blue_ratio, evidence, own)
+            if c is not None:
+                measured.append(c)
+        out.extend(measured if measured else [tile_geometry(tiles, usable, evidence, cw, ch, rows)])
     return out
+
+
+def cloud_parts(mask: np.ndarray, gap_px: float, min_pixels: float) -> list[np.ndarray]:
+    """The separate clouds of one tile group's cloud-pixel mask (H, W bool), each a mask of the same shape.
+
+    Connected cloud pixels are one piece; two pieces are one cloud when the clear gap between their boxes is
+    under ``separating_gap`` across (``gap_px``, or ``GAP_SHARE`` of the narrower piece's width: a cumulus's
+    own towers stand apart by a fraction of its size, separate cumulus by more) and under ``gap_px`` down.  Clouds
+    with fewer than ``min_pixels`` pixels are dropped (haze, specks).  Two clouds that touch in the image (one
+    behind the other) stay one: the pixels cannot tell them apart."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    boxes = [(float(st[0]), float(st[0] + st[2]), float(st[1]), float(st[1] + st[3])) for st in stats[1:n]]
+    roots = join_near_boxes(boxes, gap_px)
+    parts: dict[int, np.ndarray] = {}
+    for i, root in enumerate(roots):
+        part = parts.setdefault(root, np.zeros(mask.shape, bool))
+        part |= labels == i + 1
+    return [p for p in parts.values() if int(p.sum()) >= min_pixels]
+
+
+def join_near_boxes(boxes: list[tuple[float, float, float, float]], gap_px: float) -> list[int]:
+    """Each box's cloud (a root index) when boxes (x0, x1, y0, y1, px) closer than ``separating_gap`` join,
+    transitively.  Shared by the measurement and the Monte Carlo's simulated detector."""
+    parent = list(range(len(boxes)))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, a in enumerate(boxes):
+        for j in range(i + 1, len(boxes)):
+            b = boxes[j]
+            across = separating_gap(gap_px, a[1] - a[0], b[1] - b[0])
+            # Down the image only the plain gap: a cloud stands on its base in one piece, and a piece above a
+            # gap is a nearer cloud (or a far one's top below a near one's base).
+            if max(a[0], b[0]) - min(a[1], b[1]) < across and max(a[2], b[2]) - min(a[3], b[3]) < gap_px:
+                parent[find(j)] = find(i)
+    return [find(i) for i in range(len(boxes))]
+
+
+def separating_gap(gap_px: float, width_a: float, width_b: float) -> float:
+    """The clear gap (px) at least which two pieces of cloud are two clouds."""
+    return max(gap_px, GAP_SHARE * min(width_a, width_b))
+
+
+def _part_geometry(part: np.ndarray, inside: np.ndarray, bgr: np.ndarray, box: tuple[int, int, int, int],
+                   scale: float, ch: float, r1: int, below_sky: bool, min_channel: float, min_red_blue_ratio: float,
+                   evidence: np.ndarray, tiles: tuple[tuple[int, int], ...]) -> PixelCloud | None:
+    """One cloud's middle column, width and base from its pixels (``part``, in its tile group's box), or None
+    when no column holds enough of it."""
+    x0, x1, y0, y1 = box
+    rows_with = np.nonzero(part.any(axis=1))[0]
+    ya, yb = int(rows_with[0]), int(rows_with[-1]) + 1
+    # The share of each column's rows, over the rows this cloud spans (not its whole group's: a small far cloud
+    # under a tall group is still a cloud).
+    col_share = part.sum(axis=0) / np.maximum(inside[ya:yb].sum(axis=0), 1)
+    columns = np.nonzero(col_share >= COLUMN_SHARE)[0]
+    if len(columns) == 0:
+        return None
+    weight = part[:, columns].sum(axis=0).astype(np.float64)
+    u = (x0 + float(np.average(columns + 0.5, weights=weight))) / scale
+    width = (columns[-1] - columns[0] + 1) / scale
+    row_share = part[:, columns].mean(axis=1)
+    base_rows = np.nonzero(row_share >= ROW_SHARE)[0]
+    base_v: float | None = None
+    if len(base_rows):
+        base_y = int(base_rows[-1])
+        at_bottom = base_y >= part.shape[0] - 1 - max(1, int(0.02 * part.shape[0]))
+        # Touching its tiles' bottom edge, over a tile that is not sky: the base may lie lower.
+        if not at_bottom:
+            base_v = (y0 + base_y + 1.0) / scale
+        elif below_sky:
+            # The cloud goes on into the sky tile below, too little of it for the detector to flag that
+            # tile: its base is there, where its rows stop being cloud (else a base cut at the tile edge
+            # would read too high, and the cloud too near).
+            y2 = min(int(round((r1 + 1) * ch * scale)), bgr.shape[0])
+            below = is_cloud_bgr(bgr[y1:y2, x0:x1], min_channel, min_red_blue_ratio)[:, columns]
+            cont = below.mean(axis=1) >= ROW_SHARE if below.size else np.zeros(0, bool)
+            run = int(np.argmin(cont)) if (~cont).any() else len(cont)
+            base_v = (y1 + run) / scale
+    rr = np.array([t[0] for t in tiles])
+    cc = np.array([t[1] for t in tiles])
+    return PixelCloud(u, math.hypot(0.5, PIXEL_SIGMA_U), base_v, math.hypot(0.5, PIXEL_SIGMA_BASE), width,
+                      float(evidence[rr, cc].sum()), True, tuple(tiles))
 
 
 def attach_clouds(result, threshold: float, min_channel: float) -> None:

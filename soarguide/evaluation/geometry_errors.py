@@ -9,7 +9,8 @@ places and sizes over the sky part of the frame, drawn as the simulated
 camera draws them (the sprite's ``x`` its middle, its flat base at
 ``y + 0.35 size``).  Each frame goes through the configured detector and
 ``cloud_geometry.measure_clouds`` exactly as in the app; each true cloud is
-matched to the measured cloud whose tiles hold its middle.  Printed and
+matched to the measured cloud whose tiles hold its middle (of several,
+the one whose middle column is nearest).  Printed and
 written (``--out``, the Monte Carlo's ``config/perception/geometry.json``):
 
 - ``u_sigma_px``, ``base_sigma_px``: robust spreads (1.4826 x the median
@@ -18,6 +19,10 @@ written (``--out``, the Monte Carlo's ``config/perception/geometry.json``):
 - ``u_bias_px``, ``base_bias_px``: median signed errors;
 - ``from_pixels_share``: the share of matched clouds measured from pixels
   (the rest fell back to their tiles' geometry), ``base_seen_share``;
+- ``separate_share``: the share of matched clouds measured as a cloud of
+  their own (no other true cloud matched to the same measured cloud);
+  ``spare_per_cloud``: measured clouds no true cloud was matched to (a
+  cloud's towers measured apart, haze), per true cloud;
 - ``tile_u_sigma_px``, ``tile_base_sigma_px``: the same spreads for the
   tiles' geometry alone, on the same clouds (what the finer geometry buys).
 
@@ -67,8 +72,10 @@ def measure(settings: Settings, frames: int, seed: int = 0) -> dict:
     threshold = settings.tracks.tile_evidence
     du, dv, tu, tv = [], [], [], []
     matched = from_px = seen = clouds = 0
+    separate = spare = 0
     for _ in range(frames):
         img, truth = random_frame(rng, width, height, horizon)
+        owners: list[int] = []
         r = det.detect(img)
         attach_clouds(r, threshold, settings.detector.colour.min_channel)
         usable = ~np.asarray(r.excluded, bool)
@@ -81,7 +88,10 @@ def measure(settings: Settings, frames: int, seed: int = 0) -> dict:
             m = [c for c in r.clouds if cell in c.tiles]
             if not m:
                 continue
-            c = m[0]
+            # Several measured clouds may share the tile (clouds apart in the image are measured apart): the
+            # one whose middle is nearest is this cloud's.
+            c = min(m, key=lambda x: abs(x.u_px / sx - u))
+            owners.append(id(c))
             t = next((x for x in tiles if cell in x.tiles), None)
             matched += 1
             from_px += c.from_pixels
@@ -92,12 +102,16 @@ def measure(settings: Settings, frames: int, seed: int = 0) -> dict:
                 dv.append(c.base_v_px / sy - v)
                 tu.append(t.u_px / sx - u)
                 tv.append(t.base_v_px / sy - v)
+        separate += sum(1 for o in owners if owners.count(o) == 1)
+        spare += sum(1 for c in r.clouds if c.from_pixels and id(c) not in owners)
     du_a, dv_a, tu_a, tv_a = (np.array(x) for x in (du, dv, tu, tv))
     return {
         "what": "pixel geometry of detected clouds against rendered truth (soarguide.evaluation.geometry_errors)",
         "detector": settings.detector.method, "frames": frames, "seed": seed, "clouds": clouds,
         "matched_share": round(matched / max(clouds, 1), 3),
-        "from_pixels_share": round(from_px / max(matched, 1), 3), "base_seen_share": round(seen / max(matched, 1), 3),
+        "from_pixels_share": round(from_px / max(matched, 1), 3),
+        "separate_share": round(separate / max(matched, 1), 3),
+        "spare_per_cloud": round(spare / max(clouds, 1), 3), "base_seen_share": round(seen / max(matched, 1), 3),
         "compared": len(du),
         "u_sigma_px": _robust_sigma(du_a), "base_sigma_px": _robust_sigma(dv_a),
         "u_bias_px": None if not du else float(np.median(du_a)), "base_bias_px": None if not dv else float(np.median(dv_a)),

@@ -30,7 +30,8 @@ import numpy as np
 from scipy.special import ndtr as _phi   # the standard normal CDF (scipy comes with filterpy)
 
 from soarguide.camera import CameraModel
-from soarguide.detector.cloud_geometry import (PIXEL_SIGMA_BASE, PIXEL_SIGMA_U, PixelCloud, clouds_in_tiles,
+from soarguide.detector.cloud_geometry import (MIN_CLOUD_PIXELS, PIXEL_SIGMA_BASE, PIXEL_SIGMA_U, ROW_SHARE,
+                                               SEPARATING_GAP_PX, PixelCloud, clouds_in_tiles, join_near_boxes,
                                                tile_geometry)
 from soarguide.pose import Pose
 from soarguide.settings import Settings
@@ -134,45 +135,96 @@ class SimulatedDetector:
 
     def _clouds(self, evidence: np.ndarray, boxes, pitch_deg: float, roll_deg: float) -> tuple[PixelCloud, ...]:
         """The clouds the real pipeline would report (``cloud_geometry``): the flagged tiles grouped as
-        ``clouds_in_tiles`` groups them; each group's geometry is that of the true cloud covering most of it,
-        projected through the camera model, with the pixel errors measured on rendered skies
-        (``PIXEL_SIGMA_U``, ``PIXEL_SIGMA_BASE``); a group no cloud covers (a false detection) gets its tiles'
-        geometry.  The base is seen as the real measurement sees it: within the group's tiles, or at their
-        lower edge when the tile below is sky the detector did not flag; not at all when it lies lower and
-        the tile below is not sky."""
+        ``clouds_in_tiles`` groups them; within a group, the true clouds in its tiles, each the bounding box of
+        its angular box projected through the camera model and cut to the group's tiles, are one measured
+        cloud when their boxes lie closer than the separating gap (``cloud_parts``: pixels cannot tell
+        clouds that touch in the image apart) and separate clouds otherwise.  Each measured cloud has its
+        members' geometry as the pixels would give it: the middle column weighted by visible area, the width
+        over all of them, the base the lowest row under ``ROW_SHARE`` of that width; then the pixel errors
+        measured on rendered skies (``PIXEL_SIGMA_U``, ``PIXEL_SIGMA_BASE``).  A group no cloud covers (a
+        false detection) gets its tiles' geometry.  The base is seen as the real measurement sees it: within
+        the group's tiles, or at their lower edge when the tile below is sky the detector did not flag; not at
+        all when it lies lower and the tile below is not sky."""
         w, h = self.camera.width, self.camera.height
         flagged = self.analysed & (evidence >= self.cloud_threshold)
         if not flagged.any():
             return ()
-        ch = h / self.rows
-        out = []
+        cw, ch = w / self.cols, h / self.rows
+        out: list[PixelCloud] = []
         for tiles in clouds_in_tiles(flagged, self.analysed):
             rr = np.array([t[0] for t in tiles])
             cc = np.array([t[1] for t in tiles])
             if boxes is None or not (boxes[0][rr, cc] >= COVER_FOR_CUMULIFORM).any():
-                out.append(tile_geometry(tiles, self.analysed, evidence, w / self.cols, ch, self.rows))
+                out.append(tile_geometry(tiles, self.analysed, evidence, cw, ch, self.rows))
                 continue
-            share, rel, el_lo, el_hi, half = boxes
-            k = int(np.argmax(share[rr, cc].sum(axis=0)))
-            u, v_mid, front = self.camera.project(rel[k], 0.5 * (el_lo[k] + el_hi[k]), pitch_deg, roll_deg)
-            _, v_base, _ = self.camera.project(rel[k], el_lo[k], pitch_deg, roll_deg)
-            if not front:
-                continue
-            u = float(u) + PIXEL_SIGMA_U * self.rng.standard_normal()
-            v_base = float(v_base) + PIXEL_SIGMA_BASE * self.rng.standard_normal()
+            parts = self._parts(tiles, rr, cc, boxes, pitch_deg, roll_deg)
             bottom = (rr.max() + 1) * ch
             below_sky = all(r + 1 < self.rows and self.analysed[r + 1, c] for r, c in tiles if r == rr.max())
-            base: float | None = v_base
-            if v_base > bottom:
-                # As cloud_geometry looks for it: on into the sky tile below (to its lower edge), never past one
-                # that is not sky.
-                base = min(v_base, bottom + ch) if below_sky else None
-            # Its two edges each as uncertain as its middle (an assumption: the width is not measured apart).
-            width = 2.0 * self.camera.focal_px * math.tan(math.radians(min(float(half[k]), 80.0)))
-            width = max(2.0, width + math.sqrt(2.0) * PIXEL_SIGMA_U * self.rng.standard_normal())
-            out.append(PixelCloud(u, math.hypot(0.5, PIXEL_SIGMA_U), base, math.hypot(0.5, PIXEL_SIGMA_BASE), width,
-                                  float(evidence[rr, cc].sum()), True, tuple(tiles)))
+            for u, width, v_base, own in parts:
+                u = float(u) + PIXEL_SIGMA_U * self.rng.standard_normal()
+                v_base = float(v_base) + PIXEL_SIGMA_BASE * self.rng.standard_normal()
+                base: float | None = v_base
+                if v_base > bottom:
+                    # As cloud_geometry looks for it: on into the sky tile below (to its lower edge), never past
+                    # one that is not sky.
+                    base = min(v_base, bottom + ch) if below_sky else None
+                # Its two edges each as uncertain as its middle (an assumption: the width is not measured apart).
+                width = max(2.0, width + math.sqrt(2.0) * PIXEL_SIGMA_U * self.rng.standard_normal())
+                ro = np.array([t[0] for t in own])
+                co = np.array([t[1] for t in own])
+                out.append(PixelCloud(u, math.hypot(0.5, PIXEL_SIGMA_U), base, math.hypot(0.5, PIXEL_SIGMA_BASE),
+                                      width, float(evidence[ro, co].sum()), True, own))
         return tuple(out)
+
+    def _parts(self, tiles: list[tuple[int, int]], rr: np.ndarray, cc: np.ndarray, boxes, pitch_deg: float,
+               roll_deg: float) -> list[tuple[float, float, float, tuple[tuple[int, int], ...]]]:
+        """(middle u, width, base v, own tiles) of each cloud the pixels of one tile group would make, in px.
+
+        Members: true clouds with a share of the group's tiles, in front of the camera, whose visible box holds
+        at least ``MIN_CLOUD_PIXELS``.  Boxes join as ``cloud_geometry.join_near_boxes`` joins the pixels'."""
+        share, rel, el_lo, el_hi, half = boxes
+        cw, ch = self.camera.width / self.cols, self.camera.height / self.rows
+        gx0, gx1 = cc.min() * cw, (cc.max() + 1) * cw
+        gy0, gy1 = rr.min() * ch, (rr.max() + 1) * ch
+        ks = np.nonzero(share[rr, cc].sum(axis=0) > 0)[0]
+        if not len(ks):
+            return []
+        # The four corners of each member's angular box, and its base's middle, through the camera.
+        b = np.stack([rel[ks] - half[ks], rel[ks] + half[ks], rel[ks] - half[ks], rel[ks] + half[ks], rel[ks]], 1)
+        e = np.stack([el_lo[ks], el_lo[ks], el_hi[ks], el_hi[ks], el_lo[ks]], 1)
+        u, v, front = self.camera.project(b, e, pitch_deg, roll_deg)
+        members = []
+        for i, k in enumerate(ks):
+            if not front[i].all():
+                continue
+            x0, x1 = max(gx0, float(u[i, :4].min())), min(gx1, float(u[i, :4].max()))
+            y0, y1 = max(gy0, float(v[i, :4].min())), min(gy1, float(v[i, :4].max()))
+            if x1 <= x0 or y1 <= y0 or (x1 - x0) * (y1 - y0) < MIN_CLOUD_PIXELS:
+                continue
+            members.append([x0, x1, y0, y1, float(v[i, 4]), (x1 - x0) * (y1 - y0)])
+        if not members:
+            return []
+        roots = join_near_boxes([(m[0], m[1], m[2], m[3]) for m in members], SEPARATING_GAP_PX)
+        groups: dict[int, list[list[float]]] = {}
+        for root, m in zip(roots, members):
+            groups.setdefault(root, []).append(m)
+        out = []
+        for ms in groups.values():
+            area = np.array([m[5] for m in ms])
+            mid = np.array([0.5 * (m[0] + m[1]) for m in ms])
+            lo, hi = min(m[0] for m in ms), max(m[1] for m in ms)
+            # The base: the lowest member base under which ROW_SHARE of the cloud's width is still cloud.
+            base = max(ms, key=lambda m: m[1] - m[0])[4]          # none qualifies: the widest member's
+            for m in sorted(ms, key=lambda m: -m[4]):
+                row = min(m[4], m[3]) - 0.5
+                covered = sum(x[1] - x[0] for x in ms if x[2] <= row <= x[3])
+                if covered >= ROW_SHARE * (hi - lo):
+                    base = m[4]
+                    break
+            own = tuple(t for t in tiles if any(m[0] < (t[1] + 1) * cw and m[1] > t[1] * cw and
+                                                m[2] < (t[0] + 1) * ch and m[3] > t[0] * ch for m in ms))
+            out.append((float(np.average(mid, weights=area)), hi - lo, base, own or tuple(tiles)))
+        return out
 
     def observe(self, sky: SkyMap, atmosphere: Atmosphere, t: float, pose: Pose) -> None:
         evidence, _ = self.frame(atmosphere, t, pose.north_m, pose.east_m, pose.alt_m, pose.heading_deg,

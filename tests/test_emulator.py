@@ -251,7 +251,51 @@ def test_an_upload_cut_off_half_way(sim):
         assert (after[1].x, after[1].y, after[1].z) == (475000000, 85500000, pytest.approx(123.45))
         assert item_tuple(after[2]) == before[2] and item_tuple(after[3]) == before[3]   # old items left
     else:
+        # MavlinkMissionManager::send: "Operation timeout", back to idle, no MISSION_ACK
+        assert gcs.wait("STATUSTEXT", 15.0, since=t, cond=lambda m: m.text == "Operation timeout") is not None
+        assert gcs.wait("MISSION_ACK", 0.0, since=t) is None
         assert [item_tuple(m) for m in after] == before
+
+
+def test_px4_ignores_an_item_out_of_turn_or_from_another_sender_and_keeps_its_upload(sim):
+    """PX4 (mavlink_mission.cpp handle_mission_item_both): an item other than the one asked for is ignored
+    ("Item sequence not expected, ignore item") and the item is asked for again within the 250 ms retry; one
+    from another system on the same link gets "REJ. MIS ITEM: partner id mismatch" and no MISSION_ACK; a
+    second MISSION_COUNT from the uploader after item 0 gets "WPM: REJ. CMD: Busy" and MAV_MISSION_ERROR
+    (handle_mission_count); the upload goes on and completes."""
+    kind, gcs, _ = sim
+    if is_ap(kind):
+        pytest.skip("PX4's rule")
+    assert gcs.upload_mission(five_items()) == mav.MAV_MISSION_ACCEPTED
+    items = gcs.download_mission()
+    t = time.monotonic()
+    gcs.conn.mav.mission_count_send(1, 1, len(items), 0)
+    assert gcs.wait_request(0, 3.0, since=t) is not None
+
+    def send(m, seq):
+        gcs.conn.mav.mission_item_int_send(1, 1, seq, m.frame, m.command, 0, m.autocontinue, m.param1, m.param2,
+                                           m.param3, m.param4, m.x, m.y, m.z, 0)
+
+    sent = time.monotonic()
+    send(items[1], 1)
+    assert gcs.wait_request(0, 3.0, since=sent) is not None                  # asked again ...
+    gcs.conn.mav.srcSystem = 7                                               # ... another system, same link
+    sent = time.monotonic()
+    send(items[0], 0)
+    gcs.conn.mav.srcSystem = 255
+    assert gcs.wait("STATUSTEXT", 3.0, since=sent, cond=lambda m: "partner id mismatch" in m.text) is not None
+    send(items[0], 0)
+    assert gcs.wait_request(1, 3.0, since=sent) is not None
+    sent = time.monotonic()
+    gcs.conn.mav.mission_count_send(1, 1, 1, 0)
+    busy = gcs.wait("MISSION_ACK", 3.0, since=sent)
+    assert busy is not None and busy.type == mav.MAV_MISSION_ERROR and "WPM: REJ. CMD: Busy" in gcs.texts
+    assert gcs.wait("MISSION_ACK", 0.0, since=t, cond=lambda a: a.type != mav.MAV_MISSION_ERROR) is None
+    for m in items[1:]:
+        send(m, m.seq)
+        time.sleep(0.05)
+    assert gcs.wait("MISSION_ACK", 5.0, since=sent, cond=lambda a: a.type == mav.MAV_MISSION_ACCEPTED) is not None
+    assert [item_tuple(m) for m in gcs.download_mission()] == [item_tuple(m) for m in items]
 
 
 def test_an_upload_holds_ardupilots_mission_against_every_other_link(sim):

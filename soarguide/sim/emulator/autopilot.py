@@ -32,6 +32,9 @@ FENCE_COMMANDS = {5000, 5001, 5002, 5003, 5004}
 HEARTBEAT_HZ = 1.0
 # MissionItemProtocol::update: wp_recv_timeout_ms = 1000 + the link's stream slowdown (0 on a clear link)
 ARDUPILOT_ITEM_REREQUEST_S = 1.0
+# mavlink_mission.h MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT (250000 us): MavlinkMissionManager::send asks again
+# for the item it waits for every 250 ms until the transfer times out
+PX4_ITEM_REREQUEST_S = 0.25
 A = mav  # MAVLink constants
 
 # Messages the emulator can produce, by id (for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE).
@@ -219,9 +222,10 @@ class AutopilotEmulator:
                     log.error("emulator: %s from %s not handled: %r", msg.get_type(), link.name, exc)
             if link.upload is not None and link.upload.stale(self.pers.mission_upload_timeout_s):
                 self._upload_timed_out(link)
-            elif (link.upload is not None and self.pers.name == "ardupilot"
-                  and time.monotonic() - link.upload.last_request > ARDUPILOT_ITEM_REREQUEST_S):
-                # MissionItemProtocol::update: "resend request if we haven't gotten one"
+            elif (link.upload is not None and time.monotonic() - link.upload.last_request >
+                  (ARDUPILOT_ITEM_REREQUEST_S if self.pers.name == "ardupilot" else PX4_ITEM_REREQUEST_S)):
+                # MissionItemProtocol::update: "resend request if we haven't gotten one"; PX4
+                # MavlinkMissionManager::send: "try to request item again after timeout"
                 self._request_item(link, link.upload, link.upload.next_seq())
         return n
 
@@ -270,12 +274,16 @@ class AutopilotEmulator:
     # -- missions
     def _upload_timed_out(self, link: Link) -> None:
         """An abandoned transfer.  ArduPilot (MissionItemProtocol::update): no item for upload_timeout_ms, then
-        "Mission upload timeout" and MISSION_ACK OPERATION_CANCELLED on the uploading link; PX4 drops it."""
+        "Mission upload timeout" and MISSION_ACK OPERATION_CANCELLED on the uploading link.  PX4
+        (MavlinkMissionManager::send): "Operation timeout" and back to idle, with no MISSION_ACK; the old
+        mission stays active (the partial items went to the dataman's inactive slot)."""
         up = link.upload
         link.upload = None
         if up is not None and self.pers.name == "ardupilot":
             self.core.text(A.MAV_SEVERITY_WARNING, "Mission upload timeout")
             link.conn.mav.mission_ack_send(up.sysid, up.compid, A.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+        elif up is not None:
+            self.core.text(A.MAV_SEVERITY_CRITICAL, "Operation timeout")
 
     def _receiving(self, mtype: int) -> Link | None:
         """ArduPilot's link with an upload of this mission type in progress, if any.  One MissionItemProtocol
@@ -347,6 +355,8 @@ class AutopilotEmulator:
             self.fence = []
             self._ack(link, msg, A.MAV_MISSION_ACCEPTED, mtype)
             return
+        if self.pers.name == "px4" and self._px4_count_refused(link, msg):
+            return
         busy = self._receiving(mtype)
         if busy is not None and (busy.upload.sysid, busy.upload.compid) != (msg.get_srcSystem(), msg.get_srcComponent()):
             # MissionItemProtocol::handle_mission_count: "someone is already uploading a mission.  If we are
@@ -363,6 +373,28 @@ class AutopilotEmulator:
         if self.pers.name == "ardupilot" and mtype == 0:
             self.core.mission.truncate(msg.count)   # at once, before any item (see mission.py)
         self._request_item(link, link.upload, 0)
+
+    def _px4_count_refused(self, link: Link, msg) -> bool:
+        """PX4's MISSION_COUNT rules while a transfer runs (mavlink_mission.cpp handle_mission_count), True when
+        it is answered here: on this link's upload, another sender gets MAV_MISSION_ERROR; the uploader itself,
+        before item 0, has its request for item 0 sent again (the count is not applied: "looks like our
+        MISSION_REQUEST was lost"), and after it gets "WPM: REJ. CMD: Busy" and MAV_MISSION_ERROR, the
+        upload going on.  An upload on another link (``_transfer_in_progress``, shared by every MAVLink
+        instance) refuses this one with MAV_MISSION_ERROR."""
+        up = link.upload
+        if up is not None:
+            if (msg.get_srcSystem(), msg.get_srcComponent()) != (up.sysid, up.compid):
+                self._ack(link, msg, A.MAV_MISSION_ERROR, getattr(msg, "mission_type", 0))
+            elif up.next_seq() == 0:
+                self._request_item(link, up, 0)
+            else:
+                self.core.text(A.MAV_SEVERITY_CRITICAL, "WPM: REJ. CMD: Busy")
+                link.conn.mav.mission_ack_send(up.sysid, up.compid, A.MAV_MISSION_ERROR, up.mission_type)
+            return True
+        if any(other.upload is not None for other in self.links if other is not link):
+            self._ack(link, msg, A.MAV_MISSION_ERROR, getattr(msg, "mission_type", 0))
+            return True
+        return False
 
     def _request_item(self, link: Link, up: Upload, seq: int) -> None:
         """Ask for item ``seq``: ArduPilot always with the plain MISSION_REQUEST
@@ -393,8 +425,14 @@ class AutopilotEmulator:
             repeat = self.pers.name == "px4" and link.last_upload_count and msg.seq == link.last_upload_count - 1
             self._ack(link, msg, A.MAV_MISSION_ACCEPTED if repeat else A.MAV_MISSION_ERROR)
             return
-        if msg.seq != up.next_seq():     # PX4 (ArduPilot answered INVALID_SEQUENCE above): asked for again
-            self._request_item(link, up, up.next_seq())
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != (up.sysid, up.compid):
+            # PX4 handle_mission_item_both (ArduPilot answered DENIED above): "REJ. MIS ITEM: partner id
+            # mismatch", no MISSION_ACK, the upload unchanged
+            self.core.text(A.MAV_SEVERITY_CRITICAL, "REJ. MIS ITEM: partner id mismatch")
+            return
+        if msg.seq != up.next_seq():
+            # PX4 (ArduPilot answered INVALID_SEQUENCE above): "Item sequence not expected, ignore item"; the
+            # 250 ms retry in the poll loop asks for the right one
             return
         item = MissionItem.from_msg(msg)
         if up.mission_type == FENCE:

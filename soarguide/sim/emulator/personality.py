@@ -39,8 +39,9 @@ class Personality:
     start_mode: str
     stream_groups: dict[int, list[str]] = field(default_factory=dict)   # REQUEST_DATA_STREAM (ArduPilot only)
     # An upload with no item for this long is abandoned, wall seconds (the peer's clock): ArduPilot's
-    # MissionItemProtocol upload_timeout_ms 8000; PX4's is kept at 2 s here (its 5 s protocol timeout shortens
-    # on a fast link; not emulated in detail).
+    # MissionItemProtocol upload_timeout_ms 8000.  PX4's is MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT, 5 s from
+    # the partner's last message (mavlink_mission.h, MavlinkMissionManager::send); 2 s here, stricter: a peer
+    # that pauses longer loses its upload in the emulator before it would on PX4.
     mission_upload_timeout_s: float = 2.0
 
     def mode(self, name: str) -> Mode:

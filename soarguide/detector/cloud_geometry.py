@@ -192,13 +192,14 @@ def cloud_parts(mask: np.ndarray, gap_px: float, min_pixels: float) -> list[np.n
     with fewer than ``min_pixels`` pixels are dropped (haze, specks).  Two clouds that touch in the image (one
     behind the other) stay one: the pixels cannot tell them apart."""
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return [mask] if n == 2 and int(stats[1, cv2.CC_STAT_AREA]) >= min_pixels else []
     boxes = [(float(st[0]), float(st[0] + st[2]), float(st[1]), float(st[1] + st[3])) for st in stats[1:n]]
-    roots = join_near_boxes(boxes, gap_px)
-    parts: dict[int, np.ndarray] = {}
-    for i, root in enumerate(roots):
-        part = parts.setdefault(root, np.zeros(mask.shape, bool))
-        part |= labels == i + 1
-    return [p for p in parts.values() if int(p.sum()) >= min_pixels]
+    roots = np.array(join_near_boxes(boxes, gap_px))
+    area = np.bincount(roots, weights=stats[1:n, cv2.CC_STAT_AREA], minlength=n)
+    keep = [int(r) for r in np.unique(roots) if area[r] >= min_pixels]
+    cloud_of = np.concatenate([[-1], roots])[labels]       # each pixel's cloud (a root index), -1 for sky
+    return [cloud_of == r for r in keep]
 
 
 def join_near_boxes(boxes: list[tuple[float, float, float, float]], gap_px: float) -> list[int]:

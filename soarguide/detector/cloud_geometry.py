@@ -96,21 +96,12 @@ def clouds_in_tiles(cloud: np.ndarray, usable: np.ndarray) -> list[list[tuple[in
                     r += 1
                 runs.append((c, top, r, r + 1 < rows and bool(usable[r + 1, c])))
             r += 1
-    parent = list(range(len(runs)))
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i, (ci, ti, bi, si) in enumerate(runs):
-        for j, (cj, tj, bj, sj) in enumerate(runs):
-            if cj == ci + 1 and bi == bj and si == sj and tj <= bi and ti <= bj:
-                parent[find(j)] = find(i)
+    roots = joined_roots(len(runs), ((i, j) for i, (ci, ti, bi, si) in enumerate(runs)
+                                     for j, (cj, tj, bj, sj) in enumerate(runs)
+                                     if cj == ci + 1 and bi == bj and si == sj and tj <= bi and ti <= bj))
     groups: dict[int, list[tuple[int, int]]] = {}
-    for i, (c, top, bottom, _) in enumerate(runs):
-        groups.setdefault(find(i), []).extend((r, c) for r in range(top, bottom + 1))
+    for root, (c, top, bottom, _) in zip(roots, runs):
+        groups.setdefault(root, []).extend((r, c) for r in range(top, bottom + 1))
     return list(groups.values())
 
 
@@ -205,7 +196,20 @@ def cloud_parts(mask: np.ndarray, gap_px: float, min_pixels: float) -> list[np.n
 def join_near_boxes(boxes: list[tuple[float, float, float, float]], gap_px: float) -> list[int]:
     """Each box's cloud (a root index) when boxes (x0, x1, y0, y1, px) closer than ``separating_gap`` join,
     transitively.  Shared by the measurement and the Monte Carlo's simulated detector."""
-    parent = list(range(len(boxes)))
+
+    def near(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
+        across = separating_gap(gap_px, a[1] - a[0], b[1] - b[0])
+        # Down the image only the plain gap: a cloud stands on its base in one piece, and a piece above a
+        # gap is a nearer cloud (or a far one's top below a near one's base).
+        return max(a[0], b[0]) - min(a[1], b[1]) < across and max(a[2], b[2]) - min(a[3], b[3]) < gap_px
+
+    return joined_roots(len(boxes), ((i, j) for i in range(len(boxes)) for j in range(i + 1, len(boxes))
+                                     if near(boxes[i], boxes[j])))
+
+
+def joined_roots(n: int, pairs) -> list[int]:
+    """Union-find: each of n items' group (a root index), items of each (i, j) pair in one group."""
+    parent = list(range(n))
 
     def find(i: int) -> int:
         while parent[i] != i:
@@ -213,15 +217,9 @@ def join_near_boxes(boxes: list[tuple[float, float, float, float]], gap_px: floa
             i = parent[i]
         return i
 
-    for i, a in enumerate(boxes):
-        for j in range(i + 1, len(boxes)):
-            b = boxes[j]
-            across = separating_gap(gap_px, a[1] - a[0], b[1] - b[0])
-            # Down the image only the plain gap: a cloud stands on its base in one piece, and a piece above a
-            # gap is a nearer cloud (or a far one's top below a near one's base).
-            if max(a[0], b[0]) - min(a[1], b[1]) < across and max(a[2], b[2]) - min(a[3], b[3]) < gap_px:
-                parent[find(j)] = find(i)
-    return [find(i) for i in range(len(boxes))]
+    for i, j in pairs:
+        parent[find(j)] = find(i)
+    return [find(i) for i in range(n)]
 
 
 def separating_gap(gap_px: float, width_a: float, width_b: float) -> float:

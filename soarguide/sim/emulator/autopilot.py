@@ -348,14 +348,15 @@ class AutopilotEmulator:
 
     def on_mission_count(self, link: Link, msg) -> None:
         mtype = getattr(msg, "mission_type", 0)
+        # PX4 checks its transfer state before anything else in the message (a fence clear included)
+        if self.pers.name == "px4" and self._px4_count_refused(link, msg):
+            return
         if mtype not in (0, FENCE):
             self._ack(link, msg, A.MAV_MISSION_UNSUPPORTED, mtype)   # rally points are not emulated
             return
         if mtype == FENCE and msg.count == 0:
             self.fence = []
             self._ack(link, msg, A.MAV_MISSION_ACCEPTED, mtype)
-            return
-        if self.pers.name == "px4" and self._px4_count_refused(link, msg):
             return
         busy = self._receiving(mtype)
         if busy is not None and (busy.upload.sysid, busy.upload.compid) != (msg.get_srcSystem(), msg.get_srcComponent()):

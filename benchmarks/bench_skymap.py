@@ -23,6 +23,7 @@ from soarguide.camera import CameraModel
 from soarguide.cloud_tracks import CloudSighting, CloudTracker
 from soarguide.pose import Pose
 from soarguide.ranking import AircraftState, Ranker
+from soarguide.search_plan import SearchPlan
 from soarguide.settings import Settings
 from soarguide.skymap import Observation, SkyMap
 
@@ -48,7 +49,8 @@ def main() -> None:
     s = Settings()
     rng = np.random.default_rng(0)
     sky = SkyMap(s.skymap, CameraModel(s.camera), seeded_tracker(s, args.tracks, rng))
-    ranker = Ranker(s.ranking, search_max_radius_m=s.guidance.search_max_radius_m)
+    ranker = Ranker(s.ranking, search=SearchPlan(s.guidance.search_step_m, s.guidance.search_sigmas,
+                                                s.guidance.search_max_radius_m))
     analysed = np.array([[True] * 4] * 3 + [[False] * 4])
     upd, rnk, counts = [], [], []
     for i in range(args.frames):

@@ -62,6 +62,7 @@ from typing import Any
 
 from soarguide.plugins import Intent
 from soarguide.ranking import AircraftState, Candidate, Ranker
+from soarguide.search_plan import SearchPlan, plan_rings, ring_path_m
 from soarguide.settings import GuidanceSettings, RankingSettings
 from soarguide.skymap import SkyMap
 
@@ -150,7 +151,8 @@ class GuidanceMachine:
     scan_note: str = ""           # what it waits for, or how it ended
 
     def __post_init__(self) -> None:
-        self.ranker = Ranker(self.ranking, search_max_radius_m=self.settings.search_max_radius_m)
+        g = self.settings
+        self.ranker = Ranker(self.ranking, search=SearchPlan(g.search_step_m, g.search_sigmas, g.search_max_radius_m))
 
     # ----------------------------------------------------------- helpers
     def _go(self, to: State, t: float, reason: str) -> None:
@@ -196,7 +198,7 @@ class GuidanceMachine:
         dest_bearing = None
         if x.destination is not None:
             dest_bearing = math.degrees(math.atan2(x.destination[1] - x.east_m, x.destination[0] - x.north_m)) % 360
-        aircraft = AircraftState(x.alt_m, x.heading_deg, dest_bearing, x.north_m, x.east_m)
+        aircraft = AircraftState(x.alt_m, x.heading_deg, dest_bearing, x.north_m, x.east_m, x.wind_ne_mps)
         best, self.candidates = self.ranker.update(self.sky, aircraft, self._exclude(x.north_m, x.east_m))
         s = self.settings
         out: list[Intent] = []
@@ -406,17 +408,15 @@ class GuidanceMachine:
 
     def _ring_time(self, radius_m: float) -> float:
         speed = self._last.ground_speed_mps if self._last is not None else 12.0
-        return 1.1 * 2.0 * math.pi * radius_m / max(speed, 3.0)
+        return ring_path_m(radius_m) / max(speed, 3.0)
 
     def search_rings(self, c: Candidate) -> list[float]:
-        """The search around a tracked cloud: circles ``search_step_m`` apart, the first at half a step, out to
-        ``search_sigmas`` of its error ellipse's major axis (at least one, at most ``search_max_radius_m``)."""
-        s = self.settings
-        reach = min(s.search_sigmas * c.sigma_major_m, s.search_max_radius_m)
-        rings = [s.search_step_m / 2.0]
-        while rings[-1] + s.search_step_m / 2.0 < reach and rings[-1] + s.search_step_m <= s.search_max_radius_m:
-            rings.append(rings[-1] + s.search_step_m)
-        return rings
+        """The search around a tracked cloud: the circles its ranking planned (those the height left on arrival
+        pays for, ``soarguide.search_plan``), else circles ``search_step_m`` apart out to ``search_sigmas`` of
+        its error ellipse's major axis; at least one, at most ``search_max_radius_m``."""
+        if c.search_rings_m:
+            return list(c.search_rings_m)
+        return plan_rings(c.sigma_major_m, self.ranker.search or SearchPlan()) or [self.settings.search_step_m / 2.0]
 
     def _fly_rings(self, x: Inputs, dist: float, out: list[Intent]) -> str | None:
         """A tracked target's search: each circle timed from when the aircraft is on it, then the next; after

@@ -32,11 +32,16 @@ position (``rank_tracks``): distance and bearing from where the aircraft is
 now, elevation of its estimated base, and, instead of a band's span, the
 track's position covariance: the chance of reaching it is the normal CDF of
 (reach - distance) over the distance's sigma along the line of sight; the
-chance of finding its core is the share of its error ellipse the search
-covers (``search_max_radius_m``, a round Gaussian of the ellipse's
-geometric-mean sigma); the chance it still lifts comes from its growth (a
+chance of finding its core is the share of its error ellipse its search
+covers (a round Gaussian of the ellipse's geometric-mean sigma), the search
+being the circles the height left on arrival pays for
+(``soarguide.search_plan``); the chance it still lifts comes from its growth (a
 logistic of its size trend, ``GROWTH_SCALE_PER_MIN``; 0.5 while unknown).  The
 score multiplies all three into the grid's score terms.
+
+Reach knows the wind when the autopilot sends an estimate: the still-air
+range is scaled by the ground speed along each candidate's bearing over the
+airspeed (``cruise_speed_mps``), the wind triangle a glide computer solves.
 
 ``Ranker`` adds hysteresis: the chosen target changes only when a new one
 beats it by ``hysteresis_margin`` or the old one fades or becomes unreachable.
@@ -52,6 +57,8 @@ import numpy as np
 
 from soarguide.angles import angle_diff
 from soarguide.cloud_tracks import CloudTracker
+from soarguide.search_plan import SearchPlan, plan_rings
+from soarguide.search_plan import find_probability as search_find_probability
 from soarguide.settings import RankingSettings
 from soarguide.skymap import SkyMap
 
@@ -83,6 +90,7 @@ class Candidate:
     find_probability: float = 1.0   # chance the search finds its core (the share of its ellipse searched)
     lift_probability: float = 1.0   # chance it still lifts (from its growth)
     placed: bool = True             # its position is known well enough to be a target (max_target_sigma_m)
+    search_rings_m: tuple[float, ...] = ()   # a track's search circles the height left on arrival pays for
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -101,6 +109,7 @@ class AircraftState:
     destination_bearing_deg: float | None = None
     north_m: float = 0.0             # local position (same frame as the sky map's viewpoints)
     east_m: float = 0.0
+    wind_ne_mps: tuple[float, float] | None = None   # the autopilot's wind estimate (blowing toward); None: still air
 
 
 def estimate_distance(elevation_deg: float, alt_m: float, s: RankingSettings) -> tuple[float, bool]:
@@ -112,7 +121,32 @@ def estimate_distance(elevation_deg: float, alt_m: float, s: RankingSettings) ->
 
 
 def glide_range_m(alt_m: float, s: RankingSettings) -> float:
+    """The still-air glide range above the floor, with the safety margin, m."""
     return max(0.0, alt_m - s.alt_min_m) * s.glide_ratio * s.safety_margin
+
+
+def ground_speed_along(bearing_deg: float, airspeed_mps: float, wind_ne_mps: tuple[float, float] | None) -> float:
+    """Ground speed flying along ``bearing_deg`` at ``airspeed_mps`` in the wind, m/s (0: no way made).
+
+    The heading is crabbed into the crosswind so the track holds the bearing: the crosswind takes its share of
+    the airspeed and the along-track wind adds (a glide computer's wind triangle)."""
+    if wind_ne_mps is None:
+        return airspeed_mps
+    b = math.radians(bearing_deg)
+    un, ue = math.cos(b), math.sin(b)
+    along = wind_ne_mps[0] * un + wind_ne_mps[1] * ue
+    cross = wind_ne_mps[1] * un - wind_ne_mps[0] * ue
+    if abs(cross) >= airspeed_mps:
+        return 0.0
+    return max(0.0, math.sqrt(airspeed_mps ** 2 - cross ** 2) + along)
+
+
+def glide_range_along_m(aircraft: AircraftState, s: RankingSettings, bearing_deg: float) -> float:
+    """The glide range over the ground along ``bearing_deg``, m: the still-air range scaled by ground speed over
+    airspeed (the height lost per second is the polar's, the ground covered per second the wind's), so a
+    cloud upwind is nearer the edge of reach than the same cloud downwind.  Still air without an estimate."""
+    still = glide_range_m(aircraft.alt_m, s)
+    return still * ground_speed_along(bearing_deg, s.cruise_speed_mps, aircraft.wind_ne_mps) / s.cruise_speed_mps
 
 
 @dataclass(frozen=True)
@@ -260,10 +294,14 @@ def _normal_cdf(x: float) -> float:
 
 
 def rank_tracks(tracker: CloudTracker, aircraft: AircraftState, s: RankingSettings, t: float,
-                search_max_radius_m: float | None = None,
+                search: SearchPlan | None = None,
                 exclude: Callable[[Candidate], bool] | None = None) -> list[Candidate]:
-    """The confirmed cloud tracks as candidates at time t, best first (reachable before unreachable)."""
-    reach = glide_range_m(aircraft.alt_m, s)
+    """The confirmed cloud tracks as candidates at time t, best first (reachable before unreachable).
+
+    Each one's reach is the glide range over the ground along its bearing (the wind's share, when the
+    autopilot sends an estimate); with a ``search`` plan, the circles planned around it are those the height
+    left on arrival pays for, and its chance of being found is the share of its ellipse they sweep.  A cloud
+    with no height left to search even its first circle is not reachable."""
     out: list[Candidate] = []
     tracks, xs, ps = tracker.confirmed_at(t)
     if not tracks:
@@ -282,33 +320,43 @@ def rank_tracks(tracker: CloudTracker, aircraft: AircraftState, s: RankingSettin
         x = xs[k]
         dist, sigma_d, major, minor = float(dists[k]), float(sigma_ds[k]), float(majors[k]), float(minors[k])
         bearing = math.degrees(math.atan2(float(de[k]), float(dn[k]))) % 360.0
+        reach = glide_range_along_m(aircraft, s, bearing)
         p_reach = _normal_cdf((reach - dist) / sigma_d)
+        rings: list[float] = []
         p_find = 1.0
-        if search_max_radius_m is not None:
-            var = max(major * minor, 1.0)
-            p_find = 1.0 - math.exp(-search_max_radius_m ** 2 / (2.0 * var))
+        if search is not None:
+            # The path the height left at the cloud pays for: the ground still in reach there, flown back
+            # into air path at the ground speed's ratio (circles are flown round, the wind on every side).
+            vg = ground_speed_along(bearing, s.cruise_speed_mps, aircraft.wind_ne_mps)
+            left_m = max(0.0, reach - dist) * (s.cruise_speed_mps / vg) if vg > 0 else 0.0
+            rings = plan_rings(major, search, left_m)
+            p_find = search_find_probability(rings, search, major, minor)
         g = tr.growth_per_min()
         p_lift = 0.5 if g is None else 1.0 / (1.0 + math.exp(-g / GROWTH_SCALE_PER_MIN))
         base = float(x[2])
         elev = math.degrees(math.atan2(base - aircraft.alt_m, max(dist, 1.0)))
         known = major <= s.max_target_sigma_m
-        reachable = p_reach >= s.min_reach_probability and base > aircraft.alt_m and known
+        searchable = search is None or bool(rings)
+        reachable = p_reach >= s.min_reach_probability and base > aircraft.alt_m and known and searchable
         score = _score_terms(tr.evidence, elev, dist, bearing, reach, aircraft, s) * p_reach * p_find * p_lift
         where = f"track {tr.id}: {dist:.0f} m away (+-{sigma_d:.0f} m), base {base:.0f} m"
         if not known:
             reason = f"not yet placed well enough: {where}, position +-{major:.0f} m (a target needs " \
                      f"+-{s.max_target_sigma_m:.0f} m)"
-        elif not reachable:
+        elif p_reach < s.min_reach_probability or base <= aircraft.alt_m:
             reason = f"not reachable: {where}; {p_reach:.0%} chance within the {reach:.0f} m glide range " \
                      f"(needs {s.min_reach_probability:.0%})"
+        elif not searchable:
+            reason = f"not reachable: {where}; no height left on arrival to search even the first circle"
         else:
-            reason = (f"evidence {tr.evidence:.1f}, {where}, {p_reach:.0%} reach, {p_find:.0%} find, "
+            searched = f", {len(rings)} search circle(s) out to {rings[-1]:.0f} m" if rings else ""
+            reason = (f"evidence {tr.evidence:.1f}, {where}, {p_reach:.0%} reach, {p_find:.0%} find{searched}, "
                       f"{p_lift:.0%} still lifting")
         cand = Candidate(bearing, elev, dist, True, reachable, tr.evidence, score, reason,
                          distance_far_m=dist + 2.0 * sigma_d, reach_probability=round(p_reach, 3), track_id=tr.id,
                          north_m=float(x[0]), east_m=float(x[1]), sigma_major_m=major, sigma_minor_m=minor,
                          base_agl_m=base, find_probability=round(p_find, 3), lift_probability=round(p_lift, 3),
-                         placed=known)
+                         placed=known, search_rings_m=tuple(rings))
         if exclude is not None and exclude(cand):
             continue
         out.append(cand)
@@ -317,7 +365,7 @@ def rank_tracks(tracker: CloudTracker, aircraft: AircraftState, s: RankingSettin
 
 
 def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_width_deg: float = 15.0,
-         exclude: Callable[[Candidate], bool] | None = None, search_max_radius_m: float | None = None) -> list[Candidate]:
+         exclude: Callable[[Candidate], bool] | None = None, search: SearchPlan | None = None) -> list[Candidate]:
     """All candidates above the evidence floor, best first (reachable before unreachable).
 
     ``exclude`` drops candidates the caller knows are useless (a thermal just
@@ -326,14 +374,14 @@ def rank(sky: SkyMap, aircraft: AircraftState, s: RankingSettings, quadrant_widt
     tracker; from its bins otherwise.
     """
     if s.source == "tracks" and sky.tracks is not None:
-        return rank_tracks(sky.tracks, aircraft, s, sky.track_time(), search_max_radius_m, exclude)
-    reach = glide_range_m(aircraft.alt_m, s)
+        return rank_tracks(sky.tracks, aircraft, s, sky.track_time(), search, exclude)
     out: list[Candidate] = []
     for sight in find_candidates(sky, quadrant_width_deg, min_evidence=s.min_evidence):
         evidence, elev = sight.evidence, sight.elevation_deg
         if evidence < s.min_evidence:
             continue
         bearing, dist, known = reproject(sight.bearing_deg, elev, sight.viewpoint, aircraft, s)
+        reach = glide_range_along_m(aircraft, s, bearing)
         _, far, far_known = reproject(sight.bearing_deg, sight.elevation_low_deg, sight.viewpoint, aircraft, s)
         # The risk of arriving too low: the chance the base lies within the (safety-margined) glide range.
         p_reach = reach_probability(sight, aircraft, s, reach) if known else 0.0
@@ -368,16 +416,16 @@ class Ranker:
     """Ranking with hysteresis so the target heading does not flap frame to frame."""
 
     def __init__(self, settings: RankingSettings, quadrant_width_deg: float = 15.0,
-                 search_max_radius_m: float | None = None) -> None:
+                 search: SearchPlan | None = None) -> None:
         self.settings = settings
         self.quadrant_width_deg = quadrant_width_deg
-        self.search_max_radius_m = search_max_radius_m
+        self.search = search
         self.target: Candidate | None = None
         self.switches = 0
 
     def update(self, sky: SkyMap, aircraft: AircraftState,
                exclude: Callable[[Candidate], bool] | None = None) -> tuple[Candidate | None, list[Candidate]]:
-        cands = rank(sky, aircraft, self.settings, self.quadrant_width_deg, exclude, self.search_max_radius_m)
+        cands = rank(sky, aircraft, self.settings, self.quadrant_width_deg, exclude, self.search)
         reachable = [c for c in cands if c.reachable]
         best = reachable[0] if reachable else None
         current = None

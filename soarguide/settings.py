@@ -252,6 +252,9 @@ class RankingSettings:
     fallback_distance_m: float = param(6000.0, "m", "distance assumed when the elevation is too low to tell", min=100.0, max=1e6)
     glide_ratio: float = param(13.6 / 0.367, "-", "distance per height lost (paper: 13.6 m/s at 0.367 m/s sink)", min=1.0, max=200.0)
     safety_margin: float = param(0.8, "-", "share of the still-air glide range that may be used", min=0.05, max=1.0)
+    cruise_speed_mps: float = param(13.6, "m/s", "airspeed at which the glide ratio holds (AIRSPEED_CRUISE or "
+                                    "FW_AIRSPD_TRIM; paper: 13.6 m/s), for the ground speed a wind leaves along a "
+                                    "bearing", min=1.0, max=100.0)
     alt_min_m: float = param(100.0, "m", "safe floor above the ground (SOAR_ALT_MIN)", min=0.0, max=10000.0)
     min_reach_probability: float = param(0.8, "-", "a cloud is a target only when at least this share of the "
                                          "distances its base's elevation span allows lies within the glide "

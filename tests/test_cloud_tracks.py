@@ -11,7 +11,8 @@ from soarguide.detector import create_detector
 from soarguide.detector.cloud_geometry import attach_clouds, clouds_in_tiles, measure_clouds, measure_tile_clouds
 from soarguide.guidance import GuidanceMachine, Inputs
 from soarguide.pose import Pose
-from soarguide.ranking import AircraftState, rank
+from soarguide.ranking import AircraftState, ground_speed_along, rank
+from soarguide.search_plan import SearchPlan, plan_rings, ring_path_m
 from soarguide.settings import (CameraSettings, GuidanceSettings, RankingSettings, Settings, SkyMapSettings,
                                 TrackSettings)
 from soarguide.sim.render import CloudSprite, render_sky
@@ -187,7 +188,7 @@ def test_the_sky_map_keeps_a_track_where_the_cloud_is():
 def test_ranking_offers_the_track_at_its_position_with_its_chances():
     sky = tracked_sky()
     r = RankingSettings(cloud_base_agl_m=1500.0, source="tracks")
-    (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), r, search_max_radius_m=450.0)
+    (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), r, search=SearchPlan())
     assert c.track_id is not None and c.reachable
     assert math.hypot(c.north_m - 2500.0, c.east_m - 300.0) < 80.0
     assert 0.9 < c.find_probability <= 1.0 and c.reach_probability > 0.9
@@ -195,6 +196,48 @@ def test_ranking_offers_the_track_at_its_position_with_its_chances():
     (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), RankingSettings(cloud_base_agl_m=1500.0, source="tracks",
                                                                                 max_target_sigma_m=1.0))
     assert not c.reachable and "not yet placed" in c.reason
+
+
+def test_reach_knows_the_wind_a_cloud_upwind_is_out_of_reach_where_the_same_cloud_downwind_is_not():
+    # About 1800 m of track away at 700 m with the floor at 630 m: 70 m x 37 x 0.8 = 2075 m of still-air reach,
+    # so the cloud is within it; a 6 m/s wind blowing from the cloud shrinks the reach over the ground to
+    # (13.6 - 6) / 13.6 of that, 1160 m, and the same wind toward it stretches it.
+    sky = tracked_sky()
+    r = RankingSettings(cloud_base_agl_m=1500.0, source="tracks", alt_min_m=630.0)
+    (still,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), r)
+    assert still.reachable and 1500.0 < still.distance_m < 2000.0
+    (head,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0, wind_ne_mps=(-6.0, 0.0)), r)
+    assert not head.reachable and head.reach_probability < 0.01 and "not reachable" in head.reason
+    (tail,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0, wind_ne_mps=(6.0, 0.0)), r)
+    assert tail.reachable and tail.reach_probability >= still.reach_probability
+    # A crosswind as strong as the airspeed leaves no way to make along the bearing.
+    assert ground_speed_along(90.0, 13.6, (14.0, 0.0)) == 0.0
+    assert ground_speed_along(0.0, 13.6, (0.0, 8.0)) == pytest.approx(math.sqrt(13.6 ** 2 - 64.0))
+
+
+def test_the_search_planned_is_what_the_height_left_on_arrival_pays_for():
+    sky = tracked_sky()
+    plan = SearchPlan(step_m=80.0, sigmas=2.0, max_radius_m=450.0)
+    # A track known to a few tens of metres and plenty of height: the full search, as unbudgeted.
+    high = AircraftState(alt_m=1000.0, north_m=750.0)
+    r = RankingSettings(cloud_base_agl_m=1500.0, source="tracks", alt_min_m=100.0)
+    (c,) = rank(sky, high, r, search=plan)
+    assert list(c.search_rings_m) == plan_rings(c.sigma_major_m, plan) and c.reachable
+    # Height for the glide there and part of the search: fewer circles, a smaller chance of finding it.
+    wide = SearchPlan(step_m=20.0, sigmas=5.0, max_radius_m=450.0)
+    (full,) = rank(sky, high, r, search=wide)
+    dist_height = full.distance_m / (r.glide_ratio * r.safety_margin)
+    some = sum(ring_path_m(x) for x in full.search_rings_m[:2]) / (r.glide_ratio * r.safety_margin)
+    low = AircraftState(alt_m=r.alt_min_m + dist_height + some + 1.0, north_m=750.0)
+    (part,) = rank(sky, low, RankingSettings(cloud_base_agl_m=1500.0, source="tracks", alt_min_m=100.0,
+                                            min_reach_probability=0.0), search=wide)
+    assert len(part.search_rings_m) == 2 < len(full.search_rings_m)
+    assert part.find_probability < full.find_probability
+    # No height for even the first circle: not reachable, and said so.
+    bare = AircraftState(alt_m=r.alt_min_m + dist_height + 0.5, north_m=750.0)
+    (none,) = rank(sky, bare, RankingSettings(cloud_base_agl_m=1500.0, source="tracks", alt_min_m=100.0,
+                                             min_reach_probability=0.0), search=wide)
+    assert not none.reachable and "no height left" in none.reason
 
 
 def test_guidance_searches_circles_sized_to_the_tracks_error_then_gives_the_cloud_up():

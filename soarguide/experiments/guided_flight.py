@@ -202,11 +202,12 @@ class SimCommandLink:
         raise ValueError(f"no such vehicle call: {call.name}")
 
 
-def ranking_for(strategy: str, settings: Settings, day: Day, floor_m: float, glide_ratio: float) -> RankingSettings:
+def ranking_for(strategy: str, settings: Settings, day: Day, floor_m: float, glide_ratio: float,
+                cruise_speed_mps: float) -> RankingSettings:
     """The ranking the strategy flies: the configured one, with what the operator would set for this
-    aircraft and day (its glide ratio, the release band's floor, the forecast cloud base)."""
+    aircraft and day (its glide ratio at its cruise speed, the release band's floor, the forecast cloud base)."""
     r = replace(settings.ranking, cloud_base_agl_m=day.forecast_cloud_base_m, alt_min_m=floor_m,
-                glide_ratio=min(200.0, glide_ratio))
+                glide_ratio=min(200.0, glide_ratio), cruise_speed_mps=cruise_speed_mps)
     r = replace(r, source="grid" if strategy in ("heading-only", "ranked-grid") else "tracks")
     if strategy == "heading-only":
         # The paper's idea: toward the strongest cloud seen, its distance and the reach ignored.
@@ -347,7 +348,7 @@ def fly_day(sc: DayScenario, settings: Settings, day: Day, strategy: str, distri
     wind_estimate = (atm.wind_n_mps + WIND_ERROR_MPS * rng.standard_normal(),
                      atm.wind_e_mps + WIND_ERROR_MPS * rng.standard_normal()) if sc.wind_estimate else None
     if guided:
-        ranking = ranking_for(strategy, settings, day, floor, base.glide_ratio(sc.airframe.cruise_speed_mps))
+        ranking = ranking_for(strategy, settings, day, floor, glide_ratio, sc.airframe.cruise_speed_mps)
         # The operator sets tracks.lean to the physics they believe; the experiment flies each world with the
         # setting that names its own physics (both are run: docs/simulation.md, the physics choices).
         tracker = CloudTracker(replace(settings.tracks, lean=atm.lean), ranking.cloud_base_agl_m)

@@ -64,7 +64,16 @@ MIN_SIZE_M, MAX_SIZE_M = 100.0, 3000.0
 SIZE_SMOOTHING = 0.3          # weight of a new size reading
 MIN_ELEVATION_DEG = 1.0       # below this a base's elevation says nothing useful about its distance
 MAX_ELEVATION_DEG = 80.0
-MERGE_MAX_M = 400.0           # tracks farther apart than this are two clouds whatever their errors say      # ... nor near the zenith, where the far edge is not the lowest visible point
+MERGE_MAX_M = 400.0           # tracks farther apart than this are two clouds whatever their errors say
+# A cloud's visible middle is not its centre: a cloud cut by the frame's edge or by the ground, or two clouds
+# touching in the image and measured as one, put the measured middle anywhere within about the cloud's width
+# of its centre, and that error repeats frame after frame, so no number of sightings averages it away.  Taken
+# as uniform over the width, it is an error of width / sqrt(12) in every direction, independent of the
+# filter's (``centre_variance``): the filter keeps estimating as before, and what is decided from a track's
+# position (the chance of finding it, the search's size, the dashboard's ellipse) adds it.  Measured on design
+# days before, 2026-12-21: at the divert, the cross-range error to the nearest true cloud was 254 m robust
+# against a stated 12 m (docs/skymap.md, "Cloud tracks").
+CENTRE_SHARE_OF_SIZE = 1.0 / math.sqrt(12.0)      # ... nor near the zenith, where the far edge is not the lowest visible point
 
 
 @dataclass(frozen=True)
@@ -215,6 +224,12 @@ class CloudTrack:
 
     def position_cov(self) -> np.ndarray:
         return np.array(self.kf.P[:2, :2])
+
+    def centre_variance(self) -> float:
+        """Variance (m^2, each axis) of the cloud's centre about its visible middle: ``CENTRE_SHARE_OF_SIZE`` x
+        its apparent size, squared.  Added to the filter's position covariance wherever a decision rests on
+        where the cloud is."""
+        return (CENTRE_SHARE_OF_SIZE * self.size_m) ** 2
 
     def ellipse(self, sigmas: float = 1.0) -> tuple[float, float, float]:
         """(semi-major m, semi-minor m, major axis bearing deg clockwise from north) of the position's error."""
@@ -458,11 +473,12 @@ class CloudTracker:
         return [self.tracks[k] for k in keep], x[keep], p[keep]
 
     def snapshot(self, t: float) -> list[dict[str, Any]]:
-        """The tracks for the dashboard and the recorder: position, 1-sigma ellipse, base, growth, evidence."""
+        """The tracks for the dashboard and the recorder: position, 1-sigma ellipse (the filter's error and the
+        centre's about the visible middle), base, growth, evidence."""
         out = []
         for tr in self.tracks:
             x, p = self.predicted(tr, t)
-            major, minor, axis = _ellipse(p[:2, :2])
+            major, minor, axis = _ellipse(p[:2, :2] + tr.centre_variance() * np.eye(2))
             g = tr.growth_per_min()
             out.append({"id": tr.id, "north_m": round(float(x[0]), 1), "east_m": round(float(x[1]), 1),
                         "base_agl_m": round(float(x[2]), 1), "sigma_major_m": round(major, 1),

@@ -152,7 +152,8 @@ class GuidanceMachine:
 
     def __post_init__(self) -> None:
         g = self.settings
-        self.ranker = Ranker(self.ranking, search=SearchPlan(g.search_step_m, g.search_sigmas, g.search_max_radius_m))
+        self.ranker = Ranker(self.ranking, search=SearchPlan(g.search_step_m, g.search_sigmas, g.search_max_radius_m,
+                                                             g.divert_timeout_s))
 
     # ----------------------------------------------------------- helpers
     def _go(self, to: State, t: float, reason: str) -> None:

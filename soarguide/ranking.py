@@ -289,6 +289,12 @@ def _score_terms(evidence: float, elev: float, dist: float, bearing: float, reac
     return evidence * elev_term * dist_term * dest_term
 
 
+def _majors(pnn: np.ndarray, pne: np.ndarray, pee: np.ndarray, minor: bool = False) -> np.ndarray:
+    """1-sigma semi-major (or semi-minor) axes of 2x2 covariances, from their eigenvalues in closed form."""
+    mid, rad = 0.5 * (pnn + pee), np.sqrt(np.maximum(0.25 * (pnn - pee) ** 2 + pne ** 2, 0.0))
+    return np.sqrt(np.maximum(mid - rad if minor else mid + rad, 0.0))
+
+
 def _normal_cdf(x: float) -> float:
     return 0.5 * (1.0 + math.erf(x / math.sqrt(2.0)))
 
@@ -309,11 +315,15 @@ def rank_tracks(tracker: CloudTracker, aircraft: AircraftState, s: RankingSettin
     dn, de = xs[:, 0] - aircraft.north_m, xs[:, 1] - aircraft.east_m
     dists = np.hypot(dn, de)
     un, ue = dn / np.maximum(dists, 1e-6), de / np.maximum(dists, 1e-6)
-    pnn, pne, pee = ps[:, 0, 0], ps[:, 0, 1], ps[:, 1, 1]
+    # Placed (a target at all) is the filter's own error, what more sightings sharpen; everything decided from
+    # where the cloud is (reach, find, the search) adds the centre's error about the visible middle, which they
+    # do not (cloud_tracks.CENTRE_SHARE_OF_SIZE).
+    filter_majors = _majors(ps[:, 0, 0], ps[:, 0, 1], ps[:, 1, 1])
+    centre = np.array([tr.centre_variance() for tr in tracks])
+    pnn, pne, pee = ps[:, 0, 0] + centre, ps[:, 0, 1], ps[:, 1, 1] + centre
     sigma_ds = np.sqrt(np.maximum(un * un * pnn + 2 * un * ue * pne + ue * ue * pee, 1.0))
-    # The 2x2 position covariance's eigenvalues in closed form.
-    mid, rad = 0.5 * (pnn + pee), np.sqrt(np.maximum(0.25 * (pnn - pee) ** 2 + pne ** 2, 0.0))
-    majors, minors = np.sqrt(np.maximum(mid + rad, 0.0)), np.sqrt(np.maximum(mid - rad, 0.0))
+    majors = _majors(pnn, pne, pee)
+    minors = _majors(pnn, pne, pee, minor=True)
     for k, tr in enumerate(tracks):
         if tr.evidence < s.min_evidence:
             continue
@@ -329,19 +339,23 @@ def rank_tracks(tracker: CloudTracker, aircraft: AircraftState, s: RankingSettin
             # into air path at the ground speed's ratio (circles are flown round, the wind on every side).
             vg = ground_speed_along(bearing, s.cruise_speed_mps, aircraft.wind_ne_mps)
             left_m = max(0.0, reach - dist) * (s.cruise_speed_mps / vg) if vg > 0 else 0.0
+            # ... and the time the diversion's limit leaves after the approach, flown at the airspeed.
+            time_left_s = search.max_time_s - dist / vg if vg > 0 else 0.0
+            left_m = min(left_m, max(0.0, time_left_s) * s.cruise_speed_mps)
             rings = plan_rings(major, search, left_m)
             p_find = search_find_probability(rings, search, major, minor)
         g = tr.growth_per_min()
         p_lift = 0.5 if g is None else 1.0 / (1.0 + math.exp(-g / GROWTH_SCALE_PER_MIN))
         base = float(x[2])
         elev = math.degrees(math.atan2(base - aircraft.alt_m, max(dist, 1.0)))
-        known = major <= s.max_target_sigma_m
+        filter_major = float(filter_majors[k])
+        known = filter_major <= s.max_target_sigma_m
         searchable = search is None or bool(rings)
         reachable = p_reach >= s.min_reach_probability and base > aircraft.alt_m and known and searchable
         score = _score_terms(tr.evidence, elev, dist, bearing, reach, aircraft, s) * p_reach * p_find * p_lift
         where = f"track {tr.id}: {dist:.0f} m away (+-{sigma_d:.0f} m), base {base:.0f} m"
         if not known:
-            reason = f"not yet placed well enough: {where}, position +-{major:.0f} m (a target needs " \
+            reason = f"not yet placed well enough: {where}, position +-{filter_major:.0f} m (a target needs " \
                      f"+-{s.max_target_sigma_m:.0f} m)"
         elif p_reach < s.min_reach_probability or base <= aircraft.alt_m:
             reason = f"not reachable: {where}; {p_reach:.0%} chance within the {reach:.0f} m glide range " \

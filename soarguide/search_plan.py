@@ -14,7 +14,7 @@ and guidance (which circles it flies) plan the same circles:
   disc of its last circle's radius plus half a step;
 - only the circles the height left at the aim pays for are planned: a search
   that would glide the aircraft to the floor on its third circle is a search
-  of two.
+  of two; nor those the diversion's time limit would cut off.
 
 Lengths in metres of flown path; a ``budget_m`` is the still-air path the
 height left allows (height x glide ratio).
@@ -33,6 +33,8 @@ class SearchPlan:
     step_m: float = 80.0          # radius step between circles
     sigmas: float = 2.0           # out to this many sigma of the ellipse's major axis
     max_radius_m: float = 450.0   # the widest circle
+    max_time_s: float = math.inf  # the whole diversion's time limit (guidance.divert_timeout_s): circles that
+                                  # would end after it are not planned, since guidance would not fly them
 
 
 def ring_path_m(radius_m: float) -> float:

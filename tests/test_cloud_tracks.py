@@ -198,6 +198,22 @@ def test_ranking_offers_the_track_at_its_position_with_its_chances():
     assert not c.reachable and "not yet placed" in c.reason
 
 
+def test_where_a_cloud_is_decided_with_its_centres_error_about_the_visible_middle_not_the_filters_alone():
+    # Thirty sightings make the filter sure of the visible middle to tens of metres; the cloud's centre (and
+    # its lift) can still lie anywhere within its width of that middle, and no sighting tells it better.
+    sky = tracked_sky()
+    (tr,) = [t for t in sky.tracks.tracks if t.hits > 5]
+    filter_minor = math.sqrt(np.linalg.eigvalsh(tr.position_cov())[0])
+    centre = tr.size_m / math.sqrt(12.0)
+    assert filter_minor < 0.5 * centre
+    (c,) = rank(sky, AircraftState(alt_m=700.0, north_m=750.0), RankingSettings(cloud_base_agl_m=1500.0,
+                                                                               source="tracks"), search=SearchPlan())
+    assert c.sigma_minor_m >= centre and c.sigma_minor_m == pytest.approx(math.hypot(filter_minor, centre), rel=0.05)
+    # Placed is the filter's own error (what more sightings sharpen): a 250 m limit still places it.
+    assert c.placed and c.reachable
+    assert sky.snapshot()["tracks"][0]["sigma_minor_m"] >= round(centre, 1) - 0.1
+
+
 def test_reach_knows_the_wind_a_cloud_upwind_is_out_of_reach_where_the_same_cloud_downwind_is_not():
     # About 1800 m of track away at 700 m with the floor at 630 m: 70 m x 37 x 0.8 = 2075 m of still-air reach,
     # so the cloud is within it; a 6 m/s wind blowing from the cloud shrinks the reach over the ground to
@@ -250,8 +266,13 @@ def test_guidance_searches_circles_sized_to_the_tracks_error_then_gives_the_clou
     assert [i.kind for i in out] == ["divert"]
     target = m.target
     rings = m.search_rings(target)
-    assert rings[0] == g.search_step_m / 2 and rings[-1] >= min(g.search_sigmas * target.sigma_major_m,
-                                                                g.search_max_radius_m) - g.search_step_m
+    # The circles out to two sigma, as far as the diversion's time limit leaves time for after the approach.
+    plan = SearchPlan(g.search_step_m, g.search_sigmas, g.search_max_radius_m)
+    assert rings == list(target.search_rings_m) == plan_rings(target.sigma_major_m, plan)[:len(rings)]
+    assert rings[0] == g.search_step_m / 2 and len(rings) >= 2
+    approach_s = target.distance_m / RankingSettings().cruise_speed_mps
+    flown_s = sum(ring_path_m(r) for r in rings) / RankingSettings().cruise_speed_mps
+    assert approach_s + flown_s <= g.divert_timeout_s
     assert out[0].data["search_radius_m"] == rings[0]
     # At the aim: every circle flown in turn, each a re-aim with its radius, then the cloud is given up.
     n, e = m.target_pos

@@ -63,7 +63,7 @@ GROWTH_WINDOW_S = 240.0       # the size trend is taken over this much history (
 MIN_SIZE_M, MAX_SIZE_M = 100.0, 3000.0
 SIZE_SMOOTHING = 0.3          # weight of a new size reading
 MIN_ELEVATION_DEG = 1.0       # below this a base's elevation says nothing useful about its distance
-MAX_ELEVATION_DEG = 80.0
+MAX_ELEVATION_DEG = 80.0      # ... nor near the zenith, where the far edge is not the lowest visible point
 MERGE_MAX_M = 400.0           # tracks farther apart than this are two clouds whatever their errors say
 # A cloud's visible middle is not its centre: a cloud cut by the frame's edge or by the ground, or two clouds
 # touching in the image and measured as one, put the measured middle anywhere within about the cloud's width
@@ -73,7 +73,7 @@ MERGE_MAX_M = 400.0           # tracks farther apart than this are two clouds wh
 # position (the chance of finding it, the search's size, the dashboard's ellipse) adds it.  Measured on design
 # days before, 2026-12-21: at the divert, the cross-range error to the nearest true cloud was 254 m robust
 # against a stated 12 m (docs/skymap.md, "Cloud tracks").
-CENTRE_SHARE_OF_SIZE = 1.0 / math.sqrt(12.0)      # ... nor near the zenith, where the far edge is not the lowest visible point
+CENTRE_SHARE_OF_SIZE = 1.0 / math.sqrt(12.0)
 
 
 @dataclass(frozen=True)

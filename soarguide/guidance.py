@@ -122,6 +122,7 @@ class GuidanceMachine:
     sky: SkyMap
     state: State = State.IDLE
     ranker: Ranker = field(init=False)
+    search_plan: SearchPlan = field(init=False)   # the circles a tracked target's search flies (ranking plans them)
     target: Candidate | None = None
     target_pos: tuple[float, float] | None = None
     candidates: list[Candidate] = field(default_factory=list)
@@ -152,8 +153,8 @@ class GuidanceMachine:
 
     def __post_init__(self) -> None:
         g = self.settings
-        self.ranker = Ranker(self.ranking, search=SearchPlan(g.search_step_m, g.search_sigmas, g.search_max_radius_m,
-                                                             g.divert_timeout_s))
+        self.search_plan = SearchPlan(g.search_step_m, g.search_sigmas, g.search_max_radius_m, g.divert_timeout_s)
+        self.ranker = Ranker(self.ranking, search=self.search_plan)
 
     # ----------------------------------------------------------- helpers
     def _go(self, to: State, t: float, reason: str) -> None:
@@ -417,7 +418,7 @@ class GuidanceMachine:
         its error ellipse's major axis; at least one, at most ``search_max_radius_m``."""
         if c.search_rings_m:
             return list(c.search_rings_m)
-        return plan_rings(c.sigma_major_m, self.ranker.search or SearchPlan()) or [self.settings.search_step_m / 2.0]
+        return plan_rings(c.sigma_major_m, self.search_plan) or [self.settings.search_step_m / 2.0]
 
     def _fly_rings(self, x: Inputs, dist: float, out: list[Intent]) -> str | None:
         """A tracked target's search: each circle timed from when the aircraft is on it, then the next; after

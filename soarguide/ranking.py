@@ -289,10 +289,10 @@ def _score_terms(evidence: float, elev: float, dist: float, bearing: float, reac
     return evidence * elev_term * dist_term * dest_term
 
 
-def _majors(pnn: np.ndarray, pne: np.ndarray, pee: np.ndarray, minor: bool = False) -> np.ndarray:
-    """1-sigma semi-major (or semi-minor) axes of 2x2 covariances, from their eigenvalues in closed form."""
+def _axes(pnn: np.ndarray, pne: np.ndarray, pee: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(semi-major, semi-minor) 1-sigma axes of 2x2 covariances, from their eigenvalues in closed form."""
     mid, rad = 0.5 * (pnn + pee), np.sqrt(np.maximum(0.25 * (pnn - pee) ** 2 + pne ** 2, 0.0))
-    return np.sqrt(np.maximum(mid - rad if minor else mid + rad, 0.0))
+    return np.sqrt(np.maximum(mid + rad, 0.0)), np.sqrt(np.maximum(mid - rad, 0.0))
 
 
 def _normal_cdf(x: float) -> float:
@@ -318,12 +318,11 @@ def rank_tracks(tracker: CloudTracker, aircraft: AircraftState, s: RankingSettin
     # Placed (a target at all) is the filter's own error, what more sightings sharpen; everything decided from
     # where the cloud is (reach, find, the search) adds the centre's error about the visible middle, which they
     # do not (cloud_tracks.CENTRE_SHARE_OF_SIZE).
-    filter_majors = _majors(ps[:, 0, 0], ps[:, 0, 1], ps[:, 1, 1])
+    filter_majors, _ = _axes(ps[:, 0, 0], ps[:, 0, 1], ps[:, 1, 1])
     centre = np.array([tr.centre_variance() for tr in tracks])
     pnn, pne, pee = ps[:, 0, 0] + centre, ps[:, 0, 1], ps[:, 1, 1] + centre
     sigma_ds = np.sqrt(np.maximum(un * un * pnn + 2 * un * ue * pne + ue * ue * pee, 1.0))
-    majors = _majors(pnn, pne, pee)
-    minors = _majors(pnn, pne, pee, minor=True)
+    majors, minors = _axes(pnn, pne, pee)
     for k, tr in enumerate(tracks):
         if tr.evidence < s.min_evidence:
             continue
